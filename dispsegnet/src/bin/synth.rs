@@ -1,0 +1,109 @@
+//! `synth`: writes synthetic stereo street scenes with exact disparity and
+//! labels in the KITTI 2015 layout.
+//!
+//! `synth --out DIR --count N --size HxW --seed S [--max-disp D] [--focal F] [--baseline B]`
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Parser;
+use dispsegnet::data::synth::{write_dataset, SynthConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (h, w) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("'{s}' is not HxW (e.g. 256x512)"))?;
+    let h: usize = h
+        .trim()
+        .parse()
+        .map_err(|_| format!("height '{h}' in '{s}' is not a whole number"))?;
+    let w: usize = w
+        .trim()
+        .parse()
+        .map_err(|_| format!("width '{w}' in '{s}' is not a whole number"))?;
+    if h < 8 || w < 8 {
+        return Err(format!("size {h}x{w} is too small (at least 8x8)"));
+    }
+    Ok((h, w))
+}
+
+fn parse_positive(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("'{s}' must be positive"))
+    }
+}
+
+/// Generate synthetic rectified stereo street scenes (KITTI layout).
+#[derive(Parser, Debug)]
+#[command(name = "synth", version)]
+struct Args {
+    /// Output folder; pairs go to DIR/training/{image_2,image_3,disp_occ_0,disp_noc_0,semantic}.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Number of pairs.
+    #[arg(long, value_name = "N", default_value_t = 200)]
+    count: usize,
+    /// Image size, height x width.
+    #[arg(long, value_name = "HxW", value_parser = parse_size, default_value = "256x512")]
+    size: (usize, usize),
+    /// Seed; the same seed gives the same pairs.
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    seed: u64,
+    /// Disparities stay below this (pixels).
+    #[arg(long, value_name = "D", value_parser = parse_positive, default_value_t = 64.0)]
+    max_disp: f64,
+    /// Focal length in pixels (default 0.7 x width).
+    #[arg(long, value_name = "F", value_parser = parse_positive)]
+    focal: Option<f64>,
+    /// Baseline in metres.
+    #[arg(long, value_name = "B", value_parser = parse_positive, default_value_t = 0.54)]
+    baseline: f64,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "T")]
+    threads: Option<usize>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    if let Some(t) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t.max(1))
+            .build_global()
+            .context("cannot start the thread pool")?;
+    }
+    let cfg = SynthConfig {
+        height: args.size.0,
+        width: args.size.1,
+        max_disp: args.max_disp,
+        focal: args.focal,
+        baseline: args.baseline,
+    };
+    cfg.validate()?;
+    let bar = ProgressBar::new(args.count as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} pairs  {per_sec}  eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t0 = Instant::now();
+    let dir = write_dataset(&args.out, &cfg, args.count, args.seed, &|| bar.inc(1))
+        .with_context(|| format!("writing synthetic pairs to {}", args.out.display()))?;
+    bar.finish();
+    let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "wrote {} pairs of {}x{} to {} in {:.2} s ({:.2} pairs/s); focal {:.2} px, baseline {} m",
+        args.count,
+        cfg.height,
+        cfg.width,
+        dir.display(),
+        secs,
+        args.count as f64 / secs.max(1e-9),
+        cfg.focal(),
+        cfg.baseline
+    );
+    Ok(())
+}

@@ -66,7 +66,9 @@ impl CityscapesDataset {
                     return Err(DataError::MissingPair { left, right });
                 }
                 let labels = if has_labels {
-                    let p = gt_root.join(&city).join(format!("{stem}_gtFine_labelIds.png"));
+                    let p = gt_root
+                        .join(&city)
+                        .join(format!("{stem}_gtFine_labelIds.png"));
                     if !p.is_file() {
                         return Err(DataError::MissingFile {
                             path: p,
@@ -120,6 +122,9 @@ impl Dataset for CityscapesDataset {
         self.has_labels
     }
     fn name(&self, i: usize) -> String {
-        self.pairs.get(i).map(|p| p.name.clone()).unwrap_or_default()
+        self.pairs
+            .get(i)
+            .map(|p| p.name.clone())
+            .unwrap_or_default()
     }
 }

@@ -97,7 +97,13 @@ pub(crate) struct PairFiles {
     pub labels: Option<PathBuf>,
 }
 
-fn check_size<T>(img: &Image<T>, path: &Path, reference: &Path, w: usize, h: usize) -> Result<(), DataError> {
+fn check_size<T>(
+    img: &Image<T>,
+    path: &Path,
+    reference: &Path,
+    w: usize,
+    h: usize,
+) -> Result<(), DataError> {
     if img.width != w || img.height != h {
         return Err(DataError::SizeMismatch {
             path: path.to_path_buf(),
@@ -311,7 +317,10 @@ impl Dataset for KittiDataset {
         self.has_labels
     }
     fn name(&self, i: usize) -> String {
-        self.pairs.get(i).map(|p| p.name.clone()).unwrap_or_default()
+        self.pairs
+            .get(i)
+            .map(|p| p.name.clone())
+            .unwrap_or_default()
     }
     fn calib(&self) -> Option<Calib> {
         self.calib

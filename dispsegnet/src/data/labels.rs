@@ -113,10 +113,7 @@ pub const PALETTE: [[u8; 3]; NUM_CLASSES] = [
 
 /// Colour for a train id (ignored pixels are black).
 pub fn train_id_color(train_id: u8) -> [u8; 3] {
-    PALETTE
-        .get(train_id as usize)
-        .copied()
-        .unwrap_or([0, 0, 0])
+    PALETTE.get(train_id as usize).copied().unwrap_or([0, 0, 0])
 }
 
 /// Maps one label id to its train id; `None` when the id is out of range

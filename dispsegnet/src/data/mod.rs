@@ -54,7 +54,9 @@ pub enum DataError {
         expected: &'static str,
         found: String,
     },
-    #[error("{path}: size {found_w}x{found_h} (WxH) differs from {reference} of size {ref_w}x{ref_h}")]
+    #[error(
+        "{path}: size {found_w}x{found_h} (WxH) differs from {reference} of size {ref_w}x{ref_h}"
+    )]
     SizeMismatch {
         path: PathBuf,
         found_w: usize,
@@ -216,3 +218,6 @@ pub fn chw_to_rgb8(chw: &[f32], height: usize, width: usize) -> Vec<u8> {
     }
     out
 }
+
+#[cfg(test)]
+mod tests;

@@ -68,7 +68,17 @@ pub fn crop_at(s: &StereoSample, y0: usize, x0: usize, h: usize, w: usize) -> St
         }
         out
     };
-    fn map<T: Copy>(src: &[T], sh: usize, sw: usize, y0: usize, x0: usize, h: usize, w: usize, fill: T) -> Vec<T> {
+    #[allow(clippy::too_many_arguments)]
+    fn map<T: Copy>(
+        src: &[T],
+        sh: usize,
+        sw: usize,
+        y0: usize,
+        x0: usize,
+        h: usize,
+        w: usize,
+        fill: T,
+    ) -> Vec<T> {
         let mut out = vec![fill; h * w];
         for y in 0..h {
             let ys = y0 + y;
@@ -90,8 +100,14 @@ pub fn crop_at(s: &StereoSample, y0: usize, x0: usize, h: usize, w: usize) -> St
         width: w,
         left: img(&s.left),
         right: img(&s.right),
-        disp_occ: s.disp_occ.as_ref().map(|d| map(d, sh, sw, y0, x0, h, w, 0.0)),
-        disp_noc: s.disp_noc.as_ref().map(|d| map(d, sh, sw, y0, x0, h, w, 0.0)),
+        disp_occ: s
+            .disp_occ
+            .as_ref()
+            .map(|d| map(d, sh, sw, y0, x0, h, w, 0.0)),
+        disp_noc: s
+            .disp_noc
+            .as_ref()
+            .map(|d| map(d, sh, sw, y0, x0, h, w, 0.0)),
         labels: s.labels.as_ref().map(|l| map(l, sh, sw, y0, x0, h, w, 255)),
         name: s.name.clone(),
     }
@@ -106,7 +122,13 @@ pub fn crop_sample(s: &StereoSample, h: usize, w: usize, rng: &mut Rng) -> Stere
 }
 
 /// The sample index at sequence position `k`.
-fn index_at(k: usize, n: usize, seed: u64, shuffle: bool, cache: &mut Option<(usize, Vec<usize>)>) -> usize {
+fn index_at(
+    k: usize,
+    n: usize,
+    seed: u64,
+    shuffle: bool,
+    cache: &mut Option<(usize, Vec<usize>)>,
+) -> usize {
     let epoch = k / n;
     let j = k % n;
     if !shuffle {

@@ -63,9 +63,9 @@ pub fn read_rgb8(path: &Path) -> Result<Image<u8>, DataError> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     let data = match img {
         DynamicImage::ImageRgb8(b) => b.into_raw(),
-        DynamicImage::ImageRgba8(_) | DynamicImage::ImageLuma8(_) | DynamicImage::ImageLumaA8(_) => {
-            img.to_rgb8().into_raw()
-        }
+        DynamicImage::ImageRgba8(_)
+        | DynamicImage::ImageLuma8(_)
+        | DynamicImage::ImageLumaA8(_) => img.to_rgb8().into_raw(),
         other => return Err(wrong(path, "8-bit RGB", &other)),
     };
     Ok(Image {
@@ -178,7 +178,12 @@ pub fn write_gray16(path: &Path, v: &[u16], width: usize, height: usize) -> Resu
 
 /// Writes a disparity map (pixels) in KITTI's format: value = round(d·256),
 /// 0 = no ground truth; values are clamped to the 16-bit range.
-pub fn write_disparity(path: &Path, d: &[f32], width: usize, height: usize) -> Result<(), DataError> {
+pub fn write_disparity(
+    path: &Path,
+    d: &[f32],
+    width: usize,
+    height: usize,
+) -> Result<(), DataError> {
     let v: Vec<u16> = d
         .iter()
         .map(|&x| {

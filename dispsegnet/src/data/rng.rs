@@ -18,13 +18,15 @@ pub fn mix64(mut z: u64) -> u64 {
 impl Rng {
     pub fn new(seed: u64) -> Self {
         Rng {
-            state: mix64(seed ^ 0x5eed_0f_d15b_5e67),
+            state: mix64(seed ^ 0x005e_ed0f_d15b_5e67),
         }
     }
 
     /// A generator derived from this seed and a stream number.
     pub fn derive(seed: u64, stream: u64) -> Self {
-        Rng::new(mix64(seed.wrapping_add(mix64(stream.wrapping_add(0x9e37_79b9_7f4a_7c15)))))
+        Rng::new(mix64(
+            seed.wrapping_add(mix64(stream.wrapping_add(0x9e37_79b9_7f4a_7c15))),
+        ))
     }
 
     #[inline]
@@ -51,7 +53,7 @@ impl Rng {
         if n == 0 {
             0
         } else {
-            ((self.next_u64() >> 32) * n as u64 >> 32) as usize
+            (((self.next_u64() >> 32) * n as u64) >> 32) as usize
         }
     }
 

@@ -32,7 +32,7 @@ impl V3 {
         }
     }
     #[inline]
-    pub fn div(self, o: V3) -> V3 {
+    pub fn div_elem(self, o: V3) -> V3 {
         V3::new(self.x / o.x, self.y / o.y, self.z / o.z)
     }
     #[inline]
@@ -122,11 +122,23 @@ pub enum Shape {
     Aabb { lo: V3, hi: V3 },
     /// Vertical cylinder (axis along Y) between `y0` (top) and `y1` (bottom),
     /// with a top cap.
-    Cyl { cx: f64, cz: f64, r: f64, y0: f64, y1: f64 },
+    Cyl {
+        cx: f64,
+        cz: f64,
+        r: f64,
+        y0: f64,
+        y1: f64,
+    },
     /// Axis-aligned ellipsoid.
     Ellipsoid { c: V3, r: V3 },
     /// Horizontal rectangle at height `y`, seen from above (normal −Y).
-    Ground { y: f64, x0: f64, x1: f64, z0: f64, z1: f64 },
+    Ground {
+        y: f64,
+        x0: f64,
+        x1: f64,
+        z0: f64,
+        z1: f64,
+    },
 }
 
 /// Nearest intersection: parameter t (the camera depth for camera rays) and
@@ -142,7 +154,9 @@ impl Shape {
     pub fn bounds(&self) -> (V3, V3) {
         match *self {
             Shape::Aabb { lo, hi } => (lo, hi),
-            Shape::Cyl { cx, cz, r, y0, y1 } => (V3::new(cx - r, y0, cz - r), V3::new(cx + r, y1, cz + r)),
+            Shape::Cyl { cx, cz, r, y0, y1 } => {
+                (V3::new(cx - r, y0, cz - r), V3::new(cx + r, y1, cz + r))
+            }
             Shape::Ellipsoid { c, r } => (c - r, c + r),
             Shape::Ground { y, x0, x1, z0, z1 } => (V3::new(x0, y, z0), V3::new(x1, y, z1)),
         }
@@ -228,8 +242,8 @@ impl Shape {
                 best
             }
             Shape::Ellipsoid { c, r } => {
-                let oc = (o - c).div(r);
-                let dd = d.div(r);
+                let oc = (o - c).div_elem(r);
+                let dd = d.div_elem(r);
                 let a = dd.dot(dd);
                 let b = 2.0 * oc.dot(dd);
                 let cc = oc.dot(oc) - 1.0;
@@ -242,7 +256,8 @@ impl Shape {
                     return None;
                 }
                 let p = o + d * t - c;
-                let n = V3::new(p.x / (r.x * r.x), p.y / (r.y * r.y), p.z / (r.z * r.z)).normalized();
+                let n =
+                    V3::new(p.x / (r.x * r.x), p.y / (r.y * r.y), p.z / (r.z * r.z)).normalized();
                 Some(Hit { t, n })
             }
             Shape::Ground { y, x0, x1, z0, z1 } => {
@@ -277,7 +292,9 @@ mod tests {
             lo: V3::new(-1.0, -1.0, 5.0),
             hi: V3::new(1.0, 1.0, 7.0),
         };
-        let h = b.intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.0, 1.0), 1e-9, 1e9).unwrap();
+        let h = b
+            .intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.0, 1.0), 1e-9, 1e9)
+            .unwrap();
         assert!((h.t - 5.0).abs() < 1e-12);
         assert_eq!(h.n, V3::new(0.0, 0.0, -1.0));
         let c = Shape::Cyl {
@@ -287,13 +304,17 @@ mod tests {
             y0: -3.0,
             y1: 2.0,
         };
-        let h = c.intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.0, 1.0), 1e-9, 1e9).unwrap();
+        let h = c
+            .intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.0, 1.0), 1e-9, 1e9)
+            .unwrap();
         assert!((h.t - 9.5).abs() < 1e-12);
         let e = Shape::Ellipsoid {
             c: V3::new(0.0, 0.0, 10.0),
             r: V3::new(1.0, 2.0, 3.0),
         };
-        let h = e.intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.0, 1.0), 1e-9, 1e9).unwrap();
+        let h = e
+            .intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.0, 1.0), 1e-9, 1e9)
+            .unwrap();
         assert!((h.t - 7.0).abs() < 1e-12);
         let g = Shape::Ground {
             y: 1.5,
@@ -302,7 +323,9 @@ mod tests {
             z0: 0.0,
             z1: 100.0,
         };
-        let h = g.intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.1, 1.0), 1e-9, 1e9).unwrap();
+        let h = g
+            .intersect(V3::new(0.0, 0.0, 0.0), V3::new(0.0, 0.1, 1.0), 1e-9, 1e9)
+            .unwrap();
         assert!((h.t - 15.0).abs() < 1e-12);
         let r = Mat3::yaw_pitch(0.3, -0.1);
         let v = V3::new(0.3, -0.2, 1.0);

@@ -42,7 +42,10 @@ pub enum Pattern {
     Plain,
     Road(Box<RoadMarks>),
     /// Square paving slabs with joints; vertical faces are curb stone.
-    Paving { tile: f64, curb: Rgb },
+    Paving {
+        tile: f64,
+        curb: Rgb,
+    },
     /// Windows in a grid above a shop floor.
     Facade {
         ground_y: f64,
@@ -54,15 +57,37 @@ pub enum Pattern {
         glass: Rgb,
     },
     /// Smooth paint, highlight band, lights and plate on the ends.
-    CarPaint { ground_y: f64, xc: f64, half_w: f64, hl_h: f64 },
+    CarPaint {
+        ground_y: f64,
+        xc: f64,
+        half_w: f64,
+        hl_h: f64,
+    },
     /// Dark reflective glass; the roof (upward faces) in `roof` colour.
-    Glass { roof: Rgb },
+    Glass {
+        roof: Rgb,
+    },
     /// Bus: paint with a window band.
-    BusBody { ground_y: f64, win_h0: f64, win_h1: f64, glass: Rgb },
+    BusBody {
+        ground_y: f64,
+        win_h0: f64,
+        win_h1: f64,
+        glass: Rgb,
+    },
     /// Sign plate facing ±Z.
-    Sign { cx: f64, cy: f64, half: f64, round: bool, border: Rgb },
+    Sign {
+        cx: f64,
+        cy: f64,
+        half: f64,
+        round: bool,
+        border: Rgb,
+    },
     /// Traffic light housing facing ±Z.
-    TrafficLight { cx: f64, cy: f64, lit: usize },
+    TrafficLight {
+        cx: f64,
+        cy: f64,
+        lit: usize,
+    },
     Foliage,
 }
 
@@ -128,7 +153,9 @@ impl Material {
     fn texture(&self, base: Rgb, contrast: f64, p: V3, fp: Footprint) -> Rgb {
         let l = 1.0 + contrast * fbm(p, self.seed, self.scale, fp, self.octaves);
         let w = if self.tint > 0.0 {
-            self.tint * fp.weight(2.0 * self.scale) * perlin3(p * (0.5 / self.scale), self.seed ^ 0xabcd)
+            self.tint
+                * fp.weight(2.0 * self.scale)
+                * perlin3(p * (0.5 / self.scale), self.seed ^ 0xabcd)
         } else {
             0.0
         };
@@ -155,7 +182,11 @@ impl Material {
                 let mut contrast = self.contrast;
                 for q in &m.patches {
                     let cx = box1(p.x - 0.5 * (q.x0 + q.x1), 0.5 * (q.x1 - q.x0), aa.max(0.3));
-                    let cz = box1(p.z - 0.5 * (q.z0 + q.z1), 0.5 * (q.z1 - q.z0), fp.y.max(0.3));
+                    let cz = box1(
+                        p.z - 0.5 * (q.z0 + q.z1),
+                        0.5 * (q.z1 - q.z0),
+                        fp.y.max(0.3),
+                    );
                     let c = cx * cz;
                     if c > 0.0 {
                         base = mix(base, q.base, c);
@@ -216,7 +247,8 @@ impl Material {
                 let cov = if h > *shop_h {
                     let ds = wrap(s, *cell_s, 0.5 * cell_s);
                     let dh = wrap(h - shop_h, *cell_h, 0.5 * cell_h);
-                    box1(ds, 0.5 * win_fs * cell_s, aa) * box1(dh, 0.5 * win_fh * cell_h, fp.y.max(1e-3))
+                    box1(ds, 0.5 * win_fs * cell_s, aa)
+                        * box1(dh, 0.5 * win_fh * cell_h, fp.y.max(1e-3))
                 } else {
                     let ds = wrap(s, 2.0 * cell_s, *cell_s);
                     let hm = 0.5 * (0.5 + shop_h - 0.4);
@@ -247,7 +279,8 @@ impl Material {
                     c = mix(c, [0.97, 0.97, 0.97], 0.65 * band);
                     if n.z.abs() > 0.5 {
                         let dx = (p.x - xc).abs();
-                        let light = box1(dx - (half_w - 0.18), 0.13, aa) * box1(h - 0.75, 0.09, fp.y.max(1e-3));
+                        let light = box1(dx - (half_w - 0.18), 0.13, aa)
+                            * box1(h - 0.75, 0.09, fp.y.max(1e-3));
                         c = mix(c, [0.75, 0.06, 0.05], light);
                         let plate = box1(p.x - xc, 0.26, aa) * box1(h - 0.42, 0.06, fp.y.max(1e-3));
                         c = mix(c, [0.85, 0.85, 0.8], plate);
@@ -275,7 +308,11 @@ impl Material {
                 }
                 let h = ground_y - p.y;
                 let s = if n.x.abs() > 0.5 { p.z } else { p.x };
-                let band = box1(h - 0.5 * (win_h0 + win_h1), 0.5 * (win_h1 - win_h0), fp.y.max(1e-3));
+                let band = box1(
+                    h - 0.5 * (win_h0 + win_h1),
+                    0.5 * (win_h1 - win_h0),
+                    fp.y.max(1e-3),
+                );
                 let pillar = box1(wrap(s, 1.4, 0.0), 0.07, aa);
                 let cov = band * (1.0 - pillar);
                 let refl = 1.0 + 0.4 * perlin3(p * (1.0 / 1.7), self.seed ^ 0x99) * fp.weight(1.7);

@@ -95,7 +95,9 @@ impl SynthConfig {
         }
         let f = self.focal();
         if !(f.is_finite() && f > 0.0) {
-            return Err(DataError::Invalid(format!("focal length {f} must be positive")));
+            return Err(DataError::Invalid(format!(
+                "focal length {f} must be positive"
+            )));
         }
         if !(self.baseline.is_finite() && self.baseline > 0.0) {
             return Err(DataError::Invalid(format!(

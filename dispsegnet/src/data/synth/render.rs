@@ -29,7 +29,12 @@ impl Tiles {
             let (lo, hi) = obj.shape.bounds();
             let mut any_front = false;
             let mut straddles = false;
-            let (mut u0, mut u1, mut v0, mut v1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+            let (mut u0, mut u1, mut v0, mut v1) = (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            );
             for c in 0..8 {
                 let p = V3::new(
                     if c & 1 == 0 { lo.x } else { hi.x },
@@ -58,7 +63,12 @@ impl Tiles {
                     continue;
                 }
                 let cl = |x: f64, n: usize| ((x.max(0.0) as usize) / TILE).min(n - 1);
-                (cl(u0 - m, nx), cl(u1 + m, nx), cl(v0 - m, ny), cl(v1 + m, ny))
+                (
+                    cl(u0 - m, nx),
+                    cl(u1 + m, nx),
+                    cl(v0 - m, ny),
+                    cl(v1 + m, ny),
+                )
             };
             for ty in ty0..=ty1 {
                 for tx in tx0..=tx1 {
@@ -93,10 +103,18 @@ fn sky(scene: &Scene, d: V3) -> Rgb {
     let e = (-dn.y).max(0.0);
     let t = smoothstep(0.0, 0.5, e);
     let (a, b) = (scene.sky_horizon, scene.sky_zenith);
-    let c = [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t, a[2] + (b[2] - a[2]) * t];
+    let c = [
+        a[0] + (b[0] - a[0]) * t,
+        a[1] + (b[1] - a[1]) * t,
+        a[2] + (b[2] - a[2]) * t,
+    ];
     let cl = perlin3(dn * 2.5, scene.sky_seed) + 0.5 * perlin3(dn * 5.0, scene.sky_seed ^ 1);
     let w = 0.55 * smoothstep(0.05, 0.5, cl);
-    [c[0] + (0.95 - c[0]) * w, c[1] + (0.95 - c[1]) * w, c[2] + (0.96 - c[2]) * w]
+    [
+        c[0] + (0.95 - c[0]) * w,
+        c[1] + (0.95 - c[1]) * w,
+        c[2] + (0.96 - c[2]) * w,
+    ]
 }
 
 fn shade(scene: &Scene, obj: usize, hit: &Hit, o: V3, d: V3) -> Rgb {

@@ -49,7 +49,11 @@ impl Camera {
     #[inline]
     pub fn project(&self, view: usize, p: V3) -> (f64, f64, f64) {
         let q = self.rot.apply_t(p - self.center(view));
-        (self.f * q.x / q.z + self.cx, self.f * q.y / q.z + self.cy, q.z)
+        (
+            self.f * q.x / q.z + self.cx,
+            self.f * q.y / q.z + self.cy,
+            q.z,
+        )
     }
 }
 
@@ -141,7 +145,10 @@ impl Builder<'_> {
             self.jitter(p, 0.1)
         };
         let s = self.seed();
-        let tyre = mat!(self, Material::plain(kind, [0.06, 0.06, 0.06], 0.15, 0.3, s));
+        let tyre = mat!(
+            self,
+            Material::plain(kind, [0.06, 0.06, 0.06], 0.15, 0.3, s)
+        );
         match kind {
             id::CAR => {
                 let (len, w, hgt) = (
@@ -152,32 +159,38 @@ impl Builder<'_> {
                 let clear = 0.22;
                 let body_top = ground - self.rng.range(0.85, 1.0);
                 let s = self.seed();
-                let body = mat!(self, Material {
-                    label: kind,
-                    base: paint,
-                    contrast: 0.03,
-                    tint: 0.0,
-                    scale: 1.0,
-                    octaves: 6,
-                    seed: s,
-                    pattern: Pattern::CarPaint {
-                        ground_y: ground,
-                        xc,
-                        half_w: 0.5 * w,
-                        hl_h: ground - body_top - 0.12,
-                    },
-                });
+                let body = mat!(
+                    self,
+                    Material {
+                        label: kind,
+                        base: paint,
+                        contrast: 0.03,
+                        tint: 0.0,
+                        scale: 1.0,
+                        octaves: 6,
+                        seed: s,
+                        pattern: Pattern::CarPaint {
+                            ground_y: ground,
+                            xc,
+                            half_w: 0.5 * w,
+                            hl_h: ground - body_top - 0.12,
+                        },
+                    }
+                );
                 let s = self.seed();
-                let glass = mat!(self, Material {
-                    label: kind,
-                    base: [0.07, 0.08, 0.1],
-                    contrast: 0.05,
-                    tint: 0.0,
-                    scale: 1.0,
-                    octaves: 4,
-                    seed: s,
-                    pattern: Pattern::Glass { roof: paint },
-                });
+                let glass = mat!(
+                    self,
+                    Material {
+                        label: kind,
+                        base: [0.07, 0.08, 0.1],
+                        contrast: 0.05,
+                        tint: 0.0,
+                        scale: 1.0,
+                        octaves: 4,
+                        seed: s,
+                        pattern: Pattern::Glass { roof: paint },
+                    }
+                );
                 self.aabb(
                     V3::new(xc - 0.5 * w, ground - clear, z0),
                     V3::new(xc + 0.5 * w, body_top, z0 + len),
@@ -205,27 +218,35 @@ impl Builder<'_> {
                 let (len, w) = (self.rng.range(6.5, 10.0), self.rng.range(2.3, 2.55));
                 let hgt = self.rng.range(3.0, 3.9);
                 let cargo_c = {
-                    let c = self.pick(&[[0.9, 0.9, 0.88], [0.7, 0.15, 0.1], [0.2, 0.3, 0.55], [0.55, 0.55, 0.5]]);
+                    let c = self.pick(&[
+                        [0.9, 0.9, 0.88],
+                        [0.7, 0.15, 0.1],
+                        [0.2, 0.3, 0.55],
+                        [0.55, 0.55, 0.5],
+                    ]);
                     self.jitter(c, 0.1)
                 };
                 let s = self.seed();
                 let cargo = mat!(self, Material::plain(kind, cargo_c, 0.12, 3.0, s));
                 let s = self.seed();
-                let cab = mat!(self, Material {
-                    label: kind,
-                    base: paint,
-                    contrast: 0.04,
-                    tint: 0.0,
-                    scale: 1.0,
-                    octaves: 6,
-                    seed: s,
-                    pattern: Pattern::CarPaint {
-                        ground_y: ground,
-                        xc,
-                        half_w: 0.5 * w,
-                        hl_h: 1.3,
-                    },
-                });
+                let cab = mat!(
+                    self,
+                    Material {
+                        label: kind,
+                        base: paint,
+                        contrast: 0.04,
+                        tint: 0.0,
+                        scale: 1.0,
+                        octaves: 6,
+                        seed: s,
+                        pattern: Pattern::CarPaint {
+                            ground_y: ground,
+                            xc,
+                            half_w: 0.5 * w,
+                            hl_h: 1.3,
+                        },
+                    }
+                );
                 let cab_len = 2.2;
                 self.aabb(
                     V3::new(xc - 0.5 * w, ground - 0.5, z0),
@@ -252,25 +273,33 @@ impl Builder<'_> {
             _ => {
                 let (len, w, hgt) = (self.rng.range(10.5, 13.0), 2.5, self.rng.range(3.0, 3.3));
                 let bus_c = {
-                    let c = self.pick(&[[0.85, 0.75, 0.15], [0.8, 0.15, 0.1], [0.15, 0.45, 0.25], [0.9, 0.9, 0.9]]);
+                    let c = self.pick(&[
+                        [0.85, 0.75, 0.15],
+                        [0.8, 0.15, 0.1],
+                        [0.15, 0.45, 0.25],
+                        [0.9, 0.9, 0.9],
+                    ]);
                     self.jitter(c, 0.08)
                 };
                 let s = self.seed();
-                let body = mat!(self, Material {
-                    label: kind,
-                    base: bus_c,
-                    contrast: 0.05,
-                    tint: 0.0,
-                    scale: 2.0,
-                    octaves: 6,
-                    seed: s,
-                    pattern: Pattern::BusBody {
-                        ground_y: ground,
-                        win_h0: 1.25,
-                        win_h1: hgt - 0.45,
-                        glass: [0.1, 0.12, 0.15],
-                    },
-                });
+                let body = mat!(
+                    self,
+                    Material {
+                        label: kind,
+                        base: bus_c,
+                        contrast: 0.05,
+                        tint: 0.0,
+                        scale: 2.0,
+                        octaves: 6,
+                        seed: s,
+                        pattern: Pattern::BusBody {
+                            ground_y: ground,
+                            win_h0: 1.25,
+                            win_h1: hgt - 0.45,
+                            glass: [0.1, 0.12, 0.15],
+                        },
+                    }
+                );
                 self.aabb(
                     V3::new(xc - 0.5 * w, ground - 0.3, z0),
                     V3::new(xc + 0.5 * w, ground - hgt, z0 + len),
@@ -366,7 +395,13 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
     }
     if b.rng.chance(0.3) {
         let z0 = b.rng.range(12.0, 45.0);
-        marks.zebra = Some((z0, z0 + b.rng.range(3.0, 4.5), -road_half + 0.5, road_half - 0.5, 1.0));
+        marks.zebra = Some((
+            z0,
+            z0 + b.rng.range(3.0, 4.5),
+            -road_half + 0.5,
+            road_half - 0.5,
+            1.0,
+        ));
     }
     let asphalt = {
         let c = [0.36, 0.36, 0.37];
@@ -387,16 +422,19 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
         });
     }
     let s = b.seed();
-    let road = mat!(b, Material {
-        label: id::ROAD,
-        base: asphalt,
-        contrast: b.rng.range(0.2, 0.4),
-        tint: 0.04,
-        scale: 6.0,
-        octaves: 12,
-        seed: s,
-        pattern: Pattern::Road(Box::new(marks)),
-    });
+    let road = mat!(
+        b,
+        Material {
+            label: id::ROAD,
+            base: asphalt,
+            contrast: b.rng.range(0.2, 0.4),
+            tint: 0.04,
+            scale: 6.0,
+            octaves: 12,
+            seed: s,
+            pattern: Pattern::Road(Box::new(marks)),
+        }
+    );
     b.objects.push(Object {
         shape: Shape::Ground {
             y: ground,
@@ -418,40 +456,50 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
             b.jitter(c, 0.1)
         };
         let s = b.seed();
-        let side_m = mat!(b, Material {
-            label: id::SIDEWALK,
-            base: pave,
-            contrast: 0.22,
-            tint: 0.05,
-            scale: 4.0,
-            octaves: 11,
-            seed: s,
-            pattern: Pattern::Paving {
-                tile: b.rng.range(0.3, 0.6),
-                curb: [0.68, 0.68, 0.66],
-            },
-        });
+        let side_m = mat!(
+            b,
+            Material {
+                label: id::SIDEWALK,
+                base: pave,
+                contrast: 0.22,
+                tint: 0.05,
+                scale: 4.0,
+                octaves: 11,
+                seed: s,
+                pattern: Pattern::Paving {
+                    tile: b.rng.range(0.3, 0.6),
+                    curb: [0.68, 0.68, 0.66],
+                },
+            }
+        );
         let x_in = side * road_half;
         let x_out = side * (road_half + sw);
-        b.aabb(V3::new(x_in, ground, -far), V3::new(x_out, side_y, far), side_m);
+        b.aabb(
+            V3::new(x_in, ground, -far),
+            V3::new(x_out, side_y, far),
+            side_m,
+        );
         let mut facade_x = road_half + sw;
         // Grass strip.
         if b.rng.chance(0.3) {
             let gw = b.rng.range(1.0, 3.5);
             let s = b.seed();
-            let grass = mat!(b, Material {
-                label: id::TERRAIN,
-                base: {
-                    let c = [0.33, 0.45, 0.18];
-                    b.jitter(c, 0.15)
-                },
-                contrast: 0.45,
-                tint: 0.15,
-                scale: 2.0,
-                octaves: 11,
-                seed: s,
-                pattern: Pattern::Plain,
-            });
+            let grass = mat!(
+                b,
+                Material {
+                    label: id::TERRAIN,
+                    base: {
+                        let c = [0.33, 0.45, 0.18];
+                        b.jitter(c, 0.15)
+                    },
+                    contrast: 0.45,
+                    tint: 0.15,
+                    scale: 2.0,
+                    octaves: 11,
+                    seed: s,
+                    pattern: Pattern::Plain,
+                }
+            );
             b.aabb(
                 V3::new(side * facade_x, side_y + 0.01, -far),
                 V3::new(side * (facade_x + gw), side_y - 0.02, far),
@@ -468,7 +516,11 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
                 continue;
             }
             let height = b.rng.range(5.0, 30.0);
-            let setback = if b.rng.chance(0.3) { b.rng.range(0.0, 2.0) } else { 0.0 };
+            let setback = if b.rng.chance(0.3) {
+                b.rng.range(0.0, 2.0)
+            } else {
+                0.0
+            };
             let wall = {
                 let c = b.pick(&[
                     [0.7, 0.65, 0.55],
@@ -484,31 +536,34 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
             let s = b.seed();
             let cell_s = b.rng.range(2.5, 4.5);
             let cell_h = b.rng.range(2.8, 3.6);
-            let facade = mat!(b, Material {
-                label: id::BUILDING,
-                base: wall,
-                contrast: if flat { 0.03 } else { b.rng.range(0.15, 0.35) },
-                tint: 0.08,
-                scale: b.rng.range(3.0, 10.0),
-                octaves: 12,
-                seed: s,
-                pattern: if b.rng.chance(0.85) {
-                    Pattern::Facade {
-                        ground_y: side_y,
-                        cell_s,
-                        cell_h,
-                        win_fs: b.rng.range(0.35, 0.7),
-                        win_fh: b.rng.range(0.4, 0.65),
-                        shop_h: b.rng.range(3.0, 4.5),
-                        glass: {
-                            let c = [0.18, 0.22, 0.28];
-                            b.jitter(c, 0.3)
-                        },
-                    }
-                } else {
-                    Pattern::Plain
-                },
-            });
+            let facade = mat!(
+                b,
+                Material {
+                    label: id::BUILDING,
+                    base: wall,
+                    contrast: if flat { 0.03 } else { b.rng.range(0.15, 0.35) },
+                    tint: 0.08,
+                    scale: b.rng.range(3.0, 10.0),
+                    octaves: 12,
+                    seed: s,
+                    pattern: if b.rng.chance(0.85) {
+                        Pattern::Facade {
+                            ground_y: side_y,
+                            cell_s,
+                            cell_h,
+                            win_fs: b.rng.range(0.35, 0.7),
+                            win_fh: b.rng.range(0.4, 0.65),
+                            shop_h: b.rng.range(3.0, 4.5),
+                            glass: {
+                                let c = [0.18, 0.22, 0.28];
+                                b.jitter(c, 0.3)
+                            },
+                        }
+                    } else {
+                        Pattern::Plain
+                    },
+                }
+            );
             let x0 = side * (facade_x + setback);
             let depth = b.rng.range(10.0, 25.0);
             b.aabb(
@@ -525,10 +580,19 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
             let r = b.rng.range(0.04, 0.12);
             let top = side_y - b.rng.range(3.5, 8.0);
             let s = b.seed();
-            let pm = mat!(b, Material::plain(id::POLE, {
-                let c = b.pick(&[[0.45, 0.46, 0.48], [0.3, 0.32, 0.3], [0.6, 0.6, 0.58]]);
-                b.jitter(c, 0.1)
-            }, 0.15, 1.0, s));
+            let pm = mat!(
+                b,
+                Material::plain(
+                    id::POLE,
+                    {
+                        let c = b.pick(&[[0.45, 0.46, 0.48], [0.3, 0.32, 0.3], [0.6, 0.6, 0.58]]);
+                        b.jitter(c, 0.1)
+                    },
+                    0.15,
+                    1.0,
+                    s
+                )
+            );
             b.add(
                 Shape::Cyl {
                     cx: x,
@@ -550,22 +614,25 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
                     ([0.9, 0.75, 0.1], [0.1, 0.1, 0.1]),
                 ]);
                 let s = b.seed();
-                let sm = mat!(b, Material {
-                    label: id::TRAFFIC_SIGN,
-                    base,
-                    contrast: 0.05,
-                    tint: 0.0,
-                    scale: 0.5,
-                    octaves: 4,
-                    seed: s,
-                    pattern: Pattern::Sign {
-                        cx: sx,
-                        cy: sy,
-                        half,
-                        round,
-                        border,
-                    },
-                });
+                let sm = mat!(
+                    b,
+                    Material {
+                        label: id::TRAFFIC_SIGN,
+                        base,
+                        contrast: 0.05,
+                        tint: 0.0,
+                        scale: 0.5,
+                        octaves: 4,
+                        seed: s,
+                        pattern: Pattern::Sign {
+                            cx: sx,
+                            cy: sy,
+                            half,
+                            round,
+                            border,
+                        },
+                    }
+                );
                 b.aabb(
                     V3::new(sx - half, sy - half, z - r - 0.04),
                     V3::new(sx + half, sy + half, z - r - 0.01),
@@ -576,16 +643,23 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
                 let ly = top + 0.5;
                 let s = b.seed();
                 let lit = b.rng.below(3);
-                let lm = mat!(b, Material {
-                    label: id::TRAFFIC_LIGHT,
-                    base: [0.12, 0.12, 0.1],
-                    contrast: 0.1,
-                    tint: 0.0,
-                    scale: 0.5,
-                    octaves: 4,
-                    seed: s,
-                    pattern: Pattern::TrafficLight { cx: lx, cy: ly, lit },
-                });
+                let lm = mat!(
+                    b,
+                    Material {
+                        label: id::TRAFFIC_LIGHT,
+                        base: [0.12, 0.12, 0.1],
+                        contrast: 0.1,
+                        tint: 0.0,
+                        scale: 0.5,
+                        octaves: 4,
+                        seed: s,
+                        pattern: Pattern::TrafficLight {
+                            cx: lx,
+                            cy: ly,
+                            lit
+                        },
+                    }
+                );
                 b.aabb(
                     V3::new(lx - 0.16, ly - 0.42, z - r - 0.3),
                     V3::new(lx + 0.16, ly + 0.42, z - r - 0.02),
@@ -597,27 +671,37 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
         // Trees.
         if b.rng.chance(0.6) {
             let s = b.seed();
-            let leaf = mat!(b, Material {
-                label: id::VEGETATION,
-                base: {
-                    let c = [0.22, 0.36, 0.12];
-                    b.jitter(c, 0.25)
-                },
-                contrast: 0.6,
-                tint: 0.2,
-                scale: 1.5,
-                octaves: 10,
-                seed: s,
-                pattern: Pattern::Foliage,
-            });
+            let leaf = mat!(
+                b,
+                Material {
+                    label: id::VEGETATION,
+                    base: {
+                        let c = [0.22, 0.36, 0.12];
+                        b.jitter(c, 0.25)
+                    },
+                    contrast: 0.6,
+                    tint: 0.2,
+                    scale: 1.5,
+                    octaves: 10,
+                    seed: s,
+                    pattern: Pattern::Foliage,
+                }
+            );
             let s = b.seed();
-            let bark = mat!(b, Material::plain(id::VEGETATION, [0.3, 0.22, 0.15], 0.35, 0.8, s));
+            let bark = mat!(
+                b,
+                Material::plain(id::VEGETATION, [0.3, 0.22, 0.15], 0.35, 0.8, s)
+            );
             let mut z = b.rng.range(z_near + 3.0, 25.0);
             while z < 150.0 {
                 let x = side * (road_half + sw * b.rng.range(0.45, 0.8));
                 let tr = b.rng.range(0.12, 0.25);
                 let crown_y = side_y - b.rng.range(3.5, 6.0);
-                let cr = V3::new(b.rng.range(1.4, 2.8), b.rng.range(1.4, 2.8), b.rng.range(1.4, 2.8));
+                let cr = V3::new(
+                    b.rng.range(1.4, 2.8),
+                    b.rng.range(1.4, 2.8),
+                    b.rng.range(1.4, 2.8),
+                );
                 b.add(
                     Shape::Cyl {
                         cx: x,
@@ -641,16 +725,19 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
         // Hedge along the facades.
         if b.rng.chance(0.3) {
             let s = b.seed();
-            let hedge = mat!(b, Material {
-                label: id::VEGETATION,
-                base: [0.18, 0.32, 0.12],
-                contrast: 0.55,
-                tint: 0.15,
-                scale: 1.0,
-                octaves: 10,
-                seed: s,
-                pattern: Pattern::Foliage,
-            });
+            let hedge = mat!(
+                b,
+                Material {
+                    label: id::VEGETATION,
+                    base: [0.18, 0.32, 0.12],
+                    contrast: 0.55,
+                    tint: 0.15,
+                    scale: 1.0,
+                    octaves: 10,
+                    seed: s,
+                    pattern: Pattern::Foliage,
+                }
+            );
             let z0 = b.rng.range(z_near, 30.0);
             let x0 = side * (facade_x - 0.9);
             let (hh, ll) = (b.rng.range(0.7, 1.5), b.rng.range(5.0, 40.0));
@@ -680,12 +767,20 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
             let ph = b.rng.range(1.55, 1.9);
             let s = b.seed();
             let cloth = {
-                let c = b.pick(&[[0.15, 0.15, 0.2], [0.6, 0.1, 0.1], [0.3, 0.4, 0.6], [0.7, 0.65, 0.5]]);
+                let c = b.pick(&[
+                    [0.15, 0.15, 0.2],
+                    [0.6, 0.1, 0.1],
+                    [0.3, 0.4, 0.6],
+                    [0.7, 0.65, 0.5],
+                ]);
                 b.jitter(c, 0.2)
             };
             let body = mat!(b, Material::plain(id::PERSON, cloth, 0.2, 0.5, s));
             let s = b.seed();
-            let skin = mat!(b, Material::plain(id::PERSON, [0.75, 0.55, 0.42], 0.1, 0.3, s));
+            let skin = mat!(
+                b,
+                Material::plain(id::PERSON, [0.75, 0.55, 0.42], 0.1, 0.3, s)
+            );
             let pr = b.rng.range(0.18, 0.25);
             b.add(
                 Shape::Cyl {
@@ -743,27 +838,30 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
     }
     if terminal {
         let s = b.seed();
-        let m = mat!(b, Material {
-            label: id::BUILDING,
-            base: {
-                let c = [0.6, 0.58, 0.55];
-                b.jitter(c, 0.2)
-            },
-            contrast: 0.25,
-            tint: 0.08,
-            scale: 8.0,
-            octaves: 12,
-            seed: s,
-            pattern: Pattern::Facade {
-                ground_y: side_y,
-                cell_s: 3.5,
-                cell_h: 3.2,
-                win_fs: 0.5,
-                win_fh: 0.5,
-                shop_h: 4.0,
-                glass: [0.2, 0.24, 0.3],
-            },
-        });
+        let m = mat!(
+            b,
+            Material {
+                label: id::BUILDING,
+                base: {
+                    let c = [0.6, 0.58, 0.55];
+                    b.jitter(c, 0.2)
+                },
+                contrast: 0.25,
+                tint: 0.08,
+                scale: 8.0,
+                octaves: 12,
+                seed: s,
+                pattern: Pattern::Facade {
+                    ground_y: side_y,
+                    cell_s: 3.5,
+                    cell_h: 3.2,
+                    win_fs: 0.5,
+                    win_fh: 0.5,
+                    shop_h: 4.0,
+                    glass: [0.2, 0.24, 0.3],
+                },
+            }
+        );
         let height = b.rng.range(10.0, 40.0);
         b.aabb(
             V3::new(-200.0, side_y + 0.01, zend),

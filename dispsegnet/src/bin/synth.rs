@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Parser;
-use dispsegnet::data::synth::{write_dataset, SynthConfig};
+use dispsegnet::data::synth::{generate, pair_name, write_dataset, SynthConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 
 fn parse_size(s: &str) -> Result<(usize, usize), String> {
@@ -63,6 +63,9 @@ struct Args {
     /// Baseline in metres.
     #[arg(long, value_name = "B", value_parser = parse_positive, default_value_t = 0.54)]
     baseline: f64,
+    /// Also write a preview (images, disparity, labels) of the first N pairs to DIR/preview.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    preview: usize,
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "T")]
     threads: Option<usize>,
@@ -93,6 +96,10 @@ fn main() -> anyhow::Result<()> {
     let dir = write_dataset(&args.out, &cfg, args.count, args.seed, &|| bar.inc(1))
         .with_context(|| format!("writing synthetic pairs to {}", args.out.display()))?;
     bar.finish();
+    for i in 0..args.preview.min(args.count) {
+        let pair = generate(&cfg, args.seed, i as u64);
+        pair.write_preview(&args.out.join("preview"), &pair_name(i), cfg.max_disp)?;
+    }
     let secs = t0.elapsed().as_secs_f64();
     println!(
         "wrote {} pairs of {}x{} to {} in {:.2} s ({:.2} pairs/s); focal {:.2} px, baseline {} m",

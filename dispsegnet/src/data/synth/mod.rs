@@ -220,6 +220,59 @@ impl SynthPair {
     }
 }
 
+impl SynthPair {
+    /// Writes a preview for eyes: left | right on top, colour-mapped
+    /// disparity (`disp_noc`, black = none) | labels in the Cityscapes palette
+    /// below, as `<dir>/<name>.png`.
+    pub fn write_preview(&self, dir: &Path, name: &str, max_disp: f64) -> Result<(), DataError> {
+        let (h, w) = (self.height, self.width);
+        let ww = 2 * w;
+        let mut out = vec![0u8; 3 * ww * 2 * h];
+        for y in 0..h {
+            for x in 0..w {
+                let k = y * w + x;
+                let put = |out: &mut Vec<u8>, yy: usize, xx: usize, c: [u8; 3]| {
+                    let o = 3 * (yy * ww + xx);
+                    out[o..o + 3].copy_from_slice(&c);
+                };
+                put(&mut out, y, x, [self.left[3 * k], self.left[3 * k + 1], self.left[3 * k + 2]]);
+                put(&mut out, y, w + x, [self.right[3 * k], self.right[3 * k + 1], self.right[3 * k + 2]]);
+                let d = self.disp_noc[k] as f64;
+                let c = if d > 0.0 { colormap(d / max_disp) } else { [0, 0, 0] };
+                put(&mut out, h + y, x, c);
+                let t = super::labels::label_to_train(self.labels_left[k]).unwrap_or(255);
+                put(&mut out, h + y, w + x, super::labels::train_id_color(t));
+            }
+        }
+        write_rgb8(&dir.join(format!("{name}.png")), &out, ww, 2 * h)
+    }
+}
+
+/// A perceptually ordered colour map (dark blue → red → yellow) of t in [0, 1].
+pub fn colormap(t: f64) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0);
+    let stops: [(f64, [f64; 3]); 5] = [
+        (0.0, [0.05, 0.03, 0.35]),
+        (0.25, [0.45, 0.05, 0.55]),
+        (0.5, [0.85, 0.2, 0.3]),
+        (0.75, [0.98, 0.55, 0.1]),
+        (1.0, [0.98, 0.98, 0.6]),
+    ];
+    for k in 1..stops.len() {
+        let (t1, c1) = stops[k];
+        if t <= t1 {
+            let (t0, c0) = stops[k - 1];
+            let a = (t - t0) / (t1 - t0);
+            let mut out = [0u8; 3];
+            for i in 0..3 {
+                out[i] = ((c0[i] + (c1[i] - c0[i]) * a) * 255.0).round() as u8;
+            }
+            return out;
+        }
+    }
+    [250, 250, 153]
+}
+
 /// KITTI-style name of pair `i`.
 pub fn pair_name(i: usize) -> String {
     format!("{i:06}_10")

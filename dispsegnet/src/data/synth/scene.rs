@@ -427,7 +427,7 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
         Material {
             label: id::ROAD,
             base: asphalt,
-            contrast: b.rng.range(0.2, 0.4),
+            contrast: b.rng.range(0.45, 0.8),
             tint: 0.04,
             scale: 6.0,
             octaves: 12,
@@ -461,7 +461,7 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
             Material {
                 label: id::SIDEWALK,
                 base: pave,
-                contrast: 0.22,
+                contrast: 0.35,
                 tint: 0.05,
                 scale: 4.0,
                 octaves: 11,
@@ -541,7 +541,7 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
                 Material {
                     label: id::BUILDING,
                     base: wall,
-                    contrast: if flat { 0.03 } else { b.rng.range(0.15, 0.35) },
+                    contrast: if flat { 0.03 } else { b.rng.range(0.3, 0.65) },
                     tint: 0.08,
                     scale: b.rng.range(3.0, 10.0),
                     octaves: 12,

@@ -1,0 +1,212 @@
+//! Element-wise ops with broadcasting.
+
+use tensor::{BinaryOp, Tensor, UnaryOp};
+
+use crate::Var;
+
+/// Gradient of a broadcast operand: sum over the broadcast dimensions.
+fn unbroadcast(g: Tensor, shape: &[usize]) -> Tensor {
+    g.sum_to_shape(shape)
+}
+
+impl Var {
+    pub fn add(&self, o: &Var) -> Var {
+        let (sa, sb) = (self.shape(), o.shape());
+        Var::from_op("add", self.value().add(&o.value()), &[self, o], move |g| {
+            vec![
+                Some(unbroadcast(g.clone(), &sa)),
+                Some(unbroadcast(g.clone(), &sb)),
+            ]
+        })
+    }
+
+    pub fn sub(&self, o: &Var) -> Var {
+        let (sa, sb) = (self.shape(), o.shape());
+        Var::from_op("sub", self.value().sub(&o.value()), &[self, o], move |g| {
+            vec![
+                Some(unbroadcast(g.clone(), &sa)),
+                Some(unbroadcast(g.neg(), &sb)),
+            ]
+        })
+    }
+
+    pub fn mul(&self, o: &Var) -> Var {
+        let (a, b) = (self.value(), o.value());
+        let (ra, rb) = (self.requires_grad(), o.requires_grad());
+        Var::from_op("mul", a.mul(&b), &[self, o], move |g| {
+            vec![
+                ra.then(|| unbroadcast(g.mul(&b), a.shape())),
+                rb.then(|| unbroadcast(g.mul(&a), b.shape())),
+            ]
+        })
+    }
+
+    pub fn div(&self, o: &Var) -> Var {
+        let (a, b) = (self.value(), o.value());
+        let (ra, rb) = (self.requires_grad(), o.requires_grad());
+        let y = a.div(&b);
+        let y_saved = y.clone();
+        Var::from_op("div", y, &[self, o], move |g| {
+            let gb = g.div(&b);
+            vec![
+                ra.then(|| unbroadcast(gb.clone(), a.shape())),
+                rb.then(|| unbroadcast(gb.mul(&y_saved).neg(), b.shape())),
+            ]
+        })
+    }
+
+    /// Element-wise maximum; where equal, the gradient is split evenly (as PyTorch).
+    pub fn maximum(&self, o: &Var) -> Var {
+        self.select_extreme(o, BinaryOp::Gt, "maximum")
+    }
+
+    /// Element-wise minimum; where equal, the gradient is split evenly.
+    pub fn minimum(&self, o: &Var) -> Var {
+        self.select_extreme(o, BinaryOp::Lt, "minimum")
+    }
+
+    fn select_extreme(&self, o: &Var, wins: BinaryOp, name: &'static str) -> Var {
+        let (a, b) = (self.value(), o.value());
+        let y = a.binary(
+            &b,
+            if name == "maximum" {
+                BinaryOp::Maximum
+            } else {
+                BinaryOp::Minimum
+            },
+        );
+        Var::from_op(name, y, &[self, o], move |g| {
+            let a_wins = a.binary(&b, wins);
+            let tie = a.binary(&b, BinaryOp::Eq).mul_scalar(0.5);
+            let wa = a_wins.add(&tie);
+            let wb = wa.affine(-1.0, 1.0);
+            vec![
+                Some(unbroadcast(g.mul(&wa), a.shape())),
+                Some(unbroadcast(g.mul(&wb), b.shape())),
+            ]
+        })
+    }
+
+    /// `cond != 0 ? a : b` (cond is a constant mask).
+    pub fn where_cond(cond: &Tensor, a: &Var, b: &Var) -> Var {
+        let (sa, sb) = (a.shape(), b.shape());
+        let c = cond.clone();
+        let y = Tensor::where_cond(cond, &a.value(), &b.value());
+        Var::from_op("where", y, &[a, b], move |g| {
+            let zero = g.zeros_like();
+            vec![
+                Some(unbroadcast(Tensor::where_cond(&c, g, &zero), &sa)),
+                Some(unbroadcast(Tensor::where_cond(&c, &zero, g), &sb)),
+            ]
+        })
+    }
+
+    fn unary_op(
+        &self,
+        name: &'static str,
+        op: UnaryOp,
+        vjp: impl FnOnce(&Tensor, &Tensor, &Tensor) -> Tensor + Send + Sync + 'static,
+    ) -> Var {
+        let x = self.value();
+        let y = x.unary(op);
+        let ys = y.clone();
+        Var::from_op(name, y, &[self], move |g| vec![Some(vjp(g, &x, &ys))])
+    }
+
+    pub fn neg(&self) -> Var {
+        Var::from_op("neg", self.value().neg(), &[self], |g| vec![Some(g.neg())])
+    }
+
+    pub fn exp(&self) -> Var {
+        self.unary_op("exp", UnaryOp::Exp, |g, _, y| g.mul(y))
+    }
+
+    pub fn log(&self) -> Var {
+        self.unary_op("log", UnaryOp::Log, |g, x, _| g.div(x))
+    }
+
+    /// |x|; the gradient at 0 is 0 (as PyTorch).
+    pub fn abs(&self) -> Var {
+        self.unary_op("abs", UnaryOp::Abs, |g, x, _| g.mul(&x.sign()))
+    }
+
+    pub fn sqrt(&self) -> Var {
+        self.unary_op("sqrt", UnaryOp::Sqrt, |g, _, y| g.div(y).mul_scalar(0.5))
+    }
+
+    pub fn square(&self) -> Var {
+        self.unary_op("square", UnaryOp::Square, |g, x, _| {
+            g.mul(x).mul_scalar(2.0)
+        })
+    }
+
+    pub fn powf(&self, p: f64) -> Var {
+        self.unary_op("powf", UnaryOp::Powf(p), move |g, x, _| {
+            g.mul(&x.powf(p - 1.0)).mul_scalar(p)
+        })
+    }
+
+    /// Clamp into `[lo, hi]`; the gradient passes where `lo <= x <= hi`.
+    pub fn clamp(&self, lo: f64, hi: f64) -> Var {
+        self.unary_op("clamp", UnaryOp::Clamp(lo, hi), move |g, x, _| {
+            g.mul(&x.unary(UnaryOp::InRange(lo, hi)))
+        })
+    }
+
+    /// `x * scale + shift`.
+    pub fn affine(&self, scale: f64, shift: f64) -> Var {
+        Var::from_op(
+            "affine",
+            self.value().affine(scale, shift),
+            &[self],
+            move |g| vec![Some(g.mul_scalar(scale))],
+        )
+    }
+
+    pub fn add_scalar(&self, v: f64) -> Var {
+        self.affine(1.0, v)
+    }
+
+    pub fn mul_scalar(&self, v: f64) -> Var {
+        self.affine(v, 0.0)
+    }
+
+    pub fn leaky_relu(&self, slope: f64) -> Var {
+        self.unary_op("leaky_relu", UnaryOp::LeakyRelu(slope), move |g, x, _| {
+            g.mul(&x.unary(UnaryOp::LeakyReluGrad(slope)))
+        })
+    }
+}
+
+macro_rules! impl_operator {
+    ($tr:ident, $m:ident, $f:ident) => {
+        impl std::ops::$tr<&Var> for &Var {
+            type Output = Var;
+            fn $m(self, o: &Var) -> Var {
+                self.$f(o)
+            }
+        }
+        impl std::ops::$tr<f64> for &Var {
+            type Output = Var;
+            fn $m(self, o: f64) -> Var {
+                let c = Var::constant(
+                    tensor::Tensor::scalar(o, self.value().dtype())
+                        .to_device(self.value().device()),
+                );
+                self.$f(&c)
+            }
+        }
+    };
+}
+
+impl_operator!(Add, add, add);
+impl_operator!(Sub, sub, sub);
+impl_operator!(Mul, mul, mul);
+impl_operator!(Div, div, div);
+
+impl std::ops::Neg for &Var {
+    type Output = Var;
+    fn neg(self) -> Var {
+        Var::neg(self)
+    }
+}

@@ -1,0 +1,48 @@
+//! Softmax cross-entropy with an ignored label.
+
+use tensor::Tensor;
+
+use crate::Var;
+
+impl Var {
+    /// Mean softmax cross-entropy over the labelled positions of
+    /// `logits` (`N×C×…`) against `labels` (`N×…`, class indices stored as
+    /// values; `ignore_index` positions excluded). With no labelled
+    /// position the loss is 0, not NaN.
+    pub fn cross_entropy(&self, labels: &Tensor, ignore_index: usize) -> Var {
+        let x = self.value();
+        let c = x.shape()[1];
+        let mut want = x.shape().to_vec();
+        want.remove(1);
+        assert_eq!(
+            labels.shape(),
+            &want[..],
+            "cross_entropy: labels of shape {:?} for logits of shape {:?}",
+            labels.shape(),
+            x.shape()
+        );
+        let logp = x.log_softmax(1);
+        // One-hot of the labels (zero rows where ignored), as N×C×… .
+        let lab = labels.to_dtype(x.dtype()).unsqueeze(1);
+        let classes =
+            Tensor::arange(0.0, c as f64, 1.0, x.dtype()).reshape(&class_shape(x.ndim(), c));
+        let onehot = lab.eq_mask(&classes.to_device(x.device()));
+        let valid =
+            lab.ne_mask(&Tensor::scalar(ignore_index as f64, x.dtype()).to_device(x.device()));
+        let n = valid.sum_all().item().max(1.0);
+        let picked = logp.mul(&onehot).sum_all();
+        let loss = picked.mul_scalar(-1.0 / n);
+        Var::from_op("cross_entropy", loss, &[self], move |g| {
+            // d/dx = (softmax − onehot) · valid / n
+            let p = logp.exp().mul(&valid);
+            let d = p.sub(&onehot).mul_scalar(g.item() / n);
+            vec![Some(d)]
+        })
+    }
+}
+
+fn class_shape(ndim: usize, c: usize) -> Vec<usize> {
+    let mut s = vec![1; ndim];
+    s[1] = c;
+    s
+}

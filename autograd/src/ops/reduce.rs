@@ -1,0 +1,94 @@
+//! Reductions.
+
+use tensor::{BinaryOp, ReduceOp, Tensor};
+
+use crate::Var;
+
+/// The reduced shape with the reduced dims kept as 1, for broadcasting a
+/// gradient back over them.
+fn keepdim_shape(shape: &[usize], dims: &[isize]) -> Vec<usize> {
+    let nd = shape.len() as isize;
+    shape
+        .iter()
+        .enumerate()
+        .map(|(i, &s)| {
+            let reduced = dims.is_empty()
+                || dims
+                    .iter()
+                    .any(|&d| (if d < 0 { d + nd } else { d }) == i as isize);
+            if reduced {
+                1
+            } else {
+                s
+            }
+        })
+        .collect()
+}
+
+impl Var {
+    pub fn sum(&self, dims: &[isize], keepdim: bool) -> Var {
+        self.reduce_linear(ReduceOp::Sum, dims, keepdim)
+    }
+
+    pub fn mean(&self, dims: &[isize], keepdim: bool) -> Var {
+        self.reduce_linear(ReduceOp::Mean, dims, keepdim)
+    }
+
+    pub fn sum_all(&self) -> Var {
+        self.sum(&[], false)
+    }
+
+    pub fn mean_all(&self) -> Var {
+        self.mean(&[], false)
+    }
+
+    fn reduce_linear(&self, op: ReduceOp, dims: &[isize], keepdim: bool) -> Var {
+        let x = self.value();
+        let shape = x.shape().to_vec();
+        let kshape = keepdim_shape(&shape, dims);
+        let count = shape.iter().product::<usize>() / kshape.iter().product::<usize>().max(1);
+        let y = x.reduce(op, dims, keepdim);
+        Var::from_op(
+            if op == ReduceOp::Sum { "sum" } else { "mean" },
+            y,
+            &[self],
+            move |g| {
+                let g = g.reshape(&kshape).broadcast_to(&shape);
+                vec![Some(if op == ReduceOp::Mean {
+                    g.mul_scalar(1.0 / count as f64)
+                } else {
+                    g
+                })]
+            },
+        )
+    }
+
+    /// Maximum over `dims`; ties share the gradient evenly (as `torch.amax`).
+    pub fn max(&self, dims: &[isize], keepdim: bool) -> Var {
+        self.reduce_extreme(ReduceOp::Max, dims, keepdim)
+    }
+
+    /// Minimum over `dims`; ties share the gradient evenly (as `torch.amin`).
+    pub fn min(&self, dims: &[isize], keepdim: bool) -> Var {
+        self.reduce_extreme(ReduceOp::Min, dims, keepdim)
+    }
+
+    fn reduce_extreme(&self, op: ReduceOp, dims: &[isize], keepdim: bool) -> Var {
+        let x = self.value();
+        let kshape = keepdim_shape(x.shape(), dims);
+        let y = x.reduce(op, dims, keepdim);
+        let ys = y.clone();
+        let dims = dims.to_vec();
+        Var::from_op(
+            if op == ReduceOp::Max { "max" } else { "min" },
+            y,
+            &[self],
+            move |g| {
+                let hit = x.binary(&ys.reshape(&kshape), BinaryOp::Eq);
+                let count = hit.sum(&dims, true);
+                let share: Tensor = g.reshape(&kshape).div(&count);
+                vec![Some(hit.mul(&share))]
+            },
+        )
+    }
+}

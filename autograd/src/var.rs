@@ -1,0 +1,324 @@
+//! `Var`: a tensor that may take part in gradient computation. Each value
+//! produced by an op remembers its parents and a backward closure (its
+//! vector-Jacobian product); `backward` walks them in reverse topological
+//! order, as micrograd does.
+
+use std::cell::Cell;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+
+use tensor::Tensor;
+
+/// A backward closure: given the gradient of the op's output, the gradient
+/// of each parent (None where a parent gets none). Called at most once, so
+/// the tensors it saved are freed as soon as it has run.
+pub type BackwardFn = Box<dyn FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync>;
+
+struct GradFn {
+    name: &'static str,
+    parents: Vec<Var>,
+    backward: BackwardFn,
+}
+
+struct Node {
+    id: u64,
+    value: RwLock<Tensor>,
+    requires_grad: bool,
+    /// Produced by a recorded op (its closure may since have run).
+    is_op: bool,
+    grad: Mutex<Option<Tensor>>,
+    grad_fn: Mutex<Option<GradFn>>,
+}
+
+/// A node of the computation graph. Clones share the node.
+#[derive(Clone)]
+pub struct Var(Arc<Node>);
+
+static NEXT_ID: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static GRAD_ENABLED: Cell<bool> = const { Cell::new(true) };
+}
+
+/// Is the graph being recorded on this thread?
+pub fn is_grad_enabled() -> bool {
+    GRAD_ENABLED.with(|g| g.get())
+}
+
+/// Run `f` without recording any op (as `torch.no_grad()`).
+pub fn no_grad<R>(f: impl FnOnce() -> R) -> R {
+    let _guard = NoGradGuard::new();
+    f()
+}
+
+/// Disables recording on this thread until dropped.
+pub struct NoGradGuard {
+    previous: bool,
+}
+
+impl NoGradGuard {
+    pub fn new() -> NoGradGuard {
+        NoGradGuard {
+            previous: GRAD_ENABLED.with(|g| g.replace(false)),
+        }
+    }
+}
+
+impl Default for NoGradGuard {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Drop for NoGradGuard {
+    fn drop(&mut self) {
+        GRAD_ENABLED.with(|g| g.set(self.previous));
+    }
+}
+
+impl Var {
+    fn new_node(value: Tensor, requires_grad: bool, grad_fn: Option<GradFn>) -> Var {
+        Var(Arc::new(Node {
+            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
+            value: RwLock::new(value),
+            requires_grad,
+            is_op: grad_fn.is_some(),
+            grad: Mutex::new(None),
+            grad_fn: Mutex::new(grad_fn),
+        }))
+    }
+
+    /// A leaf: an input or a parameter.
+    pub fn leaf(value: Tensor, requires_grad: bool) -> Var {
+        Var::new_node(value, requires_grad, None)
+    }
+
+    /// A leaf that collects gradients.
+    pub fn param(value: Tensor) -> Var {
+        Var::leaf(value, true)
+    }
+
+    /// A leaf that never gets a gradient.
+    pub fn constant(value: Tensor) -> Var {
+        Var::leaf(value, false)
+    }
+
+    /// The result of an op. Records `backward` only when recording is on and
+    /// some parent needs a gradient; otherwise the result is a constant and
+    /// `backward` (with what it saved) is dropped at once.
+    pub fn from_op(
+        name: &'static str,
+        value: Tensor,
+        parents: &[&Var],
+        backward: impl FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync + 'static,
+    ) -> Var {
+        if is_grad_enabled() && parents.iter().any(|p| p.requires_grad()) {
+            let grad_fn = GradFn {
+                name,
+                parents: parents.iter().map(|p| (*p).clone()).collect(),
+                backward: Box::new(backward),
+            };
+            Var::new_node(value, true, Some(grad_fn))
+        } else {
+            Var::constant(value)
+        }
+    }
+
+    /// Would an op on this value be recorded? (Saves work in op code.)
+    pub fn requires_grad(&self) -> bool {
+        self.0.requires_grad
+    }
+
+    /// The current value (a cheap clone of the tensor handle).
+    pub fn value(&self) -> Tensor {
+        self.0.value.read().expect("value lock poisoned").clone()
+    }
+
+    /// Replace a leaf's value (an optimiser step). The shape must not change.
+    pub fn set_value(&self, value: Tensor) {
+        let mut v = self.0.value.write().expect("value lock poisoned");
+        assert_eq!(
+            v.shape(),
+            value.shape(),
+            "set_value: shape {:?} replaced by {:?}",
+            v.shape(),
+            value.shape()
+        );
+        *v = value;
+    }
+
+    pub fn shape(&self) -> Vec<usize> {
+        self.value().shape().to_vec()
+    }
+
+    /// The accumulated gradient of a leaf.
+    pub fn grad(&self) -> Option<Tensor> {
+        self.0.grad.lock().expect("grad lock poisoned").clone()
+    }
+
+    pub fn set_grad(&self, grad: Option<Tensor>) {
+        *self.0.grad.lock().expect("grad lock poisoned") = grad;
+    }
+
+    pub fn zero_grad(&self) {
+        self.set_grad(None);
+    }
+
+    /// The same value, cut from the graph.
+    pub fn detach(&self) -> Var {
+        Var::constant(self.value())
+    }
+
+    /// Stable identity of the node (shared by clones).
+    pub fn id(&self) -> u64 {
+        self.0.id
+    }
+
+    /// The name of the op that produced this value, if it was recorded.
+    pub fn op_name(&self) -> Option<&'static str> {
+        self.0
+            .grad_fn
+            .lock()
+            .expect("grad_fn lock poisoned")
+            .as_ref()
+            .map(|g| g.name)
+    }
+
+    /// Back-propagate from a one-element value, accumulating into the
+    /// `grad` of every leaf that requires one.
+    pub fn backward(&self) {
+        let v = self.value();
+        assert_eq!(
+            v.numel(),
+            1,
+            "backward: called on a value of shape {:?}; give an upstream gradient with backward_with",
+            v.shape()
+        );
+        self.backward_with(&v.ones_like());
+    }
+
+    /// Back-propagate an upstream gradient of this value's shape.
+    pub fn backward_with(&self, upstream: &Tensor) {
+        let grads = run_backward(self, upstream, &[]);
+        for (leaf, g) in grads.leaves {
+            let mut slot = leaf.0.grad.lock().expect("grad lock poisoned");
+            *slot = Some(match slot.take() {
+                Some(old) => old.add(&g),
+                None => g,
+            });
+        }
+    }
+}
+
+/// The gradients of `output` (with upstream gradient `upstream`) with
+/// respect to each of `inputs` (leaves or intermediate values), without
+/// touching any `grad` field — as `torch.autograd.grad`.
+pub fn grad(output: &Var, upstream: &Tensor, inputs: &[&Var]) -> Vec<Option<Tensor>> {
+    let ids: Vec<u64> = inputs.iter().map(|v| v.id()).collect();
+    let mut r = run_backward(output, upstream, &ids);
+    ids.iter().map(|id| r.wanted.remove(id)).collect()
+}
+
+struct BackwardResult {
+    leaves: Vec<(Var, Tensor)>,
+    wanted: HashMap<u64, Tensor>,
+}
+
+fn topo_order(root: &Var) -> Vec<Var> {
+    // Iterative DFS post-order over nodes that have a recorded op.
+    let mut order = Vec::new();
+    let mut visited = std::collections::HashSet::new();
+    let mut stack: Vec<(Var, bool)> = vec![(root.clone(), false)];
+    while let Some((v, expanded)) = stack.pop() {
+        if expanded {
+            order.push(v);
+            continue;
+        }
+        if !visited.insert(v.id()) {
+            continue;
+        }
+        stack.push((v.clone(), true));
+        if let Some(g) = v.0.grad_fn.lock().expect("grad_fn lock poisoned").as_ref() {
+            for p in &g.parents {
+                if p.requires_grad() && !visited.contains(&p.id()) {
+                    stack.push((p.clone(), false));
+                }
+            }
+        }
+    }
+    order
+}
+
+fn run_backward(root: &Var, upstream: &Tensor, wanted_ids: &[u64]) -> BackwardResult {
+    let rv = root.value();
+    assert_eq!(
+        rv.shape(),
+        upstream.shape(),
+        "backward: upstream gradient of shape {:?} for a value of shape {:?}",
+        upstream.shape(),
+        rv.shape()
+    );
+    let mut result = BackwardResult {
+        leaves: Vec::new(),
+        wanted: HashMap::new(),
+    };
+    if !root.requires_grad() {
+        return result;
+    }
+    let order = topo_order(root);
+    let mut pending: HashMap<u64, Tensor> = HashMap::new();
+    pending.insert(root.id(), upstream.clone());
+    for node in order.iter().rev() {
+        let Some(g) = pending.remove(&node.id()) else {
+            continue;
+        };
+        if wanted_ids.contains(&node.id()) {
+            result.wanted.insert(node.id(), g.clone());
+        }
+        let grad_fn = node.0.grad_fn.lock().expect("grad_fn lock poisoned").take();
+        let Some(grad_fn) = grad_fn else {
+            assert!(
+                !node.0.is_op,
+                "backward: this graph was already differentiated once and its saved tensors freed; run the forward again"
+            );
+            if wanted_ids.is_empty() {
+                result.leaves.push((node.clone(), g));
+            }
+            continue;
+        };
+        let GradFn {
+            name,
+            parents,
+            backward,
+        } = grad_fn;
+        let parent_grads = backward(&g);
+        assert_eq!(
+            parent_grads.len(),
+            parents.len(),
+            "{name}: backward returned {} gradients for {} inputs",
+            parent_grads.len(),
+            parents.len()
+        );
+        for (p, pg) in parents.iter().zip(parent_grads) {
+            let Some(pg) = pg else { continue };
+            if !p.requires_grad() {
+                continue;
+            }
+            let ps = p.value();
+            assert_eq!(
+                pg.shape(),
+                ps.shape(),
+                "{name}: backward gave a gradient of shape {:?} for an input of shape {:?}",
+                pg.shape(),
+                ps.shape()
+            );
+            let acc = match pending.remove(&p.id()) {
+                Some(old) => old.add(&pg),
+                None => pg,
+            };
+            pending.insert(p.id(), acc);
+        }
+    }
+    result
+}

@@ -1,0 +1,405 @@
+//! Element-wise operations with NumPy broadcasting.
+
+use rayon::prelude::*;
+
+use crate::dtype::Element;
+use crate::shape::{broadcast_shapes, broadcast_strides};
+use crate::simd::SimdElement;
+use crate::storage::Storage;
+use crate::tensor::Tensor;
+
+/// Element count above which loops are split across rayon's threads.
+pub(crate) const PAR_THRESHOLD: usize = 1 << 15;
+/// Elements per parallel chunk.
+pub(crate) const PAR_CHUNK: usize = 1 << 14;
+
+#[derive(Copy, Clone, Debug, PartialEq)]
+pub enum UnaryOp {
+    Neg,
+    Exp,
+    Log,
+    Abs,
+    Sqrt,
+    Recip,
+    Square,
+    /// Sign: -1, 0 or 1.
+    Sign,
+    Powf(f64),
+    Clamp(f64, f64),
+    /// `x * scale + shift`.
+    Affine(f64, f64),
+    LeakyRelu(f64),
+    /// Derivative of leaky ReLU: 1 where x > 0, else the slope.
+    LeakyReluGrad(f64),
+    /// 1 where `lo <= x <= hi`, else 0 (the derivative mask of clamp).
+    InRange(f64, f64),
+}
+
+#[derive(Copy, Clone, Debug, PartialEq, Eq)]
+pub enum BinaryOp {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Maximum,
+    Minimum,
+    Eq,
+    Ne,
+    Lt,
+    Le,
+    Gt,
+    Ge,
+}
+
+#[inline(always)]
+fn unary_fn<T: Element>(op: UnaryOp) -> impl Fn(T) -> T + Sync + Send {
+    let c = |v: f64| T::from_f64_lossy(v);
+    move |x: T| match op {
+        UnaryOp::Neg => -x,
+        UnaryOp::Exp => x.exp(),
+        UnaryOp::Log => x.ln(),
+        UnaryOp::Abs => x.abs(),
+        UnaryOp::Sqrt => x.sqrt(),
+        UnaryOp::Recip => x.recip(),
+        UnaryOp::Square => x * x,
+        UnaryOp::Sign => {
+            if x > T::zero() {
+                T::one()
+            } else if x < T::zero() {
+                -T::one()
+            } else {
+                T::zero()
+            }
+        }
+        UnaryOp::Powf(p) => x.powf(c(p)),
+        UnaryOp::Clamp(lo, hi) => x.max(c(lo)).min(c(hi)),
+        UnaryOp::Affine(a, b) => x * c(a) + c(b),
+        UnaryOp::LeakyRelu(s) => {
+            if x > T::zero() {
+                x
+            } else {
+                x * c(s)
+            }
+        }
+        UnaryOp::LeakyReluGrad(s) => {
+            if x > T::zero() {
+                T::one()
+            } else {
+                c(s)
+            }
+        }
+        UnaryOp::InRange(lo, hi) => {
+            if x >= c(lo) && x <= c(hi) {
+                T::one()
+            } else {
+                T::zero()
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn binary_scalar<T: Element>(op: BinaryOp, x: T, y: T) -> T {
+    let b = |v: bool| if v { T::one() } else { T::zero() };
+    match op {
+        BinaryOp::Add => x + y,
+        BinaryOp::Sub => x - y,
+        BinaryOp::Mul => x * y,
+        BinaryOp::Div => x / y,
+        // NaN propagates, as in PyTorch.
+        BinaryOp::Maximum => {
+            if x.is_nan() || x > y {
+                x
+            } else {
+                y
+            }
+        }
+        BinaryOp::Minimum => {
+            if x.is_nan() || x < y {
+                x
+            } else {
+                y
+            }
+        }
+        BinaryOp::Eq => b(x == y),
+        BinaryOp::Ne => b(x != y),
+        BinaryOp::Lt => b(x < y),
+        BinaryOp::Le => b(x <= y),
+        BinaryOp::Gt => b(x > y),
+        BinaryOp::Ge => b(x >= y),
+    }
+}
+
+fn map_par<T: Element, F: Fn(T) -> T + Sync + Send>(x: &[T], f: F) -> Vec<T> {
+    if x.len() >= PAR_THRESHOLD {
+        let mut out = vec![T::zero(); x.len()];
+        out.par_chunks_mut(PAR_CHUNK)
+            .zip(x.par_chunks(PAR_CHUNK))
+            .for_each(|(o, i)| o.iter_mut().zip(i).for_each(|(o, &i)| *o = f(i)));
+        out
+    } else {
+        x.iter().map(|&v| f(v)).collect()
+    }
+}
+
+fn unary_kernel<T: Element>(op: UnaryOp, x: &[T]) -> Vec<T> {
+    // One monomorphised loop per op, so the match stays out of the loop.
+    macro_rules! go {
+        ($($variant:pat),*) => {
+            match op {
+                $($variant => map_par(x, unary_fn::<T>(op)),)*
+            }
+        };
+    }
+    go!(
+        UnaryOp::Neg,
+        UnaryOp::Exp,
+        UnaryOp::Log,
+        UnaryOp::Abs,
+        UnaryOp::Sqrt,
+        UnaryOp::Recip,
+        UnaryOp::Square,
+        UnaryOp::Sign,
+        UnaryOp::Powf(_),
+        UnaryOp::Clamp(_, _),
+        UnaryOp::Affine(_, _),
+        UnaryOp::LeakyRelu(_),
+        UnaryOp::LeakyReluGrad(_),
+        UnaryOp::InRange(_, _)
+    )
+}
+
+fn same_shape_kernel<T: Element + SimdElement>(op: BinaryOp, a: &[T], b: &[T]) -> Vec<T> {
+    let mut out = vec![T::zero(); a.len()];
+    let run = |o: &mut [T], a: &[T], b: &[T]| {
+        if !T::simd_binary(op, a, b, o) {
+            for i in 0..o.len() {
+                o[i] = binary_scalar(op, a[i], b[i]);
+            }
+        }
+    };
+    if a.len() >= PAR_THRESHOLD {
+        out.par_chunks_mut(PAR_CHUNK)
+            .zip(a.par_chunks(PAR_CHUNK).zip(b.par_chunks(PAR_CHUNK)))
+            .for_each(|(o, (a, b))| run(o, a, b));
+    } else {
+        run(&mut out, a, b);
+    }
+    out
+}
+
+/// General broadcasting: loop over rows of the last output dimension.
+fn broadcast_kernel<T: Element>(
+    op: BinaryOp,
+    a: &[T],
+    ashape: &[usize],
+    b: &[T],
+    bshape: &[usize],
+    out_shape: &[usize],
+) -> Vec<T> {
+    let n = out_shape.iter().product::<usize>();
+    let mut out = vec![T::zero(); n];
+    if n == 0 {
+        return out;
+    }
+    let nd = out_shape.len();
+    let last = out_shape[nd - 1];
+    let sa = broadcast_strides(ashape, out_shape);
+    let sb = broadcast_strides(bshape, out_shape);
+    let (la, lb) = (sa[nd - 1], sb[nd - 1]);
+    let row = |r: usize, o: &mut [T]| {
+        // Offsets of this row's first element in a and b.
+        let (mut oa, mut ob, mut rem) = (0, 0, r);
+        for d in (0..nd - 1).rev() {
+            let i = rem % out_shape[d];
+            rem /= out_shape[d];
+            oa += i * sa[d];
+            ob += i * sb[d];
+        }
+        for (j, o) in o.iter_mut().enumerate() {
+            *o = binary_scalar(op, a[oa + j * la], b[ob + j * lb]);
+        }
+    };
+    if n >= PAR_THRESHOLD {
+        out.par_chunks_mut(last)
+            .enumerate()
+            .for_each(|(r, o)| row(r, o));
+    } else {
+        out.chunks_mut(last)
+            .enumerate()
+            .for_each(|(r, o)| row(r, o));
+    }
+    out
+}
+
+fn where_kernel<T: Element>(
+    c: &[T],
+    a: &[T],
+    b: &[T],
+    shapes: [&[usize]; 3],
+    out_shape: &[usize],
+) -> Vec<T> {
+    let n = out_shape.iter().product::<usize>();
+    let nd = out_shape.len();
+    let st: Vec<Vec<usize>> = shapes
+        .iter()
+        .map(|s| broadcast_strides(s, out_shape))
+        .collect();
+    let mut idx = vec![0usize; nd];
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        let off = |s: &Vec<usize>| idx.iter().zip(s).map(|(i, s)| i * s).sum::<usize>();
+        out.push(if c[off(&st[0])] != T::zero() {
+            a[off(&st[1])]
+        } else {
+            b[off(&st[2])]
+        });
+        for d in (0..nd).rev() {
+            idx[d] += 1;
+            if idx[d] < out_shape[d] {
+                break;
+            }
+            idx[d] = 0;
+        }
+    }
+    out
+}
+
+fn check_same_dtype(op: &str, a: &Tensor, b: &Tensor) {
+    assert_eq!(
+        a.dtype(),
+        b.dtype(),
+        "{op}: element types differ ({} vs {})",
+        a.dtype(),
+        b.dtype()
+    );
+    assert_eq!(
+        a.device(),
+        b.device(),
+        "{op}: tensors on different devices ({} vs {})",
+        a.device(),
+        b.device()
+    );
+}
+
+impl Tensor {
+    pub fn unary(&self, op: UnaryOp) -> Tensor {
+        match self.storage() {
+            Storage::Cpu(s) => Tensor::from_cpu(
+                crate::map_cpu!(s, |v: T| unary_kernel::<T>(op, v)),
+                self.shape().to_vec(),
+            ),
+        }
+    }
+
+    pub fn binary(&self, other: &Tensor, op: BinaryOp) -> Tensor {
+        check_same_dtype(&format!("{op:?}"), self, other);
+        let out_shape = broadcast_shapes(self.shape(), other.shape(), &format!("{op:?}"));
+        let data = crate::dispatch_dtype!(self.dtype(), T => {
+            let (a, b) = (self.as_slice::<T>(), other.as_slice::<T>());
+            let v = if self.shape() == other.shape() {
+                same_shape_kernel(op, a, b)
+            } else {
+                broadcast_kernel(op, a, self.shape(), b, other.shape(), &out_shape)
+            };
+            T::into_storage(v)
+        });
+        Tensor::from_cpu(data, out_shape)
+    }
+
+    /// `cond != 0 ? self : other`, broadcasting all three.
+    pub fn where_cond(cond: &Tensor, a: &Tensor, b: &Tensor) -> Tensor {
+        check_same_dtype("where", a, b);
+        check_same_dtype("where", cond, a);
+        let s = broadcast_shapes(cond.shape(), a.shape(), "where");
+        let s = broadcast_shapes(&s, b.shape(), "where");
+        let data = crate::dispatch_dtype!(a.dtype(), T => T::into_storage(where_kernel(
+            cond.as_slice::<T>(),
+            a.as_slice::<T>(),
+            b.as_slice::<T>(),
+            [cond.shape(), a.shape(), b.shape()],
+            &s,
+        )));
+        Tensor::from_cpu(data, s)
+    }
+
+    pub fn add(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Add)
+    }
+    pub fn sub(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Sub)
+    }
+    pub fn mul(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Mul)
+    }
+    pub fn div(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Div)
+    }
+    pub fn maximum(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Maximum)
+    }
+    pub fn minimum(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Minimum)
+    }
+    pub fn eq_mask(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Eq)
+    }
+    pub fn ne_mask(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Ne)
+    }
+    pub fn lt(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Lt)
+    }
+    pub fn le(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Le)
+    }
+    pub fn gt(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Gt)
+    }
+    pub fn ge(&self, o: &Tensor) -> Tensor {
+        self.binary(o, BinaryOp::Ge)
+    }
+    pub fn neg(&self) -> Tensor {
+        self.unary(UnaryOp::Neg)
+    }
+    pub fn exp(&self) -> Tensor {
+        self.unary(UnaryOp::Exp)
+    }
+    pub fn log(&self) -> Tensor {
+        self.unary(UnaryOp::Log)
+    }
+    pub fn abs(&self) -> Tensor {
+        self.unary(UnaryOp::Abs)
+    }
+    pub fn sqrt(&self) -> Tensor {
+        self.unary(UnaryOp::Sqrt)
+    }
+    pub fn recip(&self) -> Tensor {
+        self.unary(UnaryOp::Recip)
+    }
+    pub fn square(&self) -> Tensor {
+        self.unary(UnaryOp::Square)
+    }
+    pub fn sign(&self) -> Tensor {
+        self.unary(UnaryOp::Sign)
+    }
+    pub fn powf(&self, p: f64) -> Tensor {
+        self.unary(UnaryOp::Powf(p))
+    }
+    pub fn clamp(&self, lo: f64, hi: f64) -> Tensor {
+        self.unary(UnaryOp::Clamp(lo, hi))
+    }
+    /// `self * scale + shift`.
+    pub fn affine(&self, scale: f64, shift: f64) -> Tensor {
+        self.unary(UnaryOp::Affine(scale, shift))
+    }
+    pub fn add_scalar(&self, v: f64) -> Tensor {
+        self.affine(1.0, v)
+    }
+    pub fn mul_scalar(&self, v: f64) -> Tensor {
+        self.affine(v, 0.0)
+    }
+    pub fn leaky_relu(&self, slope: f64) -> Tensor {
+        self.unary(UnaryOp::LeakyRelu(slope))
+    }
+}

@@ -1,0 +1,341 @@
+//! The `Tensor` type: a shape, an element type and contiguous row-major
+//! storage on some device, shared behind an `Arc` (clones are cheap).
+
+use std::sync::Arc;
+
+use crate::device::Device;
+use crate::dtype::{DType, Element};
+use crate::rng::Rng;
+use crate::storage::{CpuStorage, Storage};
+
+#[derive(Clone)]
+pub struct Tensor {
+    storage: Arc<Storage>,
+    shape: Vec<usize>,
+}
+
+/// Run `$body` with `$T` bound to the Rust type of `$dtype`.
+#[macro_export]
+macro_rules! dispatch_dtype {
+    ($dtype:expr, $T:ident => $body:expr) => {
+        match $dtype {
+            $crate::DType::F32 => {
+                type $T = f32;
+                $body
+            }
+            $crate::DType::F64 => {
+                type $T = f64;
+                $body
+            }
+        }
+    };
+}
+
+/// Error for constructors fed with user data (shape and length disagree).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ShapeError(pub String);
+
+impl std::fmt::Display for ShapeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ShapeError {}
+
+impl Tensor {
+    pub(crate) fn from_storage(storage: Storage, shape: Vec<usize>) -> Tensor {
+        Tensor {
+            storage: Arc::new(storage),
+            shape,
+        }
+    }
+
+    pub(crate) fn from_cpu(storage: CpuStorage, shape: Vec<usize>) -> Tensor {
+        debug_assert_eq!(storage.len(), shape.iter().product::<usize>());
+        Tensor::from_storage(Storage::Cpu(storage), shape)
+    }
+
+    /// A tensor owning `data` with the given shape. Panics when the length
+    /// disagrees with the shape (a programming error); see `try_from_vec`.
+    pub fn from_vec<T: Element>(data: Vec<T>, shape: &[usize]) -> Tensor {
+        Tensor::try_from_vec(data, shape).unwrap_or_else(|e| panic!("from_vec: {e}"))
+    }
+
+    /// Like `from_vec`, returning an error for a length that disagrees with
+    /// the shape.
+    pub fn try_from_vec<T: Element>(data: Vec<T>, shape: &[usize]) -> Result<Tensor, ShapeError> {
+        let n: usize = shape.iter().product();
+        if n != data.len() {
+            return Err(ShapeError(format!(
+                "{} values do not fill shape {:?} ({} elements)",
+                data.len(),
+                shape,
+                n
+            )));
+        }
+        Ok(Tensor::from_cpu(T::into_storage(data), shape.to_vec()))
+    }
+
+    /// A zero-dimensional tensor holding one value.
+    pub fn scalar(value: f64, dtype: DType) -> Tensor {
+        Tensor::full(&[], value, dtype)
+    }
+
+    pub fn full(shape: &[usize], value: f64, dtype: DType) -> Tensor {
+        let n = shape.iter().product();
+        crate::dispatch_dtype!(dtype, T => Tensor::from_vec(vec![T::from_f64_lossy(value); n], shape))
+    }
+
+    pub fn zeros(shape: &[usize], dtype: DType) -> Tensor {
+        Tensor::full(shape, 0.0, dtype)
+    }
+
+    pub fn ones(shape: &[usize], dtype: DType) -> Tensor {
+        Tensor::full(shape, 1.0, dtype)
+    }
+
+    pub fn zeros_like(&self) -> Tensor {
+        Tensor::zeros(&self.shape, self.dtype()).to_device(self.device())
+    }
+
+    pub fn ones_like(&self) -> Tensor {
+        Tensor::ones(&self.shape, self.dtype()).to_device(self.device())
+    }
+
+    pub fn full_like(&self, value: f64) -> Tensor {
+        Tensor::full(&self.shape, value, self.dtype()).to_device(self.device())
+    }
+
+    /// `start, start + step, …` up to (excluding) `end`, as a 1-D tensor.
+    pub fn arange(start: f64, end: f64, step: f64, dtype: DType) -> Tensor {
+        assert!(step != 0.0, "arange: step must be non-zero");
+        let n = ((end - start) / step).ceil().max(0.0) as usize;
+        crate::dispatch_dtype!(dtype, T => Tensor::from_vec(
+            (0..n).map(|i| T::from_f64_lossy(start + step * i as f64)).collect::<Vec<T>>(),
+            &[n],
+        ))
+    }
+
+    /// Uniform values in `[low, high)` from a seeded generator.
+    pub fn rand_uniform(
+        shape: &[usize],
+        low: f64,
+        high: f64,
+        dtype: DType,
+        rng: &mut Rng,
+    ) -> Tensor {
+        let n = shape.iter().product();
+        crate::dispatch_dtype!(dtype, T => Tensor::from_vec(
+            (0..n).map(|_| T::from_f64_lossy(low + (high - low) * rng.next_f64())).collect::<Vec<T>>(),
+            shape,
+        ))
+    }
+
+    /// Normal values with the given mean and standard deviation.
+    pub fn randn(shape: &[usize], mean: f64, std: f64, dtype: DType, rng: &mut Rng) -> Tensor {
+        let n = shape.iter().product();
+        crate::dispatch_dtype!(dtype, T => Tensor::from_vec(
+            (0..n).map(|_| T::from_f64_lossy(mean + std * rng.next_normal())).collect::<Vec<T>>(),
+            shape,
+        ))
+    }
+
+    pub fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+
+    pub fn dims(&self) -> &[usize] {
+        &self.shape
+    }
+
+    pub fn ndim(&self) -> usize {
+        self.shape.len()
+    }
+
+    pub fn numel(&self) -> usize {
+        self.shape.iter().product()
+    }
+
+    /// Size of dimension `dim` (negative counts from the end).
+    pub fn dim(&self, dim: isize) -> usize {
+        self.shape[crate::shape::normalize_dim(dim, self.ndim(), "dim")]
+    }
+
+    pub fn dtype(&self) -> DType {
+        self.storage.dtype()
+    }
+
+    pub fn device(&self) -> Device {
+        match &*self.storage {
+            Storage::Cpu(_) => Device::Cpu,
+        }
+    }
+
+    pub fn storage(&self) -> &Storage {
+        &self.storage
+    }
+
+    /// Do two tensors share the same buffer?
+    pub fn same_storage(&self, other: &Tensor) -> bool {
+        Arc::ptr_eq(&self.storage, &other.storage)
+    }
+
+    /// The host buffer. Panics for a tensor on another device: kernels call
+    /// this after dispatching on the device.
+    pub fn cpu_storage(&self) -> &CpuStorage {
+        match &*self.storage {
+            Storage::Cpu(s) => s,
+        }
+    }
+
+    /// The host buffer as a typed slice; panics on a dtype mismatch.
+    pub fn as_slice<T: Element>(&self) -> &[T] {
+        T::slice(self.cpu_storage()).unwrap_or_else(|| {
+            panic!(
+                "as_slice: tensor holds {}, asked for {}",
+                self.dtype(),
+                T::DTYPE
+            )
+        })
+    }
+
+    /// Mutable access to the data, copying it first if the buffer is shared.
+    pub fn make_mut<T: Element>(&mut self) -> &mut [T] {
+        let storage = unique_storage(&mut self.storage);
+        match storage {
+            Storage::Cpu(s) => {
+                let dt = s.dtype();
+                T::slice_mut(s).unwrap_or_else(|| {
+                    panic!("make_mut: tensor holds {dt}, asked for {}", T::DTYPE)
+                })
+            }
+        }
+    }
+
+    /// The values, copied to the host and converted to `T`.
+    pub fn to_vec<T: Element>(&self) -> Vec<T> {
+        let host = self.to_device(Device::Cpu);
+        crate::with_cpu!(host.cpu_storage(), |v: S| v
+            .iter()
+            .map(|&x| T::from_f64_lossy(<S as Element>::to_f64_lossy(x)))
+            .collect())
+    }
+
+    pub fn to_vec_f64(&self) -> Vec<f64> {
+        self.to_vec::<f64>()
+    }
+
+    /// The single value of a one-element tensor.
+    pub fn item(&self) -> f64 {
+        assert_eq!(
+            self.numel(),
+            1,
+            "item: tensor of shape {:?} has more than one value",
+            self.shape
+        );
+        self.to_vec_f64()[0]
+    }
+
+    /// A copy converted to another element type (a cheap clone when equal).
+    pub fn to_dtype(&self, dtype: DType) -> Tensor {
+        if dtype == self.dtype() {
+            return self.clone();
+        }
+        match &*self.storage {
+            Storage::Cpu(s) => {
+                let out = crate::dispatch_dtype!(dtype, T => T::into_storage(crate::with_cpu!(s, |v: S| v
+                    .iter()
+                    .map(|&x| T::from_f64_lossy(<S as Element>::to_f64_lossy(x)))
+                    .collect::<Vec<T>>())));
+                Tensor::from_cpu(out, self.shape.clone())
+            }
+        }
+    }
+
+    /// The same values on another device (a cheap clone when already there).
+    pub fn to_device(&self, device: Device) -> Tensor {
+        if device == self.device() {
+            return self.clone();
+        }
+        match device {
+            Device::Cpu => unreachable!("all non-CPU storages are handled above"),
+            Device::Cuda(_) => panic!("{}", crate::device::cuda_unavailable_message()),
+        }
+    }
+
+    /// Same data, new shape with the same number of elements (no copy).
+    pub fn reshape(&self, shape: &[usize]) -> Tensor {
+        let n: usize = shape.iter().product();
+        assert_eq!(
+            n,
+            self.numel(),
+            "reshape: cannot view shape {:?} ({} elements) as {:?} ({} elements)",
+            self.shape,
+            self.numel(),
+            shape,
+            n
+        );
+        Tensor {
+            storage: self.storage.clone(),
+            shape: shape.to_vec(),
+        }
+    }
+
+    /// Reshape where one entry may be -1, inferred from the others.
+    pub fn reshape_infer(&self, shape: &[isize]) -> Tensor {
+        let known: usize = shape
+            .iter()
+            .filter(|&&d| d >= 0)
+            .map(|&d| d as usize)
+            .product();
+        let holes = shape.iter().filter(|&&d| d < 0).count();
+        assert!(holes <= 1, "reshape: at most one -1 in {shape:?}");
+        let resolved: Vec<usize> = shape
+            .iter()
+            .map(|&d| {
+                if d < 0 {
+                    assert!(
+                        known > 0 && self.numel() % known == 0,
+                        "reshape: cannot infer -1 in {shape:?} for {:?}",
+                        self.shape
+                    );
+                    self.numel() / known
+                } else {
+                    d as usize
+                }
+            })
+            .collect();
+        self.reshape(&resolved)
+    }
+}
+
+/// The storage behind `arc`, copied first if another tensor shares it.
+fn unique_storage(arc: &mut Arc<Storage>) -> &mut Storage {
+    if Arc::get_mut(arc).is_none() {
+        let copy = match &**arc {
+            Storage::Cpu(s) => Storage::Cpu(s.clone()),
+        };
+        *arc = Arc::new(copy);
+    }
+    Arc::get_mut(arc).expect("storage is unique after the copy")
+}
+
+impl std::fmt::Debug for Tensor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = self.to_vec_f64();
+        let head: Vec<f64> = v.iter().take(8).copied().collect();
+        write!(
+            f,
+            "Tensor({}, {:?}, {}, [{}{}])",
+            self.dtype(),
+            self.shape,
+            self.device(),
+            head.iter()
+                .map(|x| format!("{x:.6}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            if v.len() > 8 { ", …" } else { "" }
+        )
+    }
+}

@@ -1,1 +1,3 @@
+//! Shared support for the cross-crate tests: the golden-case runner.
 
+pub mod golden;

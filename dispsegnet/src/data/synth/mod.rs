@@ -235,10 +235,28 @@ impl SynthPair {
                     let o = 3 * (yy * ww + xx);
                     out[o..o + 3].copy_from_slice(&c);
                 };
-                put(&mut out, y, x, [self.left[3 * k], self.left[3 * k + 1], self.left[3 * k + 2]]);
-                put(&mut out, y, w + x, [self.right[3 * k], self.right[3 * k + 1], self.right[3 * k + 2]]);
+                put(
+                    &mut out,
+                    y,
+                    x,
+                    [self.left[3 * k], self.left[3 * k + 1], self.left[3 * k + 2]],
+                );
+                put(
+                    &mut out,
+                    y,
+                    w + x,
+                    [
+                        self.right[3 * k],
+                        self.right[3 * k + 1],
+                        self.right[3 * k + 2],
+                    ],
+                );
                 let d = self.disp_noc[k] as f64;
-                let c = if d > 0.0 { colormap(d / max_disp) } else { [0, 0, 0] };
+                let c = if d > 0.0 {
+                    colormap(d / max_disp)
+                } else {
+                    [0, 0, 0]
+                };
                 put(&mut out, h + y, x, c);
                 let t = super::labels::label_to_train(self.labels_left[k]).unwrap_or(255);
                 put(&mut out, h + y, w + x, super::labels::train_id_color(t));

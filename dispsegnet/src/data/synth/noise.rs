@@ -1,11 +1,11 @@
 //! Band-limited fractal gradient noise for textures.
 //!
 //! Textures are functions of the world point, so a surface point has the
-//! same colour in both views. Octaves have amplitude ∝ wavelength (a 1/f
-//! amplitude spectrum, like natural images: structure at every scale, most
-//! contrast at coarse scales, so a photometric loss has a slope towards the
-//! true disparity from afar). Octaves whose wavelength is close to the pixel
-//! footprint are faded out, so that the image is band-limited along the rows
+//! same colour in both views. The octaves follow natural images' spectrum
+//! (power ∝ 1/f^2.5, see [`GAIN`]): structure at every scale, so a
+//! photometric loss has a slope towards the true disparity from afar, not
+//! only at it. Octaves whose lattice is finer than about 2–4 pixels along the
+//! row are faded out, so that the image is band-limited along the rows
 //! (where stereo matching interpolates) and the right view warped by the true
 //! disparity reproduces the left.
 
@@ -90,11 +90,11 @@ pub struct Footprint {
 
 impl Footprint {
     /// Weight of an octave of lattice spacing `lambda`: zero once the lattice
-    /// is finer than 3 pixels along the row (where matching interpolates) or
-    /// 1 pixel along the column; one from 6 and 2 pixels on.
+    /// is finer than 2 pixels along the row (where matching interpolates) or
+    /// 1 pixel along the column; one from 4 and 2 pixels on.
     #[inline]
     pub fn weight(&self, lambda: f64) -> f64 {
-        smoothstep(3.0 * self.x, 6.0 * self.x, lambda) * smoothstep(self.y, 2.0 * self.y, lambda)
+        smoothstep(2.0 * self.x, 4.0 * self.x, lambda) * smoothstep(self.y, 2.0 * self.y, lambda)
     }
 
     /// Width over which a hard pattern edge is smoothed.
@@ -104,31 +104,36 @@ impl Footprint {
     }
 }
 
-/// Fractal noise with a 1/f amplitude spectrum: octaves of lattice spacing
-/// `lambda_max / 2^k` with amplitude ∝ spacing, faded by the footprint.
-/// Roughly in [−1, 1] (standard deviation about 0.25).
+/// Amplitude ratio of successive octaves. Natural images have a power
+/// spectrum ∝ 1/f^α with α ≈ 2 (Field 1987; van der Schaaf and van Hateren
+/// 1996: 1.9 ± 0.4), i.e. about equal variance in every octave; a ratio g
+/// gives α = 2 − 2·log2(g), here 2.5. (Halving the amplitude per octave, the
+/// usual fBm, gives α = 4: images too smooth at the pixel scale.)
+pub const GAIN: f64 = 0.85;
+
+/// Fractal noise with a natural-image spectrum: octaves of lattice spacing
+/// `lambda_max / 2^k`, k < `max_octaves`, with amplitude `GAIN^k`, faded by
+/// the footprint. Normalised over all `max_octaves` octaves (not only those
+/// the footprint keeps), so the colour of a point does not depend on its
+/// distance; roughly in [−1, 1].
 pub fn fbm(p: V3, seed: u32, lambda_max: f64, fp: Footprint, max_octaves: usize) -> f64 {
     let mut sum = 0.0;
     let mut lambda = lambda_max;
     let mut amp = 1.0;
-    let mut k = 0u32;
-    while (k as usize) < max_octaves {
+    for k in 0..max_octaves as u32 {
         let w = fp.weight(lambda);
         if w <= 0.0 {
+            // The weight falls with the spacing: every finer octave is faded too.
             break;
         }
         let q = p * (1.0 / lambda) + V3::new(17.3 * k as f64, 5.1 * k as f64, -11.7 * k as f64);
         sum += amp * w * perlin3(q, seed.wrapping_add(k.wrapping_mul(0x9e37_79b9)));
         lambda *= 0.5;
-        amp *= 0.5;
-        k += 1;
+        amp *= GAIN;
     }
-    // Sum of amplitudes of all octaves is < 2; scale so the typical range is ±1.
-    sum * 0.9
-}
-
-/// Coverage of an anti-aliased step: 1 inside (`signed_dist` > 0), 0 outside.
-#[inline]
-pub fn coverage(signed_dist: f64, aa: f64) -> f64 {
-    (0.5 + signed_dist / aa).clamp(0.0, 1.0)
+    let g2 = GAIN * GAIN;
+    let norm = ((1.0 - g2.powi(max_octaves as i32)) / (1.0 - g2)).sqrt();
+    // 1.04: the spread of the first version (amplitudes halving, sum × 0.9),
+    // which the materials' contrasts were tuned with.
+    sum * 1.04 / norm
 }

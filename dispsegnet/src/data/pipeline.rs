@@ -5,7 +5,9 @@
 //! and sends them down its own bounded channel (`prefetch` deep). The consumer
 //! takes them round-robin, so the order, the crops and therefore training are
 //! the same for a seed whatever the timing, while reading, decoding and
-//! generating overlap with training.
+//! generating overlap with training. The work runs in the loader's own rayon
+//! pool of `workers` threads, so the renderer's parallel rows never queue in
+//! the global pool in front of the training step's kernels.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver};
@@ -158,8 +160,9 @@ pub struct Loader {
 }
 
 impl Loader {
-    /// Starts the workers over all samples of `ds`.
-    pub fn new(ds: Arc<dyn Dataset>, cfg: LoaderConfig) -> Loader {
+    /// Starts the workers over all samples of `ds`. Fails only when the
+    /// threads cannot be started.
+    pub fn new(ds: Arc<dyn Dataset>, cfg: LoaderConfig) -> Result<Loader, DataError> {
         let n = ds.len();
         let workers = cfg.workers.max(1);
         let total = if n == 0 {
@@ -167,41 +170,61 @@ impl Loader {
         } else {
             cfg.epochs.map(|e| e * n)
         };
+        let no_threads =
+            |e: String| DataError::Invalid(format!("cannot start the loader threads: {e}"));
+        let pool = Arc::new(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(workers)
+                .thread_name(|i| format!("loader-pool-{i}"))
+                .build()
+                .map_err(|e| no_threads(e.to_string()))?,
+        );
         let stop = Arc::new(AtomicBool::new(false));
-        let mut receivers = Vec::with_capacity(workers);
-        let mut handles = Vec::with_capacity(workers);
+        let mut loader = Loader {
+            receivers: Vec::with_capacity(workers),
+            handles: Vec::with_capacity(workers),
+            stop: Arc::clone(&stop),
+            next: 0,
+            len: total,
+        };
         for w in 0..workers {
             let (tx, rx) = sync_channel::<Item>(cfg.prefetch.max(1));
-            receivers.push(rx);
-            let ds = Arc::clone(&ds);
-            let stop = Arc::clone(&stop);
-            let cfg = cfg.clone();
-            handles.push(std::thread::spawn(move || {
+            loader.receivers.push(rx);
+            let (ds, stop, pool, cfg) = (
+                Arc::clone(&ds),
+                Arc::clone(&stop),
+                Arc::clone(&pool),
+                cfg.clone(),
+            );
+            let work = move || {
                 let mut cache = None;
                 let mut k = w;
                 while total.is_none_or(|t| k < t) && !stop.load(Ordering::Relaxed) {
                     let i = index_at(k, n, cfg.seed, cfg.shuffle, &mut cache);
-                    let item = ds.get(i).map(|s| match cfg.crop {
-                        Some((h, cw)) => {
-                            let mut rng = Rng::derive(cfg.seed, 0xc0 << 40 | k as u64);
-                            crop_sample(&s, h, cw, &mut rng)
-                        }
-                        None => s,
+                    let item = pool.install(|| {
+                        ds.get(i).map(|s| match cfg.crop {
+                            Some((h, cw)) => {
+                                let mut rng = Rng::derive(cfg.seed, 0xc0 << 40 | k as u64);
+                                crop_sample(&s, h, cw, &mut rng)
+                            }
+                            None => s,
+                        })
                     });
                     if tx.send(item).is_err() {
                         break;
                     }
                     k += workers;
                 }
-            }));
+            };
+            // On failure `loader` is dropped here, which stops the workers
+            // already started.
+            let handle = std::thread::Builder::new()
+                .name(format!("loader-{w}"))
+                .spawn(work)
+                .map_err(|e| no_threads(e.to_string()))?;
+            loader.handles.push(handle);
         }
-        Loader {
-            receivers,
-            handles,
-            stop,
-            next: 0,
-            len: total,
-        }
+        Ok(loader)
     }
 
     /// Number of samples this loader yields in all (`None`: endless).

@@ -602,7 +602,7 @@ fn loader_yields_crops_in_background_deterministically() {
         workers: 2,
         epochs: Some(2),
     };
-    let loader = Loader::new(Arc::clone(&ds), cfg.clone());
+    let loader = Loader::new(Arc::clone(&ds), cfg.clone()).unwrap();
     assert_eq!(loader.total(), Some(10));
     let a: Vec<StereoSample> = loader.map(|r| r.unwrap()).collect();
     assert_eq!(a.len(), 10);
@@ -625,6 +625,7 @@ fn loader_yields_crops_in_background_deterministically() {
     assert_eq!(names.len(), 5);
     // Same seed → same stream (whatever the thread timing).
     let b: Vec<StereoSample> = Loader::new(Arc::clone(&ds), cfg.clone())
+        .unwrap()
         .map(|r| r.unwrap())
         .collect();
     assert_eq!(a, b);
@@ -636,6 +637,7 @@ fn loader_yields_crops_in_background_deterministically() {
             ..cfg.clone()
         },
     )
+    .unwrap()
     .map(|r| r.unwrap())
     .collect();
     assert_eq!(a, c);
@@ -646,9 +648,84 @@ fn loader_yields_crops_in_background_deterministically() {
             epochs: None,
             ..cfg
         },
-    );
+    )
+    .unwrap();
     assert!(endless.next().is_some());
     drop(endless);
+}
+
+/// A data set that counts how often it is read.
+struct Counting {
+    inner: SynthDataset,
+    reads: AtomicUsize,
+}
+
+impl Dataset for Counting {
+    fn len(&self) -> usize {
+        self.inner.len()
+    }
+    fn get(&self, i: usize) -> Result<StereoSample, DataError> {
+        self.reads.fetch_add(1, Ordering::SeqCst);
+        self.inner.get(i)
+    }
+    fn has_disparity(&self) -> bool {
+        true
+    }
+    fn has_labels(&self) -> bool {
+        true
+    }
+    fn name(&self, i: usize) -> String {
+        self.inner.name(i)
+    }
+}
+
+#[test]
+fn loader_prefetches_in_the_background_up_to_its_depth() {
+    let ds = Arc::new(Counting {
+        inner: SynthDataset::new(SynthConfig::new(32, 64), 1, 50).unwrap(),
+        reads: AtomicUsize::new(0),
+    });
+    let cfg = LoaderConfig {
+        crop: Some((16, 32)),
+        prefetch: 3,
+        workers: 2,
+        ..Default::default()
+    };
+    let mut loader = Loader::new(ds.clone(), cfg).unwrap();
+    // Nothing consumed yet: the workers fill their queues (3 each) and one
+    // more sample each waits to be sent; then they block.
+    let full = 2 * (3 + 1);
+    let t0 = std::time::Instant::now();
+    while ds.reads.load(Ordering::SeqCst) < full && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    assert_eq!(ds.reads.load(Ordering::SeqCst), full);
+    // Taking one lets exactly one more be made.
+    let s = loader.next().unwrap().unwrap();
+    assert_eq!((s.height, s.width), (16, 32));
+    let t0 = std::time::Instant::now();
+    while ds.reads.load(Ordering::SeqCst) < full + 1 && t0.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    assert_eq!(ds.reads.load(Ordering::SeqCst), full + 1);
+}
+
+#[test]
+fn synth_dataset_splits_like_a_written_folder() {
+    let cfg = SynthConfig::new(32, 64);
+    let all = SynthDataset::new(cfg.clone(), 4, 10).unwrap();
+    let train = SynthDataset::split(cfg.clone(), 4, 10, Split::Train).unwrap();
+    let val = SynthDataset::split(cfg, 4, 10, Split::Val).unwrap();
+    assert_eq!((all.len(), train.len(), val.len()), (10, 8, 2));
+    assert_eq!(val.name(0), "000008_10");
+    assert_eq!(val.get(1).unwrap(), all.get(9).unwrap());
+    assert_eq!(train.get(3).unwrap(), all.get(3).unwrap());
+    assert!(matches!(
+        val.get(2),
+        Err(DataError::Index { index: 2, len: 2 })
+    ));
 }
 
 #[test]
@@ -666,6 +743,7 @@ fn loader_passes_errors_through() {
             ..Default::default()
         },
     )
+    .unwrap()
     .collect();
     assert_eq!(items.len(), 2);
     assert!(items[0].is_ok());

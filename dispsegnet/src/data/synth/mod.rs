@@ -28,7 +28,7 @@ use super::kitti::Calib;
 use super::labels::map_label_ids;
 use super::png_io::{write_disparity, write_gray8, write_rgb8};
 use super::rng::Rng;
-use super::{rgb8_to_chw, DataError, Dataset, StereoSample};
+use super::{rgb8_to_chw, DataError, Dataset, Split, StereoSample};
 
 /// Image size, disparity range and camera of generated pairs.
 #[derive(Debug, Clone, PartialEq)]
@@ -352,13 +352,26 @@ pub struct SynthDataset {
 }
 
 impl SynthDataset {
+    /// Pairs 0..count of `seed`.
     pub fn new(cfg: SynthConfig, seed: u64, count: usize) -> Result<Self, DataError> {
+        Self::split(cfg, seed, count, Split::All)
+    }
+
+    /// The `split` of pairs 0..count of `seed`, as a folder of `count`
+    /// written pairs would be split (validation: the last `round(count/5)`).
+    pub fn split(
+        cfg: SynthConfig,
+        seed: u64,
+        count: usize,
+        split: Split,
+    ) -> Result<Self, DataError> {
         cfg.validate()?;
+        let r = split.range(count);
         Ok(SynthDataset {
             cfg,
             seed,
-            offset: 0,
-            count,
+            offset: r.start as u64,
+            count: r.len(),
         })
     }
 }

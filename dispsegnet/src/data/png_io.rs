@@ -3,7 +3,6 @@
 //! 16-bit image where an 8-bit one is expected (or the reverse) gives an
 //! error naming the file.
 
-use std::io::BufWriter;
 use std::path::Path;
 
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
@@ -124,19 +123,18 @@ fn write(
         path: path.to_path_buf(),
         msg,
     };
+    // Encoded in memory, then written, so that every I/O error is reported
+    // (a buffered file writer would lose errors of its final flush).
+    let mut bytes = Vec::new();
+    PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Adaptive)
+        .write_image(buf, width as u32, height as u32, color)
+        .map_err(|e| werr(e.to_string()))?;
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir).map_err(|e| werr(e.to_string()))?;
         }
     }
-    let file = std::fs::File::create(path).map_err(|e| werr(e.to_string()))?;
-    let enc = PngEncoder::new_with_quality(
-        BufWriter::new(file),
-        CompressionType::Fast,
-        FilterType::Adaptive,
-    );
-    enc.write_image(buf, width as u32, height as u32, color)
-        .map_err(|e| werr(e.to_string()))
+    std::fs::write(path, bytes).map_err(|e| werr(e.to_string()))
 }
 
 /// Writes interleaved 8-bit RGB.

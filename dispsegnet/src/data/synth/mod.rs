@@ -221,9 +221,9 @@ impl SynthPair {
 }
 
 impl SynthPair {
-    /// Writes a preview for eyes: left | right on top, colour-mapped
-    /// disparity (`disp_noc`, black = none) | labels in the Cityscapes palette
-    /// below, as `<dir>/<name>.png`.
+    /// Writes a preview for eyes: left | right on top, disparity (`disp_noc`
+    /// in the KITTI false colours over 0..`max_disp`, black = none) | labels
+    /// in the Cityscapes palette below, as `<dir>/<name>.png`.
     pub fn write_preview(&self, dir: &Path, name: &str, max_disp: f64) -> Result<(), DataError> {
         let (h, w) = (self.height, self.width);
         let ww = 2 * w;
@@ -253,7 +253,7 @@ impl SynthPair {
                 );
                 let d = self.disp_noc[k] as f64;
                 let c = if d > 0.0 {
-                    colormap(d / max_disp)
+                    crate::output::false_color((d / max_disp) as f32)
                 } else {
                     [0, 0, 0]
                 };
@@ -264,31 +264,6 @@ impl SynthPair {
         }
         write_rgb8(&dir.join(format!("{name}.png")), &out, ww, 2 * h)
     }
-}
-
-/// A perceptually ordered colour map (dark blue → red → yellow) of t in [0, 1].
-pub fn colormap(t: f64) -> [u8; 3] {
-    let t = t.clamp(0.0, 1.0);
-    let stops: [(f64, [f64; 3]); 5] = [
-        (0.0, [0.05, 0.03, 0.35]),
-        (0.25, [0.45, 0.05, 0.55]),
-        (0.5, [0.85, 0.2, 0.3]),
-        (0.75, [0.98, 0.55, 0.1]),
-        (1.0, [0.98, 0.98, 0.6]),
-    ];
-    for k in 1..stops.len() {
-        let (t1, c1) = stops[k];
-        if t <= t1 {
-            let (t0, c0) = stops[k - 1];
-            let a = (t - t0) / (t1 - t0);
-            let mut out = [0u8; 3];
-            for i in 0..3 {
-                out[i] = ((c0[i] + (c1[i] - c0[i]) * a) * 255.0).round() as u8;
-            }
-            return out;
-        }
-    }
-    [250, 250, 153]
 }
 
 /// KITTI-style name of pair `i`.

@@ -1,0 +1,83 @@
+//! What the user-facing programs write (SPEC §5): disparity as a KITTI
+//! 16-bit PNG and as a colour-mapped PNG, segmentation in the Cityscapes
+//! palette, an error map against ground truth, and a PLY point cloud.
+//!
+//! Every function takes plain slices (row-major, `width × height`) and the
+//! path to write, creates missing parent folders, and returns an error that
+//! names the file: buffers of the wrong size or values that cannot be drawn
+//! are refused before anything is written.
+
+mod images;
+mod ply;
+
+use std::path::{Path, PathBuf};
+
+pub use images::{
+    write_disparity_color_png, write_disparity_png, write_error_map_png, write_segmentation_png,
+};
+pub use ply::{write_point_cloud, CloudSource, PlyFormat, MIN_DISPARITY};
+
+pub(crate) use images::false_color;
+
+/// Why an output file was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// The inputs cannot make this file (sizes, values, camera).
+    #[error("{path}: not written: {msg}")]
+    Input { path: PathBuf, msg: String },
+    /// The file system refused.
+    #[error("{path}: cannot write ({msg})")]
+    Write { path: PathBuf, msg: String },
+}
+
+impl OutputError {
+    fn input(path: &Path, msg: String) -> Self {
+        OutputError::Input {
+            path: path.to_path_buf(),
+            msg,
+        }
+    }
+
+    fn write(path: &Path, msg: String) -> Self {
+        OutputError::Write {
+            path: path.to_path_buf(),
+            msg,
+        }
+    }
+}
+
+/// Checks that a buffer holds `per_pixel` values for each of the
+/// `width × height` pixels.
+fn check_len(
+    path: &Path,
+    what: &str,
+    len: usize,
+    per_pixel: usize,
+    width: usize,
+    height: usize,
+) -> Result<(), OutputError> {
+    let expected = width * height * per_pixel;
+    if len != expected {
+        return Err(OutputError::input(
+            path,
+            format!("{what} has {len} values, expected {expected} for {width}x{height} (WxH)"),
+        ));
+    }
+    if width == 0 || height == 0 {
+        return Err(OutputError::input(
+            path,
+            format!("empty image ({width}x{height})"),
+        ));
+    }
+    Ok(())
+}
+
+/// Creates the parent folder of `path`.
+fn make_parent(path: &Path) -> Result<(), OutputError> {
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => {
+            std::fs::create_dir_all(dir).map_err(|e| OutputError::write(path, e.to_string()))
+        }
+        _ => Ok(()),
+    }
+}

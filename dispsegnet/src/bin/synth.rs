@@ -38,6 +38,16 @@ fn parse_positive(s: &str) -> Result<f64, String> {
     }
 }
 
+fn parse_max_disp(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|_| format!("'{s}' is not a number"))?;
+    if (4.0..=255.0).contains(&v) {
+        Ok(v)
+    } else {
+        // 16-bit KITTI files hold disparities below 256.
+        Err(format!("{v} must lie in [4, 255]"))
+    }
+}
+
 /// Generate synthetic rectified stereo street scenes (KITTI layout).
 #[derive(Parser, Debug)]
 #[command(name = "synth", version)]
@@ -55,7 +65,7 @@ struct Args {
     #[arg(long, value_name = "S", default_value_t = 0)]
     seed: u64,
     /// Disparities stay below this (pixels).
-    #[arg(long, value_name = "D", value_parser = parse_positive, default_value_t = 64.0)]
+    #[arg(long, value_name = "D", value_parser = parse_max_disp, default_value_t = 64.0)]
     max_disp: f64,
     /// Focal length in pixels (default 0.7 x width).
     #[arg(long, value_name = "F", value_parser = parse_positive)]
@@ -113,4 +123,28 @@ fn main() -> anyhow::Result<()> {
         cfg.baseline
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_are_checked() {
+        assert_eq!(parse_size("256x512"), Ok((256, 512)));
+        assert_eq!(parse_size("64X128"), Ok((64, 128)));
+        assert!(parse_size("256").unwrap_err().contains("not HxW"));
+        assert!(parse_size("4x4").unwrap_err().contains("too small"));
+        assert!(parse_size("ax4").unwrap_err().contains("height 'a'"));
+        assert_eq!(parse_max_disp("64"), Ok(64.0));
+        assert!(parse_max_disp("300").is_err() && parse_max_disp("x").is_err());
+        assert!(parse_positive("0").is_err() && parse_positive("-1").is_err());
+        assert_eq!(parse_positive("0.54"), Ok(0.54));
+        let a = Args::try_parse_from(["synth", "--out", "d", "--count", "3", "--size", "32x64"])
+            .unwrap();
+        assert_eq!((a.count, a.size, a.seed), (3, (32, 64), 0));
+        assert!(Args::try_parse_from(["synth", "--count", "3"]).is_err());
+        let e = Args::try_parse_from(["synth", "--out", "d", "--max-disp", "500"]).unwrap_err();
+        assert!(e.to_string().contains("--max-disp"));
+    }
 }

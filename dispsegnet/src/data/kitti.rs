@@ -16,7 +16,8 @@ use super::png_io::{read_disparity, read_gray8, read_rgb8, Image};
 use super::{rgb8_to_chw, DataError, Dataset, Split, StereoSample};
 
 /// Pinhole stereo calibration: focal length and principal point in pixels,
-/// baseline in metres. Disparity d ↔ depth Z = focal·baseline/d.
+/// baseline in metres. Disparity d ↔ depth Z = focal·baseline/d. `cx`, `cy`
+/// are NaN when the file does not give them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Calib {
     pub focal: f64,

@@ -212,6 +212,7 @@ fn synth_respects_max_disp_and_camera() {
             assert!(m > 1.0);
             assert_eq!(p.calib.focal, cfg.focal());
             assert_eq!(p.calib.baseline, baseline);
+            assert_eq!((p.calib.cx, p.calib.cy), (63.5, 31.5));
         }
     }
     assert!(SynthConfig {
@@ -240,7 +241,10 @@ fn generated_set_loads_through_kitti_reader() {
     assert!((calib.focal - cfg.focal()).abs() < 1e-9 && calib.baseline == cfg.baseline);
     for i in 0..5 {
         let s = ds.get(i).unwrap();
-        let mem = generate(&cfg, 7, i as u64).to_sample(&synth::pair_name(i));
+        let pair = generate(&cfg, 7, i as u64);
+        // calib.txt holds every pair's camera.
+        assert_eq!(pair.calib, calib);
+        let mem = pair.to_sample(&synth::pair_name(i));
         assert_eq!(s.name, format!("{i:06}_10"));
         assert_eq!(s, mem, "sample {i} differs from the in-memory one");
         assert!(s.left.iter().all(|v| (-1.0..=1.0).contains(v)));

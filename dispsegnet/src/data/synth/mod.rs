@@ -194,7 +194,7 @@ impl SynthPair {
     pub fn to_sample(&self, name: &str) -> StereoSample {
         let (h, w) = (self.height, self.width);
         let labels = map_label_ids(&self.labels_left, w, Path::new(name))
-            .unwrap_or_else(|_| vec![255; h * w]);
+            .expect("the generator writes only Cityscapes label ids");
         StereoSample {
             height: h,
             width: w,
@@ -291,8 +291,7 @@ pub fn write_dataset(
         })?;
     }
     let focal = cfg.focal();
-    // Principal point: cx is fixed, cy varies a little per pair (the horizon
-    // moves); calib.txt holds the mean.
+    // Every pair has its principal point at the image centre.
     let calib = Calib {
         focal,
         baseline: cfg.baseline,

@@ -331,7 +331,8 @@ pub fn build(cfg: &SynthConfig, rng: &mut Rng) -> Scene {
     let pitch = rng.range(-0.025, 0.035);
     let rot = Mat3::yaw_pitch(yaw, pitch);
     let cx = (w as f64 - 1.0) * 0.5;
-    let cy = (h as f64 - 1.0) * 0.5 + rng.range(-0.04, 0.04) * h as f64;
+    // Principal point at the image centre (the horizon moves with the pitch).
+    let cy = (h as f64 - 1.0) * 0.5;
 
     // Street cross-section.
     let lanes = 2 + rng.below(3);

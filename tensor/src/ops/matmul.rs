@@ -113,13 +113,21 @@ impl Tensor {
         let bbatch = &b.shape()[..b.ndim() - 2];
         let batch_shape = crate::shape::broadcast_shapes(abatch, bbatch, "matmul");
         let nb: usize = batch_shape.iter().product();
-        let a_full = abatch.iter().product::<usize>() == nb;
-        let b_full = bbatch.iter().product::<usize>() == nb;
-        assert!(
-            (a_full || abatch.iter().product::<usize>() == 1)
-                && (b_full || bbatch.iter().product::<usize>() == 1),
-            "matmul: batch shapes {abatch:?} and {bbatch:?} must match or be 1"
-        );
+        // A batch that neither matches nor is 1 (e.g. [2, 1] against [3])
+        // is broadcast out to the full batch first.
+        let expand = |t: &Tensor, tbatch: &[usize]| -> Tensor {
+            let p: usize = tbatch.iter().product();
+            if p == nb || p == 1 {
+                t.clone()
+            } else {
+                let mut s = batch_shape.clone();
+                s.extend_from_slice(&t.shape()[t.ndim() - 2..]);
+                t.broadcast_to(&s)
+            }
+        };
+        let (a, b) = (&expand(a, abatch), &expand(b, bbatch));
+        let a_full = a.numel() == nb * m * k && nb > 1;
+        let b_full = b.numel() == nb * k * n && nb > 1;
         let mut out_shape = batch_shape.clone();
         out_shape.extend([m, n]);
         let data = crate::dispatch_dtype!(a.dtype(), T => {

@@ -1,0 +1,61 @@
+//! The tape itself: upstream gradients, accumulation, no_grad, detach and
+//! the release of saved tensors after backward.
+
+use autograd::{is_grad_enabled, no_grad, Var};
+use tensor::{DType, Tensor};
+
+fn vec_of(v: &Var) -> Vec<f64> {
+    v.grad().expect("gradient").to_vec_f64()
+}
+
+#[test]
+fn backward_with_an_upstream_tensor() {
+    let x = Var::param(Tensor::from_vec(vec![1.0f64, 2.0, 3.0], &[3]));
+    let y = x.mul(&x); // dy/dx = 2x
+    y.backward_with(&Tensor::from_vec(vec![1.0f64, 0.5, -1.0], &[3]));
+    assert_eq!(vec_of(&x), vec![2.0, 2.0, -6.0]);
+}
+
+#[test]
+fn gradients_accumulate_over_uses_and_calls() {
+    let x = Var::param(Tensor::from_vec(vec![2.0f64], &[1]));
+    let y = x.add(&x).mul(&x); // 2x², dy/dx = 4x = 8
+    y.sum_all().backward();
+    assert_eq!(vec_of(&x), vec![8.0]);
+    // A second graph adds onto the stored gradient until it is zeroed.
+    x.mul_scalar(3.0).sum_all().backward();
+    assert_eq!(vec_of(&x), vec![11.0]);
+    x.zero_grad();
+    assert!(x.grad().is_none_or(|g| g.to_vec_f64() == vec![0.0]));
+}
+
+#[test]
+fn no_grad_records_nothing() {
+    let x = Var::param(Tensor::ones(&[2], DType::F64));
+    let y = no_grad(|| {
+        assert!(!is_grad_enabled());
+        x.mul(&x)
+    });
+    assert!(is_grad_enabled());
+    assert!(!y.requires_grad());
+    assert!(y.op_name().is_none());
+}
+
+#[test]
+fn detach_cuts_the_graph() {
+    let x = Var::param(Tensor::from_vec(vec![3.0f64], &[1]));
+    let y = x.mul(&x.detach()); // d/dx treats the detached copy as constant
+    y.sum_all().backward();
+    assert_eq!(vec_of(&x), vec![3.0]);
+}
+
+#[test]
+#[should_panic(expected = "backward")]
+fn saved_tensors_are_released_after_backward() {
+    // The closure (and the tensors it saved) is consumed by the first
+    // backward; walking the same graph again is a program error.
+    let x = Var::param(Tensor::from_vec(vec![1.0f64, 2.0], &[2]));
+    let y = x.exp().sum_all();
+    y.backward();
+    y.backward();
+}

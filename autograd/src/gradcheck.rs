@@ -187,9 +187,9 @@ fn full_check(
             let plus = eval(f, &perturbed);
             perturbed[k] = with_element(t, i, -opts.eps);
             let minus = eval(f, &perturbed);
-            for j in 0..m {
+            for (j, row) in rows.iter().enumerate() {
                 let numeric = (plus[j] - minus[j]) / (2.0 * opts.eps);
-                let analytic = rows[j][k][i];
+                let analytic = row[k][i];
                 if !close(analytic, numeric, opts) {
                     let excess = (analytic - numeric).abs() - opts.atol - opts.rtol * numeric.abs();
                     if worst

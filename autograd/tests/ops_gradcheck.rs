@@ -79,20 +79,40 @@ fn unary_ops() {
         let x = randn(shape, s);
         let pos = uniform(shape, 0.3, 3.0, 10 + s);
         let kinked = away_from_zero(shape, 0.01, 20 + s);
-        check("neg", |v| v[0].neg(), &[x.clone()]);
-        check("exp", |v| v[0].exp(), &[x.clone()]);
-        check("log", |v| v[0].log(), &[pos.clone()]);
-        check("sqrt", |v| v[0].sqrt(), &[pos.clone()]);
-        check("powf", |v| v[0].powf(1.7), &[pos.clone()]);
+        check("neg", |v| v[0].neg(), std::slice::from_ref(&x));
+        check("exp", |v| v[0].exp(), std::slice::from_ref(&x));
+        check("log", |v| v[0].log(), std::slice::from_ref(&pos));
+        check("sqrt", |v| v[0].sqrt(), std::slice::from_ref(&pos));
+        check("powf", |v| v[0].powf(1.7), std::slice::from_ref(&pos));
         check("powf negative exponent", |v| v[0].powf(-0.5), &[pos]);
-        check("square", |v| v[0].square(), &[x.clone()]);
-        check("abs", |v| v[0].abs(), &[kinked.clone()]);
-        check("leaky_relu", |v| v[0].leaky_relu(0.2), &[kinked.clone()]);
-        check("affine", |v| v[0].affine(-1.5, 0.25), &[x.clone()]);
-        check("add_scalar", |v| v[0].add_scalar(3.0), &[x.clone()]);
-        check("mul_scalar", |v| v[0].mul_scalar(-2.0), &[x.clone()]);
+        check("square", |v| v[0].square(), std::slice::from_ref(&x));
+        check("abs", |v| v[0].abs(), std::slice::from_ref(&kinked));
+        check(
+            "leaky_relu",
+            |v| v[0].leaky_relu(0.2),
+            std::slice::from_ref(&kinked),
+        );
+        check(
+            "affine",
+            |v| v[0].affine(-1.5, 0.25),
+            std::slice::from_ref(&x),
+        );
+        check(
+            "add_scalar",
+            |v| v[0].add_scalar(3.0),
+            std::slice::from_ref(&x),
+        );
+        check(
+            "mul_scalar",
+            |v| v[0].mul_scalar(-2.0),
+            std::slice::from_ref(&x),
+        );
         // Clamp bounds away from the sampled values: |x| ≥ 0.01 around 0.
-        check("clamp", |v| v[0].clamp(-0.005, 0.005), &[kinked.clone()]);
+        check(
+            "clamp",
+            |v| v[0].clamp(-0.005, 0.005),
+            std::slice::from_ref(&kinked),
+        );
         check("clamp wide", |v| v[0].clamp(-1e9, 1e9), &[x]);
     }
 }
@@ -102,13 +122,17 @@ fn reductions() {
     let x = randn(&[2, 3, 4], 7);
     for dims in [&[0isize][..], &[1], &[-1], &[0, 2], &[]] {
         for keepdim in [false, true] {
-            check("sum", |v| v[0].sum(dims, keepdim), &[x.clone()]);
-            check("mean", |v| v[0].mean(dims, keepdim), &[x.clone()]);
-            check("max", |v| v[0].max(dims, keepdim), &[x.clone()]);
-            check("min", |v| v[0].min(dims, keepdim), &[x.clone()]);
+            check("sum", |v| v[0].sum(dims, keepdim), std::slice::from_ref(&x));
+            check(
+                "mean",
+                |v| v[0].mean(dims, keepdim),
+                std::slice::from_ref(&x),
+            );
+            check("max", |v| v[0].max(dims, keepdim), std::slice::from_ref(&x));
+            check("min", |v| v[0].min(dims, keepdim), std::slice::from_ref(&x));
         }
     }
-    check("sum_all", |v| v[0].sum_all(), &[x.clone()]);
+    check("sum_all", |v| v[0].sum_all(), std::slice::from_ref(&x));
     check("mean_all", |v| v[0].mean_all(), &[x]);
     // Size-1 and size-0 dims.
     check(
@@ -156,24 +180,40 @@ fn matmul_plain_and_batched() {
 #[test]
 fn shape_ops() {
     let x = randn(&[2, 3, 4], 11);
-    check("reshape", |v| v[0].reshape(&[4, 6]), &[x.clone()]);
+    check(
+        "reshape",
+        |v| v[0].reshape(&[4, 6]),
+        std::slice::from_ref(&x),
+    );
     check(
         "reshape_infer",
         |v| v[0].reshape_infer(&[-1, 2]),
-        &[x.clone()],
+        std::slice::from_ref(&x),
     );
-    check("permute", |v| v[0].permute(&[2, 0, 1]), &[x.clone()]);
-    check("transpose", |v| v[0].transpose(0, -1), &[x.clone()]);
-    check("unsqueeze", |v| v[0].unsqueeze(1), &[x.clone()]);
+    check(
+        "permute",
+        |v| v[0].permute(&[2, 0, 1]),
+        std::slice::from_ref(&x),
+    );
+    check(
+        "transpose",
+        |v| v[0].transpose(0, -1),
+        std::slice::from_ref(&x),
+    );
+    check("unsqueeze", |v| v[0].unsqueeze(1), std::slice::from_ref(&x));
     check("squeeze", |v| v[0].squeeze(0), &[randn(&[1, 3], 12)]);
-    check("narrow", |v| v[0].narrow(2, 1, 2), &[x.clone()]);
-    check("narrow empty", |v| v[0].narrow(1, 3, 0), &[x.clone()]);
+    check("narrow", |v| v[0].narrow(2, 1, 2), std::slice::from_ref(&x));
+    check(
+        "narrow empty",
+        |v| v[0].narrow(1, 3, 0),
+        std::slice::from_ref(&x),
+    );
     check(
         "index_select",
         |v| v[0].index_select(1, &[2, 0, 2]),
-        &[x.clone()],
+        std::slice::from_ref(&x),
     );
-    check("flip", |v| v[0].flip(&[0, 2]), &[x.clone()]);
+    check("flip", |v| v[0].flip(&[0, 2]), std::slice::from_ref(&x));
     check(
         "broadcast_to",
         |v| v[0].broadcast_to(&[2, 3, 4]),
@@ -195,7 +235,7 @@ fn shape_ops() {
         check(
             "pad",
             |v| v[0].pad(&[(0, 0), (1, 2), (3, 0)], mode),
-            &[x.clone()],
+            std::slice::from_ref(&x),
         );
     }
 }
@@ -204,8 +244,12 @@ fn shape_ops() {
 fn softmax_family_and_cross_entropy() {
     let x = randn(&[2, 5, 3], 17);
     for dim in [0isize, 1, -1] {
-        check("softmax", |v| v[0].softmax(dim), &[x.clone()]);
-        check("log_softmax", |v| v[0].log_softmax(dim), &[x.clone()]);
+        check("softmax", |v| v[0].softmax(dim), std::slice::from_ref(&x));
+        check(
+            "log_softmax",
+            |v| v[0].log_softmax(dim),
+            std::slice::from_ref(&x),
+        );
     }
     check("softmax size-1", |v| v[0].softmax(1), &[randn(&[3, 1], 18)]);
     let logits = randn(&[2, 4, 3, 2], 19);
@@ -240,7 +284,7 @@ fn wrong_backward_rule_is_caught() {
     let x = uniform(&[2, 3], 0.5, 1.5, 21);
     let err = gradcheck(
         |v| square_with_wrong_backward(&v[0]),
-        &[x.clone()],
+        std::slice::from_ref(&x),
         &GradcheckOptions::default(),
     )
     .expect_err("a wrong rule must fail gradcheck");

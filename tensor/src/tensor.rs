@@ -296,7 +296,7 @@ impl Tensor {
             .map(|&d| {
                 if d < 0 {
                     assert!(
-                        known > 0 && self.numel() % known == 0,
+                        known > 0 && self.numel().is_multiple_of(known),
                         "reshape: cannot infer -1 in {shape:?} for {:?}",
                         self.shape
                     );

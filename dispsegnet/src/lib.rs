@@ -1,1 +1,3 @@
+//! DispSegNet: the model of SPEC.md, its losses, metrics, data sets and programs.
 
+pub mod plot;

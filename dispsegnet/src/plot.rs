@@ -1,0 +1,230 @@
+//! Line plots of training curves as PNG: panels stacked vertically, each
+//! with axes, tick labels, a title and a legend. Text uses the 8×8 bitmap
+//! font of `font8x8`, so no system font is needed.
+
+use std::path::Path;
+
+use font8x8::legacy::BASIC_LEGACY;
+use image::{Rgb, RgbImage};
+
+/// One named curve of (x, y) points.
+#[derive(Clone, Debug, Default)]
+pub struct Series {
+    pub name: String,
+    pub points: Vec<(f64, f64)>,
+}
+
+/// One panel: a title and its curves; `log_y` plots log10 of positive y.
+#[derive(Clone, Debug, Default)]
+pub struct Panel {
+    pub title: String,
+    pub series: Vec<Series>,
+    pub log_y: bool,
+}
+
+const PALETTE: [[u8; 3]; 8] = [
+    [31, 119, 180],
+    [255, 127, 14],
+    [44, 160, 44],
+    [214, 39, 40],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [23, 190, 207],
+];
+const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
+const GRID: Rgb<u8> = Rgb([225, 225, 225]);
+const MARGIN_LEFT: i64 = 80;
+const MARGIN_RIGHT: i64 = 200;
+const MARGIN_TOP: i64 = 28;
+const MARGIN_BOTTOM: i64 = 28;
+
+fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
+    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
+        img.put_pixel(x as u32, y as u32, c);
+    }
+}
+
+fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
+    for (i, ch) in s.chars().enumerate() {
+        let glyph = BASIC_LEGACY[(ch as usize).min(127)];
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..8 {
+                if bits & (1 << col) != 0 {
+                    put(img, x + 8 * i as i64 + col, y + row as i64, c);
+                }
+            }
+        }
+    }
+}
+
+/// Bresenham line, two pixels thick for legibility.
+fn line(img: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: Rgb<u8>) {
+    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
+    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
+    let (mut x, mut y, mut err) = (x0, y0, dx + dy);
+    loop {
+        put(img, x, y, c);
+        put(img, x, y + 1, c);
+        if x == x1 && y == y1 {
+            break;
+        }
+        let e2 = 2 * err;
+        if e2 >= dy {
+            err += dy;
+            x += sx;
+        }
+        if e2 <= dx {
+            err += dx;
+            y += sy;
+        }
+    }
+}
+
+/// A short label for a tick value.
+fn tick_label(v: f64) -> String {
+    let a = v.abs();
+    if a != 0.0 && !(1e-3..1e5).contains(&a) {
+        format!("{v:.1e}")
+    } else if a >= 100.0 || v == v.round() {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
+fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if lo > hi {
+        return None;
+    }
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        0.5 * lo.abs().max(1.0)
+    };
+    Some((lo - pad, hi + pad))
+}
+
+fn draw_panel(img: &mut RgbImage, panel: &Panel, top: i64, width: i64, height: i64) {
+    let (x0, x1) = (MARGIN_LEFT, width - MARGIN_RIGHT);
+    let (y0, y1) = (top + MARGIN_TOP, top + height - MARGIN_BOTTOM);
+    let ty = |y: f64| if panel.log_y { y.max(1e-12).log10() } else { y };
+    text(img, x0, top + 8, &panel.title, BLACK);
+    let pts = || panel.series.iter().flat_map(|s| s.points.iter());
+    let (Some((xmin, xmax)), Some((ymin, ymax))) =
+        (range(pts().map(|p| p.0)), range(pts().map(|p| ty(p.1))))
+    else {
+        text(img, x0 + 20, (y0 + y1) / 2, "no data yet", BLACK);
+        return;
+    };
+    let px = |x: f64| x0 + ((x - xmin) / (xmax - xmin) * (x1 - x0) as f64).round() as i64;
+    let py = |y: f64| y1 - ((ty(y) - ymin) / (ymax - ymin) * (y1 - y0) as f64).round() as i64;
+    // Grid and tick labels: five divisions per axis.
+    for i in 0..=5 {
+        let f = i as f64 / 5.0;
+        let (gx, gy) = (
+            x0 + ((x1 - x0) as f64 * f) as i64,
+            y1 - ((y1 - y0) as f64 * f) as i64,
+        );
+        for y in y0..=y1 {
+            put(img, gx, y, GRID);
+        }
+        for x in x0..=x1 {
+            put(img, x, gy, GRID);
+        }
+        let xv = xmin + f * (xmax - xmin);
+        let label = tick_label(xv);
+        text(img, gx - 4 * label.len() as i64, y1 + 6, &label, BLACK);
+        let yv = ymin + f * (ymax - ymin);
+        let label = tick_label(if panel.log_y { 10f64.powf(yv) } else { yv });
+        text(img, x0 - 8 * label.len() as i64 - 6, gy - 4, &label, BLACK);
+    }
+    line(img, (x0, y1), (x1, y1), BLACK);
+    line(img, (x0, y0), (x0, y1), BLACK);
+    for (k, s) in panel.series.iter().enumerate() {
+        let c = Rgb(PALETTE[k % PALETTE.len()]);
+        let finite: Vec<(i64, i64)> = s
+            .points
+            .iter()
+            .filter(|p| p.0.is_finite() && ty(p.1).is_finite())
+            .map(|&(x, y)| (px(x), py(y)))
+            .collect();
+        for w in finite.windows(2) {
+            line(img, w[0], w[1], c);
+        }
+        if let [only] = finite[..] {
+            line(img, (only.0 - 2, only.1), (only.0 + 2, only.1), c);
+        }
+        // Legend entry on the right.
+        let ly = y0 + 14 * k as i64;
+        line(img, (x1 + 12, ly + 3), (x1 + 30, ly + 3), c);
+        text(img, x1 + 36, ly, &s.name, BLACK);
+    }
+}
+
+/// Draw the panels one above the other.
+pub fn render(panels: &[Panel], width: u32, panel_height: u32) -> RgbImage {
+    let height = panel_height * panels.len().max(1) as u32;
+    let mut img = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
+    for (i, p) in panels.iter().enumerate() {
+        draw_panel(
+            &mut img,
+            p,
+            i as i64 * panel_height as i64,
+            width as i64,
+            panel_height as i64,
+        );
+    }
+    img
+}
+
+/// Render and write a PNG, atomically (a reader never sees half a file).
+pub fn save_png(panels: &[Panel], path: &Path) -> anyhow::Result<()> {
+    let img = render(panels, 960, 320);
+    let tmp = path.with_extension("png.tmp");
+    img.save_with_format(&tmp, image::ImageFormat::Png)
+        .map_err(|e| anyhow::anyhow!("{}: cannot write plot ({e})", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .map_err(|e| anyhow::anyhow!("{}: cannot write plot ({e})", path.display()))?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn curves_are_drawn_in_their_colour() {
+        let panel = Panel {
+            title: "loss".into(),
+            series: vec![Series {
+                name: "total".into(),
+                points: (0..50)
+                    .map(|i| (i as f64, 1.0 / (1.0 + i as f64)))
+                    .collect(),
+            }],
+            log_y: true,
+        };
+        let img = render(&[panel, Panel::default()], 400, 200);
+        assert_eq!((img.width(), img.height()), (400, 400));
+        let coloured = img.pixels().filter(|p| p.0 == PALETTE[0]).count();
+        assert!(
+            coloured > 200,
+            "only {coloured} pixels of the curve's colour"
+        );
+    }
+
+    #[test]
+    fn tick_labels_stay_short() {
+        assert_eq!(tick_label(2.0), "2");
+        assert_eq!(tick_label(0.125), "0.125");
+        assert_eq!(tick_label(12345678.0), "1.2e7");
+    }
+}

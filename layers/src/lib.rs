@@ -1,1 +1,23 @@
+//! `layers`: neural-network modules with named parameters (dotted like
+//! PyTorch's), PyTorch's default initialisation, Adam with a step schedule,
+//! and safetensors checkpoints that load PyTorch state dicts.
 
+pub mod activation;
+pub mod checkpoint;
+pub mod conv;
+pub mod init;
+pub mod module;
+pub mod norm;
+pub mod optim;
+pub mod sequential;
+pub mod size;
+
+pub use activation::LeakyReLU;
+pub use autograd::Var;
+pub use checkpoint::{Checkpoint, CheckpointError, Mismatch};
+pub use conv::{Conv2d, Conv3d, ConvTranspose3d};
+pub use module::{join, Buffer, Forward, Module};
+pub use norm::{BatchNorm, BatchNorm2d, BatchNorm3d};
+pub use optim::{Adam, StepLr};
+pub use sequential::Sequential;
+pub use size::Size;

@@ -1,0 +1,170 @@
+//! Convolution modules: Conv2d, Conv3d and ConvTranspose3d, with PyTorch's
+//! layouts (`out × in × k…`; transposed: `in × out × k…`) and default
+//! initialisation (see `init`). Parameters are created in f32; convert a
+//! whole tree with `Module::to_dtype`.
+
+use autograd::Var;
+use tensor::{DType, Rng};
+
+use crate::init::conv_params;
+use crate::module::{join, Buffer, Module};
+use crate::size::Size;
+
+/// Report `weight` and, when present, `bias` under `prefix`.
+fn visit_weight_bias(
+    weight: &Var,
+    bias: &Option<Var>,
+    prefix: &str,
+    f: &mut dyn FnMut(&str, &Var),
+) {
+    f(&join(prefix, "weight"), weight);
+    if let Some(b) = bias {
+        f(&join(prefix, "bias"), b);
+    }
+}
+
+fn make_params(shape: &[usize], bias_len: usize, bias: bool, rng: &mut Rng) -> (Var, Option<Var>) {
+    let (w, b) = conv_params(shape, bias.then_some(bias_len), DType::F32, rng);
+    (Var::param(w), b.map(Var::param))
+}
+
+/// 2-D convolution (PyTorch's `nn.Conv2d`, one group).
+pub struct Conv2d {
+    pub weight: Var,
+    pub bias: Option<Var>,
+    pub stride: [usize; 2],
+    pub padding: [usize; 2],
+    pub dilation: [usize; 2],
+}
+
+impl Conv2d {
+    /// Arguments in the order of PyTorch's constructor.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        in_channels: usize,
+        out_channels: usize,
+        kernel: impl Size<2>,
+        stride: impl Size<2>,
+        padding: impl Size<2>,
+        dilation: impl Size<2>,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> Conv2d {
+        let k = kernel.dims();
+        let (weight, bias) = make_params(
+            &[out_channels, in_channels, k[0], k[1]],
+            out_channels,
+            bias,
+            rng,
+        );
+        Conv2d {
+            weight,
+            bias,
+            stride: stride.dims(),
+            padding: padding.dims(),
+            dilation: dilation.dims(),
+        }
+    }
+}
+
+/// 3-D convolution (PyTorch's `nn.Conv3d`, one group).
+pub struct Conv3d {
+    pub weight: Var,
+    pub bias: Option<Var>,
+    pub stride: [usize; 3],
+    pub padding: [usize; 3],
+    pub dilation: [usize; 3],
+}
+
+impl Conv3d {
+    /// Arguments in the order of PyTorch's constructor.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        in_channels: usize,
+        out_channels: usize,
+        kernel: impl Size<3>,
+        stride: impl Size<3>,
+        padding: impl Size<3>,
+        dilation: impl Size<3>,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> Conv3d {
+        let k = kernel.dims();
+        let (weight, bias) = make_params(
+            &[out_channels, in_channels, k[0], k[1], k[2]],
+            out_channels,
+            bias,
+            rng,
+        );
+        Conv3d {
+            weight,
+            bias,
+            stride: stride.dims(),
+            padding: padding.dims(),
+            dilation: dilation.dims(),
+        }
+    }
+}
+
+/// 3-D transposed convolution (PyTorch's `nn.ConvTranspose3d`, one group,
+/// no dilation). Its weight is `in × out × kD × kH × kW`.
+pub struct ConvTranspose3d {
+    pub weight: Var,
+    pub bias: Option<Var>,
+    pub stride: [usize; 3],
+    pub padding: [usize; 3],
+    pub output_padding: [usize; 3],
+}
+
+impl ConvTranspose3d {
+    /// Arguments in the order of PyTorch's constructor.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        in_channels: usize,
+        out_channels: usize,
+        kernel: impl Size<3>,
+        stride: impl Size<3>,
+        padding: impl Size<3>,
+        output_padding: impl Size<3>,
+        bias: bool,
+        rng: &mut Rng,
+    ) -> ConvTranspose3d {
+        let k = kernel.dims();
+        let (stride, output_padding) = (stride.dims(), output_padding.dims());
+        for i in 0..3 {
+            assert!(
+                output_padding[i] < stride[i],
+                "ConvTranspose3d: output_padding {output_padding:?} must be smaller than stride {stride:?}"
+            );
+        }
+        let (weight, bias) = make_params(
+            &[in_channels, out_channels, k[0], k[1], k[2]],
+            out_channels,
+            bias,
+            rng,
+        );
+        ConvTranspose3d {
+            weight,
+            bias,
+            stride,
+            padding: padding.dims(),
+            output_padding,
+        }
+    }
+}
+
+macro_rules! conv_module {
+    ($ty:ty) => {
+        impl Module for $ty {
+            fn visit_params(&self, prefix: &str, f: &mut dyn FnMut(&str, &Var)) {
+                visit_weight_bias(&self.weight, &self.bias, prefix, f);
+            }
+            fn visit_buffers(&self, _prefix: &str, _f: &mut dyn FnMut(&str, &Buffer)) {}
+            fn set_training(&self, _training: bool) {}
+        }
+    };
+}
+
+conv_module!(Conv2d);
+conv_module!(Conv3d);
+conv_module!(ConvTranspose3d);

@@ -1,0 +1,59 @@
+//! Batch normalisation over the channels (dim 1) of `N×C×H×W`
+//! (`BatchNorm2d`) or `N×C×D×H×W` (`BatchNorm3d`) input, as PyTorch's:
+//! eps 1e-5, momentum 0.1, unbiased running variance, batch statistics in
+//! training (updating the running ones), running statistics in evaluation.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use autograd::Var;
+use tensor::{DType, Tensor};
+
+use crate::module::{join, Buffer, Module};
+
+/// Batch norm for inputs with `D` spatial dims.
+pub struct BatchNorm<const D: usize> {
+    pub weight: Var,
+    pub bias: Var,
+    pub running_mean: Buffer,
+    pub running_var: Buffer,
+    pub momentum: f64,
+    pub eps: f64,
+    training: AtomicBool,
+}
+
+pub type BatchNorm2d = BatchNorm<2>;
+pub type BatchNorm3d = BatchNorm<3>;
+
+impl<const D: usize> BatchNorm<D> {
+    /// Weight 1, bias 0, running mean 0, running variance 1; training mode.
+    pub fn new(channels: usize) -> BatchNorm<D> {
+        let c = [channels];
+        BatchNorm {
+            weight: Var::param(Tensor::ones(&c, DType::F32)),
+            bias: Var::param(Tensor::zeros(&c, DType::F32)),
+            running_mean: Buffer::new(Tensor::zeros(&c, DType::F32)),
+            running_var: Buffer::new(Tensor::ones(&c, DType::F32)),
+            momentum: 0.1,
+            eps: 1e-5,
+            training: AtomicBool::new(true),
+        }
+    }
+
+    pub fn is_training(&self) -> bool {
+        self.training.load(Ordering::Relaxed)
+    }
+}
+
+impl<const D: usize> Module for BatchNorm<D> {
+    fn visit_params(&self, prefix: &str, f: &mut dyn FnMut(&str, &Var)) {
+        f(&join(prefix, "weight"), &self.weight);
+        f(&join(prefix, "bias"), &self.bias);
+    }
+    fn visit_buffers(&self, prefix: &str, f: &mut dyn FnMut(&str, &Buffer)) {
+        f(&join(prefix, "running_mean"), &self.running_mean);
+        f(&join(prefix, "running_var"), &self.running_var);
+    }
+    fn set_training(&self, training: bool) {
+        self.training.store(training, Ordering::Relaxed);
+    }
+}

@@ -256,8 +256,7 @@ impl Checkpoint {
                 None if strict => mismatch.missing.push(name.clone()),
                 None => {}
                 Some(entry) => {
-                    if let Some(t) =
-                        self.check(name, entry, &target.value().shape().to_vec(), &mut mismatch)
+                    if let Some(t) = self.check(name, entry, target.value().shape(), &mut mismatch)
                     {
                         plan.push((target, t));
                     }
@@ -325,7 +324,7 @@ impl Checkpoint {
                     None
                 }
                 Some(e) => self
-                    .check(key, e, &value.shape().to_vec(), &mut mismatch)
+                    .check(key, e, value.shape(), &mut mismatch)
                     .map(|t| t.to_dtype(value.dtype()).to_device(value.device())),
             };
             let (m, v) = (moment(&m_key), moment(&v_key));

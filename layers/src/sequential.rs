@@ -15,7 +15,7 @@ impl Sequential {
     }
 
     /// Append a child (builder style).
-    pub fn add(mut self, m: impl Forward + 'static) -> Sequential {
+    pub fn with(mut self, m: impl Forward + 'static) -> Sequential {
         self.push(m);
         self
     }

@@ -32,6 +32,10 @@ pub struct LoaderConfig {
     pub workers: usize,
     /// Stop after this many passes; `None` runs forever.
     pub epochs: Option<usize>,
+    /// Position in the sample sequence to start at: sample k (its index and
+    /// its crop) depends only on the seed and k, so a resumed run that starts
+    /// at k sees what the uninterrupted run saw.
+    pub start: usize,
 }
 
 impl Default for LoaderConfig {
@@ -43,6 +47,7 @@ impl Default for LoaderConfig {
             prefetch: 4,
             workers: 2,
             epochs: None,
+            start: 0,
         }
     }
 }
@@ -198,7 +203,7 @@ impl Loader {
             );
             let work = move || {
                 let mut cache = None;
-                let mut k = w;
+                let mut k = cfg.start + w;
                 while total.is_none_or(|t| k < t) && !stop.load(Ordering::Relaxed) {
                     let i = index_at(k, n, cfg.seed, cfg.shuffle, &mut cache);
                     let item = pool.install(|| {

@@ -1,2 +1,5 @@
+//! DispSegNet: the model of SPEC.md, its losses, metrics, data sets and programs.
+
 pub mod data;
 pub mod output;
+pub mod plot;

@@ -190,7 +190,7 @@ impl Loader {
             handles: Vec::with_capacity(workers),
             stop: Arc::clone(&stop),
             next: 0,
-            len: total,
+            len: total.map(|t| t.saturating_sub(cfg.start)),
         };
         for w in 0..workers {
             let (tx, rx) = sync_channel::<Item>(cfg.prefetch.max(1));
@@ -232,7 +232,8 @@ impl Loader {
         Ok(loader)
     }
 
-    /// Number of samples this loader yields in all (`None`: endless).
+    /// Number of samples this loader yields in all, from `start` on
+    /// (`None`: endless).
     pub fn total(&self) -> Option<usize> {
         self.len
     }

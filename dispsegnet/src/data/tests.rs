@@ -605,6 +605,7 @@ fn loader_yields_crops_in_background_deterministically() {
         prefetch: 2,
         workers: 2,
         epochs: Some(2),
+        start: 0,
     };
     let loader = Loader::new(Arc::clone(&ds), cfg.clone()).unwrap();
     assert_eq!(loader.total(), Some(10));
@@ -645,6 +646,18 @@ fn loader_yields_crops_in_background_deterministically() {
     .map(|r| r.unwrap())
     .collect();
     assert_eq!(a, c);
+    // Started at position 3 (a resumed run): the rest of the same stream.
+    let resumed = Loader::new(
+        Arc::clone(&ds),
+        LoaderConfig {
+            start: 3,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(resumed.total(), Some(7));
+    let r: Vec<StereoSample> = resumed.map(|r| r.unwrap()).collect();
+    assert_eq!(r, a[3..]);
     // An endless loader can be dropped while its workers are blocked.
     let mut endless = Loader::new(
         ds,

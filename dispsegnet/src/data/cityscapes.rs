@@ -15,7 +15,6 @@ const LEFT_SUFFIX: &str = "_leftImg8bit.png";
 /// A Cityscapes split (`train`, `val`, `test`, ...).
 #[derive(Debug, Clone)]
 pub struct CityscapesDataset {
-    root: PathBuf,
     pairs: Vec<PairFiles>,
     has_labels: bool,
 }
@@ -92,15 +91,7 @@ impl CityscapesDataset {
         if pairs.is_empty() {
             return Err(DataError::Empty { path: left_root });
         }
-        Ok(CityscapesDataset {
-            root: root.to_path_buf(),
-            pairs,
-            has_labels,
-        })
-    }
-
-    pub fn root(&self) -> &Path {
-        &self.root
+        Ok(CityscapesDataset { pairs, has_labels })
     }
 }
 

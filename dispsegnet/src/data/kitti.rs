@@ -293,11 +293,6 @@ impl KittiDataset {
     pub fn dir(&self) -> &Path {
         &self.dir
     }
-
-    /// Path of the left image of sample `i`.
-    pub fn left_path(&self, i: usize) -> Option<&Path> {
-        self.pairs.get(i).map(|p| p.left.as_path())
-    }
 }
 
 impl Dataset for KittiDataset {

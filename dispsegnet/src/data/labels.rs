@@ -37,7 +37,7 @@ pub mod id {
 }
 
 /// Label id → train id, for ids 0..=33 (every other id maps to 255).
-const TO_TRAIN: [u8; 34] = [
+const TO_TRAIN: [u8; MAX_LABEL_ID as usize + 1] = [
     255, 255, 255, 255, 255, 255, 255, // 0..=6: unlabeled .. ground
     0,   // 7 road
     1,   // 8 sidewalk
@@ -144,11 +144,6 @@ pub fn map_label_ids(ids: &[u8], width: usize, path: &Path) -> Result<Vec<u8>, D
         }
     }
     Ok(out)
-}
-
-/// Colours a train-id map with the Cityscapes palette (interleaved RGB).
-pub fn colorize(train_ids: &[u8]) -> Vec<u8> {
-    train_ids.iter().flat_map(|&t| train_id_color(t)).collect()
 }
 
 #[cfg(test)]

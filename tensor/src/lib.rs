@@ -13,6 +13,7 @@ mod tensor;
 
 pub use device::Device;
 pub use dtype::{DType, Element};
+pub use ops::conv::ConvParams;
 pub use ops::elementwise::{BinaryOp, UnaryOp};
 pub use ops::matmul::gemm;
 pub use ops::reduce::ReduceOp;

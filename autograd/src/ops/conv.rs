@@ -1,0 +1,124 @@
+//! Convolutions and the 3-D transposed convolution. Each saves only what
+//! its gradients need: the input for the weight gradient, the weight for
+//! the input gradient.
+
+use tensor::{ConvParams, Tensor};
+
+use crate::Var;
+
+/// The parents of a convolution: input, weight and the bias if any.
+fn parents<'a>(x: &'a Var, w: &'a Var, b: Option<&'a Var>) -> Vec<&'a Var> {
+    let mut p = vec![x, w];
+    p.extend(b);
+    p
+}
+
+impl Var {
+    /// Convolution over 2 or 3 spatial axes (as given by `params`).
+    fn conv_nd(
+        &self,
+        name: &'static str,
+        weight: &Var,
+        bias: Option<&Var>,
+        params: ConvParams,
+    ) -> Var {
+        let (x, w) = (self.value(), weight.value());
+        let bv = bias.map(|b| b.value());
+        let y = x.conv(&w, bv.as_ref(), &params);
+        let (rx, rw, rb) = (
+            self.requires_grad(),
+            weight.requires_grad(),
+            bias.is_some_and(|b| b.requires_grad()),
+        );
+        let x_shape = x.shape().to_vec();
+        let w_shape = w.shape().to_vec();
+        let saved_x = rw.then_some(x);
+        let saved_w = rx.then_some(w);
+        let has_bias = bias.is_some();
+        Var::from_op(name, y, &parents(self, weight, bias), move |g| {
+            let mut grads = vec![
+                saved_w
+                    .as_ref()
+                    .map(|w| g.conv_input_grad(w, &x_shape, &params)),
+                saved_x
+                    .as_ref()
+                    .map(|x| x.conv_weight_grad(g, &w_shape, &params)),
+            ];
+            if has_bias {
+                grads.push(rb.then(|| g.conv_bias_grad()));
+            }
+            grads
+        })
+    }
+
+    /// 2-D convolution: `self` is `N × C_in × H × W`, `weight` is
+    /// `C_out × C_in × kH × kW`, `bias` has `C_out` values.
+    pub fn conv2d(
+        &self,
+        weight: &Var,
+        bias: Option<&Var>,
+        stride: [usize; 2],
+        padding: [usize; 2],
+        dilation: [usize; 2],
+    ) -> Var {
+        let params = ConvParams::new(&stride, &padding, &dilation);
+        self.conv_nd("conv2d", weight, bias, params)
+    }
+
+    /// 3-D convolution: `self` is `N × C_in × D × H × W`, `weight` is
+    /// `C_out × C_in × kD × kH × kW`.
+    pub fn conv3d(
+        &self,
+        weight: &Var,
+        bias: Option<&Var>,
+        stride: [usize; 3],
+        padding: [usize; 3],
+        dilation: [usize; 3],
+    ) -> Var {
+        let params = ConvParams::new(&stride, &padding, &dilation);
+        self.conv_nd("conv3d", weight, bias, params)
+    }
+
+    /// 3-D transposed convolution: `self` is `N × C_in × D × H × W`,
+    /// `weight` is `C_in × C_out × kD × kH × kW` (PyTorch's layout).
+    pub fn conv_transpose3d(
+        &self,
+        weight: &Var,
+        bias: Option<&Var>,
+        stride: [usize; 3],
+        padding: [usize; 3],
+        output_padding: [usize; 3],
+    ) -> Var {
+        let params = ConvParams::new(&stride, &padding, &[1; 3]);
+        let (x, w) = (self.value(), weight.value());
+        let bv: Option<Tensor> = bias.map(|b| b.value());
+        let y = x.conv_transpose(&w, bv.as_ref(), &params, &output_padding);
+        let (rx, rw, rb) = (
+            self.requires_grad(),
+            weight.requires_grad(),
+            bias.is_some_and(|b| b.requires_grad()),
+        );
+        let w_shape = w.shape().to_vec();
+        let saved_x = rw.then_some(x);
+        let saved_w = rx.then_some(w);
+        let has_bias = bias.is_some();
+        Var::from_op(
+            "conv_transpose3d",
+            y,
+            &parents(self, weight, bias),
+            move |g| {
+                // g has the shape of the adjoint convolution's input.
+                let mut grads = vec![
+                    saved_w.as_ref().map(|w| g.conv(w, None, &params)),
+                    saved_x
+                        .as_ref()
+                        .map(|x| g.conv_weight_grad(x, &w_shape, &params)),
+                ];
+                if has_bias {
+                    grads.push(rb.then(|| g.conv_bias_grad()));
+                }
+                grads
+            },
+        )
+    }
+}

@@ -1,0 +1,140 @@
+//! Backward kernels of the convolution: input gradient (column gradient
+//! `Wᵀ · gy` per tile, scattered back by col2vol), weight gradient
+//! (`gy · cols(x)ᵀ` accumulated tile by tile) and bias gradient.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+use super::im2col::TilePlan;
+use super::{tile_len, Geometry};
+use crate::dtype::Element;
+
+/// Gradient with respect to the input (`batch × c_in × in_vol`) given the
+/// output gradient `gy`. Parallel over images × groups of input channels:
+/// each task owns its slice of the result, so col2vol needs no locking.
+pub(crate) fn conv_input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Vec<T> {
+    let (c_in, c_out, in_vol, out_vol, k_vol) =
+        (g.c_in, g.c_out, g.in_vol(), g.out_vol(), g.k_vol());
+    let mut dx = vec![T::zero(); g.batch * c_in * in_vol];
+    if dx.is_empty() || out_vol == 0 || c_out == 0 {
+        return dx;
+    }
+    let groups = rayon::current_num_threads()
+        .div_ceil(g.batch)
+        .clamp(1, c_in);
+    let group = c_in.div_ceil(groups);
+    let mut parts: Vec<(usize, usize, &mut [T])> = Vec::new();
+    for (n, image) in dx.chunks_mut(c_in * in_vol).enumerate() {
+        for (i, part) in image.chunks_mut(group * in_vol).enumerate() {
+            parts.push((n, i * group, part));
+        }
+    }
+    let wmat = MatRef::from_row_major_slice(w, c_out, g.col_rows());
+    parts.into_par_iter().for_each(|(n, c0, dxp)| {
+        let channels = dxp.len() / in_vol;
+        let rows = channels * k_vol;
+        // Wᵀ restricted to this group's rows of the column matrix.
+        let wt = wmat.subcols(c0 * k_vol, rows).transpose();
+        let gyn = &gy[n * c_out * out_vol..(n + 1) * c_out * out_vol];
+        if g.pointwise() {
+            let dst = MatMut::from_row_major_slice_mut(dxp, channels, in_vol);
+            let rhs = MatRef::from_row_major_slice(gyn, c_out, out_vol);
+            matmul(dst, Accum::Replace, wt, rhs, T::one(), Par::Seq);
+            return;
+        }
+        let tl = tile_len::<T>(rows, out_vol);
+        let mut col = vec![T::zero(); rows * tl];
+        let mut plan = TilePlan::default();
+        for p0 in (0..out_vol).step_by(tl) {
+            let len = tl.min(out_vol - p0);
+            let col = &mut col[..rows * len];
+            let rhs = MatRef::from_row_major_slice_with_stride(&gyn[p0..], c_out, len, out_vol);
+            let dst = MatMut::from_row_major_slice_mut(col, rows, len);
+            matmul(dst, Accum::Replace, wt, rhs, T::one(), Par::Seq);
+            plan.plan(g, p0, p0 + len);
+            plan.col2vol(col, dxp);
+        }
+    });
+    dx
+}
+
+/// Gradient with respect to the weight (`c_out × c_in·k_vol`) given the
+/// input `x` and output gradient `gy`. The tiles of all images are cut into
+/// a fixed number of chunks, each summed into its own accumulator in
+/// parallel; the accumulators are then added in order, so the result
+/// depends only on the shapes and the thread count.
+pub(crate) fn conv_weight_grad<T: Element>(g: &Geometry, x: &[T], gy: &[T]) -> Vec<T> {
+    let (c_in, c_out, in_vol, out_vol, rows) =
+        (g.c_in, g.c_out, g.in_vol(), g.out_vol(), g.col_rows());
+    let size = c_out * rows;
+    if size == 0 || g.batch == 0 || out_vol == 0 {
+        return vec![T::zero(); size];
+    }
+    let pointwise = g.pointwise();
+    let tl = tile_len::<T>(rows, out_vol);
+    let tiles = out_vol.div_ceil(tl);
+    let units = g.batch * tiles;
+    let chunk = units.div_ceil(2 * rayon::current_num_threads()).max(1);
+    let partials: Vec<Vec<T>> = (0..units.div_ceil(chunk))
+        .into_par_iter()
+        .map(|ci| {
+            let mut acc = vec![T::zero(); size];
+            let mut col = vec![T::zero(); if pointwise { 0 } else { rows * tl }];
+            let mut plan = TilePlan::default();
+            for u in ci * chunk..units.min((ci + 1) * chunk) {
+                let (n, p0) = (u / tiles, (u % tiles) * tl);
+                let len = tl.min(out_vol - p0);
+                let xn = &x[n * c_in * in_vol..(n + 1) * c_in * in_vol];
+                let cols = if pointwise {
+                    MatRef::from_row_major_slice_with_stride(&xn[p0..], c_in, len, in_vol)
+                } else {
+                    plan.plan(g, p0, p0 + len);
+                    plan.vol2col(xn, &mut col[..rows * len]);
+                    MatRef::from_row_major_slice(&col[..rows * len], rows, len)
+                };
+                let gyt = MatRef::from_row_major_slice_with_stride(
+                    &gy[n * c_out * out_vol + p0..],
+                    c_out,
+                    len,
+                    out_vol,
+                );
+                let dst = MatMut::from_row_major_slice_mut(&mut acc, c_out, rows);
+                matmul(dst, Accum::Add, gyt, cols.transpose(), T::one(), Par::Seq);
+            }
+            acc
+        })
+        .collect();
+    let mut parts = partials.into_iter();
+    let mut dw = parts.next().expect("at least one chunk");
+    for p in parts {
+        dw.iter_mut().zip(&p).for_each(|(a, &b)| *a += b);
+    }
+    dw
+}
+
+/// Per-channel sums of `v` (`n × c × vol`), accumulated in f64.
+pub(crate) fn channel_sums<T: Element>(v: &[T], n: usize, c: usize, vol: usize) -> Vec<T> {
+    const LANES: usize = 8;
+    let mut sums = vec![0f64; c];
+    for image in 0..n {
+        for (ch, s) in sums.iter_mut().enumerate() {
+            let plane = &v[(image * c + ch) * vol..(image * c + ch + 1) * vol];
+            // Independent partial sums, so the loop is not one long chain.
+            let mut acc = [0f64; LANES];
+            let mut chunks = plane.chunks_exact(LANES);
+            for ch8 in &mut chunks {
+                for (a, &x) in acc.iter_mut().zip(ch8) {
+                    *a += x.to_f64_lossy();
+                }
+            }
+            *s += acc.iter().sum::<f64>()
+                + chunks
+                    .remainder()
+                    .iter()
+                    .map(|x| x.to_f64_lossy())
+                    .sum::<f64>();
+        }
+    }
+    sums.into_iter().map(T::from_f64_lossy).collect()
+}

@@ -1,8 +1,14 @@
 //! Tensor operations, one file per family. Each is a method on `Tensor`
 //! that dispatches on device and element type to its kernel.
 
+pub mod batch_norm;
+pub mod cost_volume;
 pub mod elementwise;
 pub mod matmul;
+pub(crate) mod par;
+pub mod pool;
 pub mod reduce;
+pub mod resize;
 pub mod shape_ops;
 pub mod softmax;
+pub mod warp;

@@ -1,0 +1,317 @@
+//! 2-D max and average pooling over `N×C×H×W` inputs, forward and
+//! backward, with PyTorch's window geometry. Parallel over the `N·C` planes.
+
+use num_traits::Zero;
+
+use crate::dtype::Element;
+use crate::ops::par::{for_each_chunk, for_each_chunk2};
+use crate::tensor::Tensor;
+
+/// The window sweep along one axis.
+#[derive(Copy, Clone, Debug)]
+struct Axis {
+    input: usize,
+    kernel: usize,
+    stride: usize,
+    pad: usize,
+    output: usize,
+}
+
+impl Axis {
+    /// PyTorch's `pooling_output_shape`: in ceil mode the last window may
+    /// overhang the padded input (the first one too, for a kernel larger
+    /// than it), but one that would start inside the right padding is
+    /// dropped.
+    fn new(op: &str, input: usize, kernel: usize, stride: usize, pad: usize, ceil: bool) -> Axis {
+        assert!(
+            kernel > 0 && stride > 0 && input > 0,
+            "{op}: kernel {kernel}, stride {stride} and input size {input} must be positive"
+        );
+        assert!(
+            pad <= kernel / 2,
+            "{op}: padding {pad} is more than half the kernel {kernel}"
+        );
+        // Signed: in ceil mode a kernel may exceed the padded input.
+        let span = (input + 2 * pad) as isize - kernel as isize;
+        let s = stride as isize;
+        let mut output = if ceil {
+            (span + s - 1).div_euclid(s) + 1
+        } else {
+            span.div_euclid(s) + 1
+        };
+        if ceil && (output - 1) * s >= (input + pad) as isize {
+            output -= 1;
+        }
+        assert!(
+            output >= 1,
+            "{op}: kernel {kernel} (stride {stride}, padding {pad}) leaves no output for input size {input}"
+        );
+        let output = output as usize;
+        Axis {
+            input,
+            kernel,
+            stride,
+            pad,
+            output,
+        }
+    }
+
+    /// Window `o` in padded coordinates `[start, end)`, end clipped to the
+    /// padded input (the ceil-mode overhang is not part of the window).
+    fn padded(&self, o: usize) -> (isize, isize) {
+        let start = (o * self.stride) as isize - self.pad as isize;
+        let end = (start + self.kernel as isize).min((self.input + self.pad) as isize);
+        (start, end)
+    }
+
+    /// Window `o` clipped to the input: `[start, end)`.
+    fn clipped(&self, o: usize) -> (usize, usize) {
+        let (s, e) = self.padded(o);
+        (s.max(0) as usize, e.min(self.input as isize) as usize)
+    }
+}
+
+/// Geometry of one pooling call.
+struct Pool2d {
+    n: usize,
+    c: usize,
+    h: Axis,
+    w: Axis,
+}
+
+impl Pool2d {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        op: &str,
+        shape: &[usize],
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        ceil: bool,
+    ) -> Pool2d {
+        assert!(
+            shape.len() == 4,
+            "{op}: input of shape {shape:?} is not N×C×H×W"
+        );
+        Pool2d {
+            n: shape[0],
+            c: shape[1],
+            h: Axis::new(op, shape[2], kernel[0], stride[0], padding[0], ceil),
+            w: Axis::new(op, shape[3], kernel[1], stride[1], padding[1], ceil),
+        }
+    }
+
+    fn in_plane(&self) -> usize {
+        self.h.input * self.w.input
+    }
+
+    fn out_plane(&self) -> usize {
+        self.h.output * self.w.output
+    }
+
+    fn out_shape(&self) -> [usize; 4] {
+        [self.n, self.c, self.h.output, self.w.output]
+    }
+
+    fn in_shape(&self) -> [usize; 4] {
+        [self.n, self.c, self.h.input, self.w.input]
+    }
+
+    fn check_grad(&self, op: &str, g: &Tensor) {
+        assert!(
+            g.shape() == self.out_shape(),
+            "{op}: gradient of shape {:?}, expected {:?}",
+            g.shape(),
+            self.out_shape()
+        );
+    }
+
+    /// Average pooling's divisor of window `(oh, ow)`: padded zeros count
+    /// (count_include_pad), the ceil-mode overhang does not.
+    fn divisor(&self, oh: usize, ow: usize) -> f64 {
+        let (hs, he) = self.h.padded(oh);
+        let (ws, we) = self.w.padded(ow);
+        ((he - hs) * (we - ws)) as f64
+    }
+}
+
+fn max_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T], idx: &mut [u32]) {
+    let wi = p.w.input;
+    for oh in 0..p.h.output {
+        let (hs, he) = p.h.clipped(oh);
+        for ow in 0..p.w.output {
+            let (ws, we) = p.w.clipped(ow);
+            let mut best = T::neg_infinity();
+            let mut at = hs * wi + ws;
+            for ih in hs..he {
+                for (iw, &v) in x[ih * wi + ws..ih * wi + we].iter().enumerate() {
+                    // First maximum wins; NaN propagates (as PyTorch).
+                    if v > best || v.is_nan() {
+                        best = v;
+                        at = ih * wi + ws + iw;
+                    }
+                }
+            }
+            y[oh * p.w.output + ow] = best;
+            idx[oh * p.w.output + ow] = at as u32;
+        }
+    }
+}
+
+fn avg_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T]) {
+    let wi = p.w.input;
+    for oh in 0..p.h.output {
+        let (hs, he) = p.h.clipped(oh);
+        for ow in 0..p.w.output {
+            let (ws, we) = p.w.clipped(ow);
+            let mut s = T::zero();
+            for ih in hs..he {
+                for &v in &x[ih * wi + ws..ih * wi + we] {
+                    s += v;
+                }
+            }
+            y[oh * p.w.output + ow] = s / T::from_f64_lossy(p.divisor(oh, ow));
+        }
+    }
+}
+
+fn avg_plane_backward<T: Element>(p: &Pool2d, g: &[T], gx: &mut [T]) {
+    let wi = p.w.input;
+    for oh in 0..p.h.output {
+        let (hs, he) = p.h.clipped(oh);
+        for ow in 0..p.w.output {
+            let (ws, we) = p.w.clipped(ow);
+            let v = g[oh * p.w.output + ow] / T::from_f64_lossy(p.divisor(oh, ow));
+            for ih in hs..he {
+                for o in &mut gx[ih * wi + ws..ih * wi + we] {
+                    *o += v;
+                }
+            }
+        }
+    }
+}
+
+impl Tensor {
+    /// Max pooling of an `N×C×H×W` tensor (padding acts as −∞). Returns the
+    /// output and, per output element, the index of its maximum within the
+    /// input plane (the first maximum on ties).
+    pub fn max_pool2d(
+        &self,
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+    ) -> (Tensor, Vec<u32>) {
+        let p = Pool2d::new("max_pool2d", self.shape(), kernel, stride, padding, false);
+        assert!(
+            p.in_plane() <= u32::MAX as usize,
+            "max_pool2d: plane of {} values too large",
+            p.in_plane()
+        );
+        let (ip, op) = (p.in_plane(), p.out_plane());
+        let mut idx = vec![0u32; p.n * p.c * op];
+        let y = crate::dispatch_dtype!(self.dtype(), T => {
+            let x = self.as_slice::<T>();
+            let mut y = vec![T::zero(); p.n * p.c * op];
+            let work = x.len() * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
+            for_each_chunk2(&mut y, &mut idx, op, op, work, |i, yp, at| {
+                max_plane(&p, &x[i * ip..(i + 1) * ip], yp, at)
+            });
+            Tensor::from_vec(y, &p.out_shape())
+        });
+        (y, idx)
+    }
+
+    /// Gradient of `max_pool2d` for an input of shape `input_shape`:
+    /// each output's gradient goes to its maximum.
+    #[allow(clippy::too_many_arguments)]
+    pub fn max_pool2d_backward(
+        &self,
+        indices: &[u32],
+        input_shape: &[usize],
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+    ) -> Tensor {
+        let p = Pool2d::new(
+            "max_pool2d_backward",
+            input_shape,
+            kernel,
+            stride,
+            padding,
+            false,
+        );
+        p.check_grad("max_pool2d_backward", self);
+        assert_eq!(indices.len(), self.numel(), "max_pool2d_backward: indices");
+        let (ip, op) = (p.in_plane(), p.out_plane());
+        crate::dispatch_dtype!(self.dtype(), T => {
+            let g = self.as_slice::<T>();
+            let mut gx = vec![T::zero(); p.n * p.c * ip];
+            for_each_chunk(&mut gx, ip, ip + g.len(), |i, out| {
+                for (&gv, &at) in g[i * op..(i + 1) * op].iter().zip(&indices[i * op..(i + 1) * op]) {
+                    out[at as usize] += gv;
+                }
+            });
+            Tensor::from_vec(gx, &p.in_shape())
+        })
+    }
+
+    /// Average pooling of an `N×C×H×W` tensor. Padded zeros count in the
+    /// divisor (PyTorch's count_include_pad); in ceil mode a window that
+    /// overhangs the padded input divides by the count it holds.
+    pub fn avg_pool2d(
+        &self,
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        ceil_mode: bool,
+    ) -> Tensor {
+        let p = Pool2d::new(
+            "avg_pool2d",
+            self.shape(),
+            kernel,
+            stride,
+            padding,
+            ceil_mode,
+        );
+        let (ip, op) = (p.in_plane(), p.out_plane());
+        crate::dispatch_dtype!(self.dtype(), T => {
+            let x = self.as_slice::<T>();
+            let mut y = vec![T::zero(); p.n * p.c * op];
+            let work = x.len() * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
+            for_each_chunk(&mut y, op, work, |i, out| {
+                avg_plane(&p, &x[i * ip..(i + 1) * ip], out)
+            });
+            Tensor::from_vec(y, &p.out_shape())
+        })
+    }
+
+    /// Gradient of `avg_pool2d` for an input of shape `input_shape`.
+    pub fn avg_pool2d_backward(
+        &self,
+        input_shape: &[usize],
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        ceil_mode: bool,
+    ) -> Tensor {
+        let p = Pool2d::new(
+            "avg_pool2d_backward",
+            input_shape,
+            kernel,
+            stride,
+            padding,
+            ceil_mode,
+        );
+        p.check_grad("avg_pool2d_backward", self);
+        let (ip, op) = (p.in_plane(), p.out_plane());
+        crate::dispatch_dtype!(self.dtype(), T => {
+            let g = self.as_slice::<T>();
+            let mut gx = vec![T::zero(); p.n * p.c * ip];
+            let work = gx.len() * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
+            for_each_chunk(&mut gx, ip, work, |i, out| {
+                avg_plane_backward(&p, &g[i * op..(i + 1) * op], out)
+            });
+            Tensor::from_vec(gx, &p.in_shape())
+        })
+    }
+}

@@ -11,6 +11,7 @@ use tensor::{DType, Tensor};
 
 mod basic;
 mod conv;
+mod kernels;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {
@@ -236,6 +237,8 @@ pub fn run_case(case: &Case, dtype: DType) -> Outcome {
             Outcome::Ran(basic::run(case, dtype))
         }
         "conv2d" | "conv3d" | "conv_transpose3d" => Outcome::Ran(conv::run(case, dtype)),
+        "batch_norm" | "max_pool2d" | "avg_pool2d" | "avg_pool2d_ceil" | "bilinear"
+        | "trilinear" | "warp" | "cost_volume" => Outcome::Ran(kernels::run(case, dtype)),
         _ => Outcome::Unknown,
     }
 }

@@ -10,6 +10,7 @@ use serde_json::Value;
 use tensor::{DType, Tensor};
 
 mod basic;
+mod optim;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {
@@ -234,6 +235,7 @@ pub fn run_case(case: &Case, dtype: DType) -> Outcome {
         "softmax" | "log_softmax" | "leaky_relu" | "cross_entropy" => {
             Outcome::Ran(basic::run(case, dtype))
         }
+        "adam" => Outcome::Ran(optim::run(case, dtype)),
         _ => Outcome::Unknown,
     }
 }

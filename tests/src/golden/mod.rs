@@ -11,6 +11,7 @@ use tensor::{DType, Tensor};
 
 mod basic;
 mod optim;
+mod conv;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {
@@ -236,6 +237,7 @@ pub fn run_case(case: &Case, dtype: DType) -> Outcome {
             Outcome::Ran(basic::run(case, dtype))
         }
         "adam" => Outcome::Ran(optim::run(case, dtype)),
+        "conv2d" | "conv3d" | "conv_transpose3d" => Outcome::Ran(conv::run(case, dtype)),
         _ => Outcome::Unknown,
     }
 }

@@ -2,9 +2,14 @@
 //! vector-Jacobian product side by side.
 
 pub mod conv;
+pub mod batch_norm;
+pub mod cost_volume;
 pub mod elementwise;
 pub mod loss;
 pub mod matmul;
+pub mod pool;
 pub mod reduce;
+pub mod resize;
 pub mod shape;
 pub mod softmax;
+pub mod warp;

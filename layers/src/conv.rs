@@ -7,7 +7,7 @@ use autograd::Var;
 use tensor::{DType, Rng};
 
 use crate::init::conv_params;
-use crate::module::{join, Buffer, Module};
+use crate::module::{join, Buffer, Forward, Module};
 use crate::size::Size;
 
 /// Report `weight` and, when present, `bias` under `prefix`.
@@ -65,6 +65,16 @@ impl Conv2d {
             dilation: dilation.dims(),
         }
     }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        x.conv2d(
+            &self.weight,
+            self.bias.as_ref(),
+            self.stride,
+            self.padding,
+            self.dilation,
+        )
+    }
 }
 
 /// 3-D convolution (PyTorch's `nn.Conv3d`, one group).
@@ -103,6 +113,16 @@ impl Conv3d {
             padding: padding.dims(),
             dilation: dilation.dims(),
         }
+    }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        x.conv3d(
+            &self.weight,
+            self.bias.as_ref(),
+            self.stride,
+            self.padding,
+            self.dilation,
+        )
     }
 }
 
@@ -151,6 +171,16 @@ impl ConvTranspose3d {
             output_padding,
         }
     }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        x.conv_transpose3d(
+            &self.weight,
+            self.bias.as_ref(),
+            self.stride,
+            self.padding,
+            self.output_padding,
+        )
+    }
 }
 
 macro_rules! conv_module {
@@ -161,6 +191,12 @@ macro_rules! conv_module {
             }
             fn visit_buffers(&self, _prefix: &str, _f: &mut dyn FnMut(&str, &Buffer)) {}
             fn set_training(&self, _training: bool) {}
+        }
+
+        impl Forward for $ty {
+            fn forward(&self, x: &Var) -> Var {
+                <$ty>::forward(self, x)
+            }
         }
     };
 }

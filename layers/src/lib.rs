@@ -9,6 +9,7 @@ pub mod init;
 pub mod module;
 pub mod norm;
 pub mod optim;
+pub mod pool;
 pub mod sequential;
 pub mod size;
 
@@ -19,5 +20,6 @@ pub use conv::{Conv2d, Conv3d, ConvTranspose3d};
 pub use module::{join, Buffer, Forward, Module};
 pub use norm::{BatchNorm, BatchNorm2d, BatchNorm3d};
 pub use optim::{Adam, StepLr};
+pub use pool::{AvgPool2d, MaxPool2d, ResizeBilinear, ResizeTrilinear};
 pub use sequential::Sequential;
 pub use size::Size;

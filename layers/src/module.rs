@@ -200,11 +200,22 @@ impl<M: Forward + ?Sized> Forward for Box<M> {
 /// Implements [`Module`] for a struct by visiting the listed fields as
 /// children, each named after its field (or the string given after `=>`):
 ///
-/// ```ignore
-/// struct Cba { conv: Conv2d, bn: BatchNorm2d }
-/// layers::impl_module!(Cba { conv, bn });
-/// struct Block { a: Cba, shortcut: Option<Cba> }
+/// ```
+/// use layers::{impl_module, BatchNorm2d, Conv2d, Module};
+/// use tensor::Rng;
+///
+/// struct Cb { conv: Conv2d, bn: BatchNorm2d }
+/// layers::impl_module!(Cb { conv, bn });
+///
+/// struct Block { a: Cb, shortcut: Option<Cb> }
 /// layers::impl_module!(Block { a, shortcut => "down" });
+///
+/// let mut rng = Rng::new(0);
+/// let cb = |rng: &mut Rng| Cb { conv: Conv2d::new(4, 4, 1, 1, 0, 1, false, rng), bn: BatchNorm2d::new(4) };
+/// let block = Block { a: cb(&mut rng), shortcut: Some(cb(&mut rng)) };
+/// let names: Vec<String> = block.named_params().into_iter().map(|(n, _)| n).collect();
+/// assert_eq!(names, ["a.conv.weight", "a.bn.weight", "a.bn.bias",
+///                    "down.conv.weight", "down.bn.weight", "down.bn.bias"]);
 /// ```
 #[macro_export]
 macro_rules! impl_module {

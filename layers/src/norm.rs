@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use autograd::Var;
 use tensor::{DType, Tensor};
 
-use crate::module::{join, Buffer, Module};
+use crate::module::{join, Buffer, Forward, Module};
 
 /// Batch norm for inputs with `D` spatial dims.
 pub struct BatchNorm<const D: usize> {
@@ -42,6 +42,32 @@ impl<const D: usize> BatchNorm<D> {
     pub fn is_training(&self) -> bool {
         self.training.load(Ordering::Relaxed)
     }
+
+    /// Normalise `x` (`N×C×…` with `D` spatial dims). In training mode the
+    /// batch statistics are used and the running ones updated.
+    pub fn forward(&self, x: &Var) -> Var {
+        let shape = x.shape();
+        assert_eq!(
+            shape.len(),
+            D + 2,
+            "BatchNorm{D}d: expected a {}-D input, got shape {shape:?}",
+            D + 2
+        );
+        let (y, running) = x.batch_norm(
+            &self.weight,
+            &self.bias,
+            &self.running_mean.get(),
+            &self.running_var.get(),
+            self.is_training(),
+            self.momentum,
+            self.eps,
+        );
+        if let Some((mean, var)) = running {
+            self.running_mean.set(mean);
+            self.running_var.set(var);
+        }
+        y
+    }
 }
 
 impl<const D: usize> Module for BatchNorm<D> {
@@ -55,5 +81,11 @@ impl<const D: usize> Module for BatchNorm<D> {
     }
     fn set_training(&self, training: bool) {
         self.training.store(training, Ordering::Relaxed);
+    }
+}
+
+impl<const D: usize> Forward for BatchNorm<D> {
+    fn forward(&self, x: &Var) -> Var {
+        BatchNorm::forward(self, x)
     }
 }

@@ -36,40 +36,22 @@ fn toy(seed: u64) -> Toy {
     let mut rng = Rng::new(seed);
     Toy {
         stem: Cb {
-            conv: Conv2d::new(3, 4, 1, 1, 0, 1, false, &mut rng),
+            conv: Conv2d::new(3, 4, 3, 1, 1, 1, false, &mut rng),
             bn: BatchNorm2d::new(4),
         },
-        head: Conv2d::new(4, 2, 1, 1, 0, 1, true, &mut rng),
+        head: Conv2d::new(4, 2, 3, 2, 1, 1, true, &mut rng),
     }
 }
 
-/// 1×1 convolutions on `N×C` rows as matrix products, so the test needs no
-/// convolution kernel.
-fn linear(x: &Var, conv: &Conv2d) -> Var {
-    let s = conv.weight.shape();
-    let y = x.matmul(&conv.weight.reshape(&[s[0], s[1]]).transpose(0, 1));
-    match &conv.bias {
-        Some(b) => y.add(b),
-        None => y,
-    }
-}
-
-/// One training step on a fixed batch; the running mean follows the
-/// batch mean of the stem's output (momentum 0.1) so buffers change too.
+/// One training step on a fixed batch: conv → batch-norm (training mode,
+/// so the running statistics change too) → leaky ReLU → conv.
 fn train_step(m: &Toy, opt: &mut Adam, x: &Tensor, target: &Tensor) {
     opt.zero_grad();
-    let h = linear(&Var::constant(x.clone()), &m.stem.conv);
-    let batch_mean = h.value().mean(&[0], false);
-    let rm = m.stem.bn.running_mean.get();
-    m.stem
+    let h = m
+        .stem
         .bn
-        .running_mean
-        .set(rm.mul_scalar(0.9).add(&batch_mean.mul_scalar(0.1)));
-    let h = h
-        .mul(&m.stem.bn.weight)
-        .add(&m.stem.bn.bias)
-        .leaky_relu(0.2);
-    let y = linear(&h, &m.head);
+        .forward(&m.stem.conv.forward(&Var::constant(x.clone())));
+    let y = m.head.forward(&h.leaky_relu(0.2));
     let d = y.sub(&Var::constant(target.clone()));
     d.mul(&d).mean_all().backward();
     opt.step();
@@ -78,8 +60,8 @@ fn train_step(m: &Toy, opt: &mut Adam, x: &Tensor, target: &Tensor) {
 fn batch() -> (Tensor, Tensor) {
     let mut rng = Rng::new(99);
     (
-        Tensor::randn(&[6, 3], 0.0, 1.0, DType::F32, &mut rng),
-        Tensor::randn(&[6, 2], 0.0, 1.0, DType::F32, &mut rng),
+        Tensor::randn(&[2, 3, 5, 4], 0.0, 1.0, DType::F32, &mut rng),
+        Tensor::randn(&[2, 2, 3, 2], 0.0, 1.0, DType::F32, &mut rng),
     )
 }
 
@@ -96,6 +78,15 @@ fn bits(m: &dyn Module) -> BTreeMap<String, Vec<u64>> {
         .into_iter()
         .map(|(n, t)| (n, t.to_vec_f64().iter().map(|v| v.to_bits()).collect()))
         .collect()
+}
+
+/// The same names with the same bits, naming the first tensor that differs.
+fn assert_same_bits(a: &dyn Module, b: &dyn Module) {
+    let (a, b) = (bits(a), bits(b));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, va) in &a {
+        assert!(va == &b[name], "tensor {name} differs");
+    }
 }
 
 #[test]
@@ -115,7 +106,7 @@ fn module_state_round_trips_bit_for_bit() {
     let b = toy(2);
     assert_ne!(bits(&a), bits(&b));
     let got_meta = checkpoint::load(&path, &b, None).unwrap();
-    assert_eq!(bits(&a), bits(&b));
+    assert_same_bits(&a, &b);
     assert_eq!(got_meta, meta);
     for (_, t) in b.state_dict() {
         assert_eq!(t.dtype(), DType::F32);
@@ -133,7 +124,7 @@ fn module_state_round_trips_bit_for_bit() {
     let c = toy(3);
     c.to_dtype(DType::F64);
     checkpoint::load(&path, &c, None).unwrap();
-    assert_eq!(bits(&a), bits(&c));
+    assert_same_bits(&a, &c);
     assert_eq!(
         Checkpoint::read(&path)
             .unwrap()
@@ -189,7 +180,17 @@ fn resumed_training_is_bit_identical() {
     for _ in k..total {
         train_step(&c, &mut opt_c, &x, &target);
     }
-    assert_eq!(bits(&a), bits(&c));
+    assert_same_bits(&a, &c);
+    assert!(
+        c.stem
+            .bn
+            .running_mean
+            .get()
+            .to_vec_f64()
+            .iter()
+            .all(|&v| v != 0.0),
+        "training mode updates the running statistics"
+    );
     assert_eq!(opt_a.state()["stem.conv.weight"].step, (total - 2) as u64);
     assert_eq!(opt_c.state()["stem.conv.weight"].step, (total - 2) as u64);
     for (name, st) in opt_a.state() {
@@ -385,7 +386,7 @@ fn wrong_shape() {
     let path = dir.join("s.safetensors");
     let mut r = rows(&toy(1));
     let i = r.iter().position(|x| x.0 == "stem.conv.weight").unwrap();
-    r[i].2 = vec![4, 3];
+    r[i].2 = vec![4, 27];
     write_rows(&path, &r);
     let (err, msg) = load_error(&path);
     let CheckpointError::Mismatch(mm) = err else {
@@ -393,10 +394,10 @@ fn wrong_shape() {
     };
     assert_eq!(mm.wrong_shape.len(), 1);
     assert_eq!(mm.wrong_shape[0].name, "stem.conv.weight");
-    assert_eq!(mm.wrong_shape[0].in_file, [4, 3]);
-    assert_eq!(mm.wrong_shape[0].expected, [4, 3, 1, 1]);
+    assert_eq!(mm.wrong_shape[0].in_file, [4, 27]);
+    assert_eq!(mm.wrong_shape[0].expected, [4, 3, 3, 3]);
     assert!(
-        msg.contains("stem.conv.weight") && msg.contains("[4, 3, 1, 1]"),
+        msg.contains("stem.conv.weight") && msg.contains("[4, 3, 3, 3]"),
         "{msg}"
     );
 }
@@ -495,5 +496,5 @@ fn saving_over_a_checkpoint_replaces_it_whole() {
     checkpoint::save(&path, &b, None, &BTreeMap::new()).unwrap();
     let c = toy(3);
     checkpoint::load(&path, &c, None).unwrap();
-    assert_eq!(bits(&b), bits(&c));
+    assert_same_bits(&b, &c);
 }

@@ -309,12 +309,11 @@ impl Checkpoint {
                         mismatch.unexpected.push(key.clone());
                     }
                 }
-                if !param_steps.contains_key(name) {
-                    continue;
+                if param_steps.contains_key(name) {
+                    mismatch
+                        .unexpected
+                        .push(format!("{ADAM_PARAM_STEPS_KEY}[{name}]"));
                 }
-                mismatch
-                    .unexpected
-                    .push(format!("{ADAM_PARAM_STEPS_KEY}[{name}]"));
                 continue;
             };
             let value = param.value();

@@ -13,8 +13,8 @@ mod tensor;
 
 pub use device::Device;
 pub use dtype::{DType, Element};
-pub use ops::conv::ConvParams;
 pub use ops::batch_norm::ChannelStats;
+pub use ops::conv::ConvParams;
 pub use ops::cost_volume::View;
 pub use ops::elementwise::{BinaryOp, UnaryOp};
 pub use ops::matmul::gemm;

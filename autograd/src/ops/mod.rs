@@ -1,8 +1,8 @@
 //! Differentiable ops, one file per family: each forward call and its
 //! vector-Jacobian product side by side.
 
-pub mod conv;
 pub mod batch_norm;
+pub mod conv;
 pub mod cost_volume;
 pub mod elementwise;
 pub mod loss;

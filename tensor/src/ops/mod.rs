@@ -1,8 +1,8 @@
 //! Tensor operations, one file per family. Each is a method on `Tensor`
 //! that dispatches on device and element type to its kernel.
 
-pub mod conv;
 pub mod batch_norm;
+pub mod conv;
 pub mod cost_volume;
 pub mod elementwise;
 pub mod matmul;

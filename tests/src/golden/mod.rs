@@ -10,9 +10,9 @@ use serde_json::Value;
 use tensor::{DType, Tensor};
 
 mod basic;
-mod optim;
 mod conv;
 mod kernels;
+mod optim;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {

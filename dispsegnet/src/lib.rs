@@ -1,5 +1,13 @@
 //! DispSegNet: the model of SPEC.md, its losses, metrics, data sets and programs.
 
+pub mod audit;
 pub mod data;
+pub mod evaluate;
+pub mod loss;
+pub mod metrics;
+pub mod model;
 pub mod output;
 pub mod plot;
+pub mod postprocess;
+pub mod train;
+pub mod weights;

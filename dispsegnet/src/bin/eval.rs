@@ -1,0 +1,118 @@
+//! `eval`: D1-all, D1-noc, EPE, bad-2.0 and mIoU of a trained network over
+//! a data set, with and without post-processing, and D1 within each
+//! semantic class; printed as a table and written as JSON.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use dispsegnet::data::{open_dataset, Split};
+use dispsegnet::evaluate::{evaluate, DisparityFigures, EvalReport};
+use dispsegnet::model::Preset;
+use dispsegnet::weights::load_model;
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Evaluate a DispSegNet checkpoint on a data set in KITTI or Cityscapes layout.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    /// Checkpoint written by `train`, or a PyTorch state_dict as safetensors.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Data folder: KITTI layout (holding image_2, image_3, …) or a Cityscapes root.
+    #[arg(long)]
+    data: PathBuf,
+    /// Which pairs: val (KITTI: the last fifth), train, or all.
+    #[arg(long, default_value = "val")]
+    split: Split,
+    /// Preset, for a state_dict without metadata (default: from the file).
+    #[arg(long)]
+    preset: Option<Preset>,
+    /// Evaluate at most this many pairs.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Where to write the figures as JSON.
+    #[arg(long, default_value = "eval.json")]
+    out: PathBuf,
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or("—".into(), |v| format!("{:.2}%", 100.0 * v))
+}
+
+fn row(name: &str, f: &DisparityFigures) -> String {
+    format!(
+        "{name:<18} {:>9} {:>9} {:>9} {:>9}",
+        pct(f.d1_all),
+        pct(f.d1_noc),
+        f.epe.map_or("—".into(), |e| format!("{e:.3}")),
+        pct(f.bad2)
+    )
+}
+
+fn print_report(r: &EvalReport) {
+    println!("{} pairs", r.pairs);
+    if !r.has_disparity {
+        println!("this data set has no disparity ground truth: no disparity figures");
+    } else {
+        println!(
+            "{:<18} {:>9} {:>9} {:>9} {:>9}",
+            "", "D1-all", "D1-noc", "EPE px", "bad-2.0"
+        );
+        println!("{}", row("raw", &r.raw));
+        if let Some(p) = &r.postprocessed {
+            println!("{}", row("post-processed", p));
+        }
+    }
+    if r.has_labels {
+        println!("mean IoU (19 classes): {}", pct(r.miou));
+    } else {
+        println!("this data set has no labels: no segmentation figures");
+    }
+    if !r.per_class.is_empty() {
+        println!("\nD1 within each class (raw):");
+        for c in &r.per_class {
+            println!("  {:<14} {:>9}  ({} px)", c.class, pct(c.d1), c.pixels);
+        }
+    }
+}
+
+fn run(args: &Args) -> Result<()> {
+    if args.out.is_dir() {
+        anyhow::bail!(
+            "--out {}: is a folder; give a file name for the JSON",
+            args.out.display()
+        );
+    }
+    let model = load_model(&args.checkpoint, args.preset)?;
+    let ds = open_dataset(&args.data, args.split)?;
+    let n = args.limit.map_or(ds.len(), |l| l.min(ds.len()));
+    let bar = ProgressBar::new(n as u64);
+    bar.set_style(
+        ProgressStyle::with_template("evaluating {bar:30} {pos}/{len} [{elapsed}<{eta}]")
+            .expect("valid template"),
+    );
+    let report = evaluate(&model, ds.as_ref(), 0..n, true, |_, _| {
+        bar.inc(1);
+        Ok(())
+    })?;
+    bar.finish_and_clear();
+    print_report(&report);
+    let json = serde_json::to_string_pretty(&report)?;
+    layers::checkpoint::write_atomic(&args.out, json.as_bytes())
+        .with_context(|| "writing the figures")?;
+    println!("\nfigures written to {}", args.out.display());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,176 @@
+//! `train`: trains DispSegNet. With no flags: the tiny preset on generated
+//! street scenes, on the CPU, in about 15 minutes on 2 cores.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use dispsegnet::model::Preset;
+use dispsegnet::train::{parse_size, train, DataSource, TrainConfig, WeightConfig};
+use tensor::Device;
+
+/// Train DispSegNet (disparity without ground truth, guided by semantics).
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    /// Network size: tiny or paper.
+    #[arg(long, default_value = "tiny")]
+    preset: Preset,
+    /// Training data: synthetic, kitti:PATH or cityscapes:PATH.
+    #[arg(long, default_value = "synthetic")]
+    data: DataSource,
+    /// Random crop of each training pair, HxW.
+    #[arg(long, default_value = "128x256", value_parser = parse_size)]
+    crop: (usize, usize),
+    #[arg(long, default_value_t = TrainConfig::default().steps)]
+    steps: u64,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = TrainConfig::default().lr)]
+    lr: f64,
+    /// Halve the learning rate every N steps (0: never).
+    #[arg(long, default_value_t = TrainConfig::default().lr_halve_every)]
+    lr_halve_every: u64,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// cpu, or cuda / cuda:N (needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    device: Device,
+    /// Output folder: checkpoints, log.jsonl, curves.png, samples/, summary.json.
+    #[arg(long, default_value = "runs/train")]
+    out: PathBuf,
+    /// Continue from a checkpoint of this run (the same flags).
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    #[arg(long, default_value_t = TrainConfig::default().checkpoint_every)]
+    checkpoint_every: u64,
+    /// How many checkpoints to keep.
+    #[arg(long, default_value_t = TrainConfig::default().keep_checkpoints)]
+    keep_checkpoints: usize,
+    #[arg(long, default_value_t = TrainConfig::default().validate_every)]
+    validate_every: u64,
+    /// Validation pairs used during training (the final validation uses all).
+    #[arg(long, default_value_t = TrainConfig::default().val_pairs)]
+    val_pairs: usize,
+    /// Synthetic data: number of pairs, size HxW, and the folder they are kept in.
+    #[arg(long, default_value_t = TrainConfig::default().synth_count)]
+    synth_count: usize,
+    #[arg(long, default_value = "256x512", value_parser = parse_size)]
+    synth_size: (usize, usize),
+    #[arg(long, default_value = "runs/data")]
+    synth_dir: PathBuf,
+    /// Stage weights of SPEC §4 (Loss = w_init·L_init + w_ref·L_ref + w_seg·L_seg).
+    #[arg(long, default_value_t = WeightConfig::default().init)]
+    w_init: f64,
+    #[arg(long, default_value_t = WeightConfig::default().refined)]
+    w_ref: f64,
+    #[arg(long, default_value_t = WeightConfig::default().segmentation)]
+    w_seg: f64,
+    /// Loss weights within the initial stage.
+    #[arg(long, default_value_t = WeightConfig::default().init_photometric)]
+    w_init_photometric: f64,
+    #[arg(long, default_value_t = WeightConfig::default().init_consistency)]
+    w_init_consistency: f64,
+    #[arg(long, default_value_t = WeightConfig::default().init_regularisation)]
+    w_init_regularisation: f64,
+    /// Loss weights within the refined stage.
+    #[arg(long, default_value_t = WeightConfig::default().ref_photometric)]
+    w_ref_photometric: f64,
+    #[arg(long, default_value_t = WeightConfig::default().ref_consistency)]
+    w_ref_consistency: f64,
+    #[arg(long, default_value_t = WeightConfig::default().ref_smoothness)]
+    w_ref_smoothness: f64,
+    /// Ablation: no smoothness term.
+    #[arg(long)]
+    no_smoothness: bool,
+    /// Ablation: no segmentation term.
+    #[arg(long)]
+    no_segmentation: bool,
+    /// Ablation: no refinement stage (D = D_init).
+    #[arg(long)]
+    no_refine: bool,
+    /// Skip a batch whose loss or gradient is not finite (default: stop).
+    #[arg(long)]
+    skip_nonfinite: bool,
+    /// Background data-loading threads.
+    #[arg(long, default_value_t = TrainConfig::default().workers)]
+    workers: usize,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+impl Args {
+    fn config(&self) -> TrainConfig {
+        TrainConfig {
+            preset: self.preset,
+            data: self.data.clone(),
+            synth_count: self.synth_count,
+            synth_size: self.synth_size,
+            synth_dir: self.synth_dir.clone(),
+            crop: self.crop,
+            steps: self.steps,
+            lr: self.lr,
+            lr_halve_every: self.lr_halve_every,
+            seed: self.seed,
+            out: self.out.clone(),
+            checkpoint_every: self.checkpoint_every,
+            keep_checkpoints: self.keep_checkpoints,
+            validate_every: self.validate_every,
+            val_pairs: self.val_pairs,
+            weights: WeightConfig {
+                init: self.w_init,
+                refined: self.w_ref,
+                segmentation: self.w_seg,
+                init_photometric: self.w_init_photometric,
+                init_consistency: self.w_init_consistency,
+                init_regularisation: self.w_init_regularisation,
+                ref_photometric: self.w_ref_photometric,
+                ref_consistency: self.w_ref_consistency,
+                ref_smoothness: self.w_ref_smoothness,
+            },
+            no_smoothness: self.no_smoothness,
+            no_segmentation: self.no_segmentation,
+            no_refine: self.no_refine,
+            skip_nonfinite: self.skip_nonfinite,
+            workers: self.workers,
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if args.device != Device::Cpu {
+        eprintln!(
+            "error: --device {}: {}",
+            args.device,
+            tensor::device::cuda_unavailable_message()
+        );
+        return ExitCode::FAILURE;
+    }
+    let cfg = args.config();
+    match train(&cfg, args.resume.as_deref(), args.quiet) {
+        Ok(s) => {
+            let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
+            println!(
+                "trained {} steps in {:.0} s: D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
+                s.steps,
+                s.seconds,
+                pct(s.d1_all),
+                pct(s.d1_noc),
+                s.epe.map_or("n/a".into(), |e| format!("{e:.3} px")),
+                pct(s.miou),
+                s.validation_pairs
+            );
+            println!(
+                "outputs in {} (checkpoint {})",
+                cfg.out.display(),
+                s.checkpoint.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,223 @@
+//! Running a trained network over a data set: predictions for one pair, and
+//! the metrics of SPEC §5 over many (raw and post-processed, with D1 within
+//! each semantic class where labels exist). Used by `train` (validation) and
+//! `eval`.
+
+use autograd::{no_grad, Var};
+use layers::Module;
+use serde::Serialize;
+use tensor::{DType, Tensor};
+
+use crate::data::{DataError, Dataset, StereoSample};
+use crate::metrics::{ConfusionMatrix, DisparityErrors, StereoMetrics, NUM_CLASSES};
+use crate::model::DispSegNet;
+use crate::postprocess::postprocess;
+
+/// What the network predicts for one pair, at the pair's resolution.
+pub struct Prediction {
+    pub height: usize,
+    pub width: usize,
+    /// Refined left disparity, `1×1×H×W`, pixels.
+    pub disp: Tensor,
+    /// Refined right disparity.
+    pub disp_right: Tensor,
+    /// Left class logits, `1×C×H×W`.
+    pub logits: Tensor,
+    /// Every output of both views by name (`disp_init.left`, …), for `--raw`.
+    pub raw: Vec<(String, Tensor)>,
+}
+
+impl Prediction {
+    /// The class of each left pixel (train ids), H·W.
+    pub fn classes(&self) -> Vec<u8> {
+        self.logits
+            .argmax(1, false)
+            .to_vec_f64()
+            .into_iter()
+            .map(|c| c as u8)
+            .collect()
+    }
+
+    /// The left disparity after the left-right check and fill of SPEC §5.
+    pub fn postprocessed(&self) -> Tensor {
+        postprocess(&self.disp, &self.disp_right)
+    }
+}
+
+/// Images of a sample as `1×3×H×W` tensors in the model's element type.
+pub fn sample_images(s: &StereoSample, dtype: DType) -> (Tensor, Tensor) {
+    let shape = [1, 3, s.height, s.width];
+    (
+        Tensor::from_vec(s.left.clone(), &shape).to_dtype(dtype),
+        Tensor::from_vec(s.right.clone(), &shape).to_dtype(dtype),
+    )
+}
+
+/// Run the network on one pair in evaluation mode (batch statistics are
+/// neither used nor updated) without recording a graph; the model's
+/// training flag is restored afterwards by the caller's `train()`.
+pub fn predict(model: &DispSegNet, left: &Tensor, right: &Tensor) -> Prediction {
+    model.eval();
+    let out =
+        no_grad(|| model.forward(&Var::constant(left.clone()), &Var::constant(right.clone())));
+    let (h, w) = (left.dim(2), left.dim(3));
+    let mut raw = Vec::new();
+    for (view, v) in [("left", &out.left), ("right", &out.right)] {
+        raw.push((format!("disp_init.{view}"), v.disp_init.value()));
+        raw.push((format!("disp.{view}"), v.disp.value()));
+        raw.push((format!("logits.{view}"), v.logits.value()));
+        raw.push((format!("embedding.{view}"), v.embedding.value()));
+    }
+    Prediction {
+        height: h,
+        width: w,
+        disp: out.left.disp.value(),
+        disp_right: out.right.disp.value(),
+        logits: out.left.logits.value(),
+        raw,
+    }
+}
+
+/// Disparity figures over a data set (None where there is no ground truth).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct DisparityFigures {
+    pub d1_all: Option<f64>,
+    pub d1_noc: Option<f64>,
+    pub epe: Option<f64>,
+    pub bad2: Option<f64>,
+    pub pixels: u64,
+}
+
+impl DisparityFigures {
+    fn from_metrics(m: &StereoMetrics) -> DisparityFigures {
+        DisparityFigures {
+            d1_all: m.all.d1(),
+            d1_noc: m.noc.d1(),
+            epe: m.all.epe(),
+            bad2: m.all.bad2(),
+            pixels: m.all.pixels,
+        }
+    }
+}
+
+/// D1 of the pixels of one semantic class (the paper's per-class analysis).
+#[derive(Clone, Debug, Serialize)]
+pub struct ClassD1 {
+    pub class: String,
+    pub pixels: u64,
+    pub d1: Option<f64>,
+}
+
+/// Everything `evaluate` measures.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EvalReport {
+    pub pairs: usize,
+    pub has_disparity: bool,
+    pub has_labels: bool,
+    pub raw: DisparityFigures,
+    pub postprocessed: Option<DisparityFigures>,
+    pub miou: Option<f64>,
+    pub per_class: Vec<ClassD1>,
+}
+
+/// The 19 Cityscapes train classes, by train id.
+pub const CLASS_NAMES: [&str; NUM_CLASSES] = [
+    "road",
+    "sidewalk",
+    "building",
+    "wall",
+    "fence",
+    "pole",
+    "traffic light",
+    "traffic sign",
+    "vegetation",
+    "terrain",
+    "sky",
+    "person",
+    "rider",
+    "car",
+    "truck",
+    "bus",
+    "train",
+    "motorcycle",
+    "bicycle",
+];
+
+/// The element type the model's parameters are stored in.
+pub fn model_dtype(model: &DispSegNet) -> DType {
+    let mut dtype = DType::F32;
+    model.visit_params("", &mut |_, p| dtype = p.value().dtype());
+    dtype
+}
+
+fn gt_tensor(v: &[f32], h: usize, w: usize) -> Tensor {
+    Tensor::from_vec(v.to_vec(), &[1, 1, h, w])
+}
+
+/// Evaluate `model` on the pairs `indices` of `ds`; `on_pair` sees each
+/// sample with its prediction (to write images, say). With `post` the
+/// post-processed disparity is measured as well.
+pub fn evaluate(
+    model: &DispSegNet,
+    ds: &dyn Dataset,
+    indices: impl IntoIterator<Item = usize>,
+    post: bool,
+    mut on_pair: impl FnMut(&StereoSample, &Prediction) -> Result<(), DataError>,
+) -> Result<EvalReport, DataError> {
+    let dtype = model_dtype(model);
+    let mut raw = StereoMetrics::default();
+    let mut processed = StereoMetrics::default();
+    let mut confusion = ConfusionMatrix::new(NUM_CLASSES);
+    let mut per_class = vec![DisparityErrors::default(); NUM_CLASSES];
+    let mut report = EvalReport::default();
+    for i in indices {
+        let s = ds.get(i)?;
+        let (left, right) = sample_images(&s, dtype);
+        let pred = predict(model, &left, &right);
+        let (h, w) = (s.height, s.width);
+        if let Some(all) = &s.disp_occ {
+            let gt_all = gt_tensor(all, h, w);
+            let gt_noc = s.disp_noc.as_ref().map(|v| gt_tensor(v, h, w));
+            raw.add(&pred.disp, &gt_all, gt_noc.as_ref());
+            if post {
+                processed.add(&pred.postprocessed(), &gt_all, gt_noc.as_ref());
+            }
+            if let Some(labels) = &s.labels {
+                // Per class: ground truth kept only on that class's pixels.
+                for (c, errors) in per_class.iter_mut().enumerate() {
+                    let masked: Vec<f32> = all
+                        .iter()
+                        .zip(labels)
+                        .map(|(&g, &l)| if l as usize == c { g } else { 0.0 })
+                        .collect();
+                    errors.merge(&DisparityErrors::measure(
+                        &pred.disp,
+                        &gt_tensor(&masked, h, w),
+                    ));
+                }
+            }
+        }
+        if let Some(labels) = &s.labels {
+            let l: Vec<f32> = labels.iter().map(|&v| v as f32).collect();
+            confusion.add_logits(&pred.logits, &Tensor::from_vec(l, &[1, h, w]));
+        }
+        report.has_disparity |= s.disp_occ.is_some();
+        report.has_labels |= s.labels.is_some();
+        report.pairs += 1;
+        on_pair(&s, &pred)?;
+    }
+    report.raw = DisparityFigures::from_metrics(&raw);
+    report.postprocessed = post.then(|| DisparityFigures::from_metrics(&processed));
+    report.miou = confusion.mean_iou();
+    report.per_class = per_class
+        .iter()
+        .zip(CLASS_NAMES)
+        .filter(|(e, _)| e.pixels > 0)
+        .map(|(e, name)| ClassD1 {
+            class: name.to_string(),
+            pixels: e.pixels,
+            d1: e.d1(),
+        })
+        .collect();
+    Ok(report)
+}

@@ -1,0 +1,100 @@
+//! The run's checkpoints: `checkpoints/step-NNNNNNN.safetensors` in the
+//! output folder, model + Adam state + the step and configuration in the
+//! metadata, written atomically; the oldest beyond `keep` are deleted.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use layers::checkpoint::{self, Checkpoint};
+use layers::optim::Adam;
+
+use crate::model::DispSegNet;
+
+use super::config::TrainConfig;
+
+pub const STEP_KEY: &str = "step";
+pub const CONFIG_KEY: &str = "train_config";
+pub const PRESET_KEY: &str = "preset";
+
+fn folder(out: &Path) -> PathBuf {
+    out.join("checkpoints")
+}
+
+fn file_step(p: &Path) -> Option<u64> {
+    let name = p.file_name()?.to_str()?;
+    name.strip_prefix("step-")?
+        .strip_suffix(".safetensors")?
+        .parse()
+        .ok()
+}
+
+/// The checkpoints of a run folder, oldest first.
+pub fn list(out: &Path) -> Vec<(u64, PathBuf)> {
+    let Ok(entries) = std::fs::read_dir(folder(out)) else {
+        return Vec::new();
+    };
+    let mut found: Vec<(u64, PathBuf)> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter_map(|p| file_step(&p).map(|s| (s, p)))
+        .collect();
+    found.sort();
+    found
+}
+
+/// Save after `step` steps; then delete all but the newest `keep`.
+pub fn save(
+    out: &Path,
+    model: &DispSegNet,
+    adam: &Adam,
+    cfg: &TrainConfig,
+    step: u64,
+) -> Result<PathBuf> {
+    let dir = folder(out);
+    std::fs::create_dir_all(&dir)
+        .with_context(|| format!("{}: cannot create folder", dir.display()))?;
+    let path = dir.join(format!("step-{step:07}.safetensors"));
+    let mut meta = BTreeMap::new();
+    meta.insert(STEP_KEY.to_string(), step.to_string());
+    meta.insert(PRESET_KEY.to_string(), cfg.preset.to_string());
+    meta.insert(CONFIG_KEY.to_string(), serde_json::to_string(cfg)?);
+    checkpoint::save(&path, model, Some(adam), &meta)?;
+    let all = list(out);
+    for (_, old) in all
+        .iter()
+        .take(all.len().saturating_sub(cfg.keep_checkpoints))
+    {
+        std::fs::remove_file(old)
+            .with_context(|| format!("{}: cannot delete old checkpoint", old.display()))?;
+    }
+    Ok(path)
+}
+
+/// Load a checkpoint written by `save` into `model` and `adam`; returns the
+/// step it was taken after. A checkpoint of another preset is refused
+/// before anything is loaded.
+pub fn resume(path: &Path, model: &DispSegNet, adam: &mut Adam, cfg: &TrainConfig) -> Result<u64> {
+    let ckpt = Checkpoint::read(path)?;
+    let meta = ckpt.metadata();
+    if let Some(p) = meta.get(PRESET_KEY) {
+        if *p != cfg.preset.to_string() {
+            bail!(
+                "{}: checkpoint of preset '{p}', but this run is '{}' (--preset)",
+                path.display(),
+                cfg.preset
+            );
+        }
+    }
+    let step: u64 = meta
+        .get(STEP_KEY)
+        .and_then(|s| s.parse().ok())
+        .with_context(|| {
+            format!(
+                "{}: not a training checkpoint (no '{STEP_KEY}' in its metadata)",
+                path.display()
+            )
+        })?;
+    ckpt.load_module(model, true)?;
+    ckpt.load_optimizer(adam)?;
+    Ok(step)
+}

@@ -1,0 +1,288 @@
+//! Everything a training run is configured by, and how it turns into the
+//! model configuration and the loss weights.
+
+use std::path::PathBuf;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use tensor::View;
+
+use crate::loss::{segmentation_name, term_name, LossWeights, Stage, Term};
+use crate::model::{ModelConfig, Preset};
+
+/// Where training pairs come from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum DataSource {
+    /// Generated street scenes (made once, then reused).
+    Synthetic,
+    /// A folder in KITTI 2015 layout (its `training/` folder or the folder
+    /// holding `image_2`).
+    Kitti(PathBuf),
+    /// A Cityscapes root (with `leftImg8bit/`, `rightImg8bit/`, `gtFine/`).
+    Cityscapes(PathBuf),
+}
+
+impl FromStr for DataSource {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let path = |p: &str, kind: &str| {
+            if p.is_empty() {
+                Err(format!("'{s}': give the folder after '{kind}:'"))
+            } else {
+                Ok(PathBuf::from(p))
+            }
+        };
+        match s.split_once(':') {
+            None if s == "synthetic" => Ok(DataSource::Synthetic),
+            Some(("kitti", p)) => path(p, "kitti").map(DataSource::Kitti),
+            Some(("cityscapes", p)) => path(p, "cityscapes").map(DataSource::Cityscapes),
+            _ => Err(format!(
+                "unknown data source '{s}' (expected synthetic, kitti:PATH or cityscapes:PATH)"
+            )),
+        }
+    }
+}
+
+/// The weights of SPEC §4, each changeable: stage weights, then the weight
+/// of each loss within its stage.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WeightConfig {
+    pub init: f64,
+    pub refined: f64,
+    pub segmentation: f64,
+    pub init_photometric: f64,
+    pub init_consistency: f64,
+    pub init_regularisation: f64,
+    pub ref_photometric: f64,
+    pub ref_consistency: f64,
+    pub ref_smoothness: f64,
+}
+
+impl Default for WeightConfig {
+    fn default() -> Self {
+        WeightConfig {
+            init: 0.3,
+            refined: 0.7,
+            segmentation: 0.1,
+            init_photometric: 0.8,
+            init_consistency: 0.01,
+            init_regularisation: 0.001,
+            ref_photometric: 0.8,
+            ref_consistency: 0.05,
+            ref_smoothness: 0.005,
+        }
+    }
+}
+
+/// A training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    #[serde(with = "preset_name")]
+    pub preset: Preset,
+    pub data: DataSource,
+    /// Synthetic data: how many pairs, their size (H, W), and where they live.
+    pub synth_count: usize,
+    pub synth_size: (usize, usize),
+    pub synth_dir: PathBuf,
+    /// Random crop (H, W) of each training pair.
+    pub crop: (usize, usize),
+    pub steps: u64,
+    pub lr: f64,
+    /// Halve the learning rate every this many steps (0: never).
+    pub lr_halve_every: u64,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub checkpoint_every: u64,
+    /// Checkpoints kept (the oldest are deleted).
+    pub keep_checkpoints: usize,
+    pub validate_every: u64,
+    /// Validation pairs used during training (the final validation uses all).
+    pub val_pairs: usize,
+    pub weights: WeightConfig,
+    pub no_smoothness: bool,
+    pub no_segmentation: bool,
+    pub no_refine: bool,
+    /// On a non-finite loss or gradient: skip the batch (else stop).
+    pub skip_nonfinite: bool,
+    /// Background loader threads.
+    pub workers: usize,
+}
+
+impl Default for TrainConfig {
+    /// The embedded default: the tiny preset on generated scenes, sized to
+    /// finish within 15 minutes on 2 CPU cores.
+    fn default() -> Self {
+        TrainConfig {
+            preset: Preset::Tiny,
+            data: DataSource::Synthetic,
+            synth_count: 200,
+            synth_size: (256, 512),
+            synth_dir: PathBuf::from("runs/data"),
+            crop: (128, 256),
+            steps: 400,
+            lr: 1e-3,
+            lr_halve_every: 150,
+            seed: 0,
+            out: PathBuf::from("runs/train"),
+            checkpoint_every: 50,
+            keep_checkpoints: 3,
+            validate_every: 100,
+            val_pairs: 8,
+            weights: WeightConfig::default(),
+            no_smoothness: false,
+            no_segmentation: false,
+            no_refine: false,
+            skip_nonfinite: false,
+            workers: 1,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn model_config(&self) -> ModelConfig {
+        let mut m = ModelConfig::preset(self.preset);
+        m.refine = !self.no_refine;
+        m
+    }
+
+    /// The loss weights of SPEC §4 from the stage and loss weights, with
+    /// the ablations' terms left out.
+    pub fn loss_weights(&self) -> LossWeights {
+        let w = &self.weights;
+        let mut out = LossWeights::empty();
+        for view in [View::Left, View::Right] {
+            let init = [
+                (Term::Photometric, w.init_photometric),
+                (Term::Consistency, w.init_consistency),
+                (Term::Regularisation, w.init_regularisation),
+            ];
+            for (term, tw) in init {
+                out.set(&term_name(Stage::Init, term, view), w.init * tw);
+            }
+            let mut refined = vec![
+                (Term::Photometric, w.ref_photometric),
+                (Term::Consistency, w.ref_consistency),
+            ];
+            if !self.no_smoothness {
+                refined.push((Term::Smoothness, w.ref_smoothness));
+            }
+            for (term, tw) in refined {
+                out.set(&term_name(Stage::Refined, term, view), w.refined * tw);
+            }
+            if !self.no_segmentation {
+                out.set(&segmentation_name(view), w.segmentation);
+            }
+        }
+        out
+    }
+
+    /// Sizes that cannot work, named by their flag.
+    pub fn validate(&self) -> Result<(), String> {
+        let (ch, cw) = self.crop;
+        if ch == 0 || cw == 0 {
+            return Err(format!("--crop {ch}x{cw}: both sides must be positive"));
+        }
+        if self.steps == 0 {
+            return Err("--steps 0: nothing to train".into());
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(format!("--lr {}: must be a positive number", self.lr));
+        }
+        if self.checkpoint_every == 0 || self.validate_every == 0 {
+            return Err("--checkpoint-every and --validate-every must be at least 1".into());
+        }
+        if self.keep_checkpoints == 0 {
+            return Err("--keep-checkpoints must be at least 1".into());
+        }
+        if self.data == DataSource::Synthetic {
+            let (h, w) = self.synth_size;
+            if h < ch || w < cw {
+                return Err(format!(
+                    "--crop {ch}x{cw} is larger than the synthetic images ({h}x{w}, --synth-size)"
+                ));
+            }
+            if self.synth_count < 5 {
+                return Err(format!(
+                    "--synth-count {}: at least 5 pairs (one fifth is the validation split)",
+                    self.synth_count
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A preset in JSON as its name (`"tiny"`, `"paper"`).
+mod preset_name {
+    use super::Preset;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(p: &Preset, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(p.name())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Preset, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
+}
+
+/// Parse `HxW` (e.g. `128x256`).
+pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (h, w) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("'{s}': expected a size HxW, e.g. 128x256"))?;
+    let num = |v: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("'{s}': expected a size HxW, e.g. 128x256"))
+    };
+    Ok((num(h)?, num(w)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn data_sources_parse() {
+        assert_eq!("synthetic".parse(), Ok(DataSource::Synthetic));
+        assert_eq!("kitti:/d".parse(), Ok(DataSource::Kitti("/d".into())));
+        assert_eq!(
+            "cityscapes:c".parse(),
+            Ok(DataSource::Cityscapes("c".into()))
+        );
+        assert!("kitti:".parse::<DataSource>().is_err());
+        assert!("imagenet:/x"
+            .parse::<DataSource>()
+            .unwrap_err()
+            .contains("imagenet"));
+    }
+
+    #[test]
+    fn sizes_parse() {
+        assert_eq!(parse_size("128x256"), Ok((128, 256)));
+        assert!(parse_size("128").is_err());
+        assert!(parse_size("ax2").is_err());
+    }
+
+    #[test]
+    fn default_weights_are_the_papers() {
+        assert_eq!(TrainConfig::default().loss_weights(), LossWeights::paper());
+    }
+
+    #[test]
+    fn ablations_drop_their_terms() {
+        let cfg = TrainConfig {
+            no_smoothness: true,
+            no_segmentation: true,
+            ..Default::default()
+        };
+        let w = cfg.loss_weights();
+        assert!(w
+            .iter()
+            .all(|(n, _)| !n.contains("smoothness") && !n.starts_with("segmentation")));
+        assert_eq!(w.iter().count(), 10);
+    }
+}

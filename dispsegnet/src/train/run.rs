@@ -1,0 +1,403 @@
+//! The training loop: data in the background, forward, the losses of
+//! SPEC §4, backward, Adam; progress, log, checkpoints, validation, plot,
+//! sample predictions and the summary.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use autograd::Var;
+use indicatif::{ProgressBar, ProgressStyle};
+use layers::optim::{Adam, StepLr};
+use layers::Module;
+use serde::Serialize;
+use tensor::Tensor;
+
+use crate::data::synth::{write_dataset, SynthConfig};
+use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSample};
+use crate::evaluate::{evaluate, model_dtype, sample_images, EvalReport, Prediction};
+use crate::loss::{total_loss, LossInputs};
+use crate::model::DispSegNet;
+use crate::output::{write_disparity_color_png, write_error_map_png, write_segmentation_png};
+use crate::plot::{save_png, Panel, Series};
+
+use super::checkpoints;
+use super::config::{DataSource, TrainConfig};
+use super::log::{Log, Record, StepRecord, ValidationRecord};
+
+/// What `summary.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub steps: u64,
+    pub seconds: f64,
+    pub d1_all: Option<f64>,
+    pub d1_noc: Option<f64>,
+    pub epe: Option<f64>,
+    pub miou: Option<f64>,
+    pub validation_pairs: usize,
+    pub checkpoint: PathBuf,
+}
+
+/// The data sets of a run: training pairs and validation pairs.
+pub fn open_data(cfg: &TrainConfig, quiet: bool) -> Result<(Arc<dyn Dataset>, Arc<dyn Dataset>)> {
+    let root = match &cfg.data {
+        DataSource::Synthetic => synthetic_folder(cfg, quiet)?,
+        DataSource::Kitti(p) | DataSource::Cityscapes(p) => p.clone(),
+    };
+    let train: Arc<dyn Dataset> = open_dataset(&root, Split::Train)?.into();
+    let val: Arc<dyn Dataset> = open_dataset(&root, Split::Val)?.into();
+    if train.is_empty() {
+        bail!("{}: no training pairs", root.display());
+    }
+    Ok((train, val))
+}
+
+/// Generate the synthetic set once; later runs with the same parameters
+/// reuse it (a `COMPLETE` marker says it was written to the end).
+fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
+    let (h, w) = cfg.synth_size;
+    let dir = cfg.synth_dir.join(format!(
+        "synthetic-{h}x{w}-n{}-seed{}",
+        cfg.synth_count, cfg.seed
+    ));
+    let training = dir.join("training");
+    let marker = dir.join("COMPLETE");
+    if marker.exists() {
+        return Ok(training);
+    }
+    let synth = SynthConfig::new(h, w);
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(cfg.synth_count as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "generating synthetic pairs {bar:30} {pos}/{len} [{elapsed}<{eta}]",
+        )
+        .expect("valid template"),
+    );
+    write_dataset(&dir, &synth, cfg.synth_count, cfg.seed, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    std::fs::write(&marker, b"").with_context(|| format!("{}: cannot write", marker.display()))?;
+    Ok(training)
+}
+
+fn labels_tensor(s: &StereoSample, like: &Tensor) -> Option<Tensor> {
+    s.labels.as_ref().map(|l| {
+        let v: Vec<f32> = l.iter().map(|&x| x as f32).collect();
+        Tensor::from_vec(v, &[1, s.height, s.width]).to_dtype(like.dtype())
+    })
+}
+
+/// The first parameter whose gradient holds a NaN or an infinity.
+fn non_finite_grad(model: &DispSegNet) -> Option<String> {
+    let mut bad = None;
+    model.visit_params("", &mut |name, p| {
+        if bad.is_none()
+            && p.grad()
+                .is_some_and(|g| g.to_vec_f64().iter().any(|v| !v.is_finite()))
+        {
+            bad = Some(name.to_string());
+        }
+    });
+    bad
+}
+
+fn write_samples(
+    dir: &Path,
+    step: u64,
+    s: &StereoSample,
+    p: &Prediction,
+    maxdisp: f32,
+) -> Result<()> {
+    let (w, h) = (s.width, s.height);
+    let stem = dir.join(format!("step-{step:07}-{}", s.name));
+    let disp: Vec<f32> = p.disp.to_vec_f64().into_iter().map(|v| v as f32).collect();
+    write_disparity_color_png(&stem.with_extension("disp.png"), &disp, w, h, Some(maxdisp))?;
+    write_segmentation_png(&stem.with_extension("seg.png"), &p.classes(), w, h)?;
+    if let Some(gt) = &s.disp_occ {
+        write_error_map_png(
+            &stem.with_extension("error.png"),
+            &disp,
+            gt,
+            s.disp_noc.as_deref(),
+            w,
+            h,
+        )?;
+    }
+    Ok(())
+}
+
+fn plot(out: &Path, log: &Log) -> Result<()> {
+    let mut loss = Series {
+        name: "total".into(),
+        ..Default::default()
+    };
+    let mut terms: std::collections::BTreeMap<String, Series> = Default::default();
+    let mut val: [Series; 3] = ["D1-all", "EPE/10", "1 - mIoU"].map(|n| Series {
+        name: n.into(),
+        ..Default::default()
+    });
+    for r in &log.records {
+        match r {
+            Record::Step(s) if !s.skipped => {
+                loss.points.push((s.step as f64, s.loss));
+                // Sum each loss over stage and view: photometric, consistency, …
+                let mut by_kind: std::collections::BTreeMap<String, f64> = Default::default();
+                for (name, v) in &s.terms {
+                    let kind = name.split('.').rev().nth(1).unwrap_or(name).to_string();
+                    *by_kind.entry(kind).or_default() += v;
+                }
+                for (kind, v) in by_kind {
+                    terms
+                        .entry(kind.clone())
+                        .or_insert_with(|| Series {
+                            name: kind,
+                            ..Default::default()
+                        })
+                        .points
+                        .push((s.step as f64, v));
+                }
+            }
+            Record::Validation(v) => {
+                let x = v.validation_step as f64;
+                for (series, value) in
+                    val.iter_mut()
+                        .zip([v.d1_all, v.epe.map(|e| e / 10.0), v.miou.map(|m| 1.0 - m)])
+                {
+                    if let Some(value) = value {
+                        series.points.push((x, value));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut loss_series = vec![loss];
+    loss_series.extend(terms.into_values());
+    let panels = [
+        Panel {
+            title: "training loss and its terms (summed over stages and views; log scale) vs step"
+                .into(),
+            series: loss_series,
+            log_y: true,
+        },
+        Panel {
+            title: "validation vs step: D1-all, EPE/10 (pixels), 1 - mIoU".into(),
+            series: val.to_vec(),
+            log_y: false,
+        },
+    ];
+    save_png(&panels, &out.join("curves.png"))
+}
+
+fn validation_record(step: u64, r: &EvalReport) -> ValidationRecord {
+    ValidationRecord {
+        validation_step: step,
+        pairs: r.pairs,
+        d1_all: r.raw.d1_all,
+        d1_noc: r.raw.d1_noc,
+        epe: r.raw.epe,
+        miou: r.miou,
+    }
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v))
+}
+
+fn describe(r: &ValidationRecord) -> String {
+    format!(
+        "D1-all {}, D1-noc {}, EPE {}, mIoU {} ({} pairs)",
+        pct(r.d1_all),
+        pct(r.d1_noc),
+        r.epe.map_or("n/a".into(), |e| format!("{e:.3} px")),
+        pct(r.miou),
+        r.pairs
+    )
+}
+
+/// Train as `cfg` says; `resume` continues from a checkpoint of this run.
+pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Summary> {
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    let start_time = Instant::now();
+    std::fs::create_dir_all(&cfg.out)
+        .with_context(|| format!("{}: cannot create output folder", cfg.out.display()))?;
+    let samples_dir = cfg.out.join("samples");
+    std::fs::create_dir_all(&samples_dir)
+        .with_context(|| format!("{}: cannot create", samples_dir.display()))?;
+    let (train_set, val_set) = open_data(cfg, quiet)?;
+
+    let model =
+        DispSegNet::new(cfg.model_config(), cfg.seed).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let dtype = model_dtype(&model);
+    let mut adam = Adam::new(model.named_params(), cfg.lr);
+    if cfg.lr_halve_every > 0 {
+        adam = adam.with_schedule(StepLr {
+            every: cfg.lr_halve_every,
+            factor: 0.5,
+        });
+    }
+    let start = match resume {
+        Some(p) => checkpoints::resume(p, &model, &mut adam, cfg)?,
+        None => 0,
+    };
+    if start >= cfg.steps {
+        bail!(
+            "{}: checkpoint is already at step {start} of {} (--steps)",
+            resume.unwrap().display(),
+            cfg.steps
+        );
+    }
+    let mut log = Log::open(&cfg.out, resume.map(|_| start))?;
+    let weights = cfg.loss_weights();
+    let maxdisp = cfg.model_config().maxdisp as f32;
+
+    // Sample k of the run is the same whether or not the run was resumed.
+    let mut loader = Loader::new(
+        Arc::clone(&train_set),
+        LoaderConfig {
+            crop: Some(cfg.crop),
+            seed: cfg.seed,
+            shuffle: true,
+            workers: cfg.workers,
+            start: start as usize,
+            ..Default::default()
+        },
+    )?;
+
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(cfg.steps)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:25} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}, {per_sec}]",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(start);
+    let validate = |step: u64, pairs: usize, post: bool, log: &mut Log| -> Result<EvalReport> {
+        let n = val_set.len().min(pairs);
+        let mut first = true;
+        let report = evaluate(&model, val_set.as_ref(), 0..n, post, |s, p| {
+            if first {
+                first = false;
+                write_samples(&samples_dir, step, s, p, maxdisp)
+                    .map_err(|e| crate::data::DataError::Invalid(e.to_string()))?;
+            }
+            Ok(())
+        })?;
+        model.train();
+        let rec = validation_record(step, &report);
+        bar.println(format!("step {step}: validation {}", describe(&rec)));
+        log.push(Record::Validation(rec))?;
+        plot(&cfg.out, log)?;
+        Ok(report)
+    };
+    if start == 0 && !val_set.is_empty() {
+        validate(0, cfg.val_pairs, false, &mut log)?;
+    }
+
+    model.train();
+    let mut last_ckpt = None;
+    for step in start + 1..=cfg.steps {
+        let t0 = Instant::now();
+        let sample = loader.next().context("the data loader stopped")??;
+        let (left, right) = sample_images(&sample, dtype);
+        let inputs = LossInputs {
+            labels: labels_tensor(&sample, &left),
+            left: left.clone(),
+            right: right.clone(),
+        };
+        let out = model.forward(&Var::constant(left), &Var::constant(right));
+        let (total, terms) = total_loss(&out, &inputs, &weights);
+        let values = terms.values();
+        let loss = total.value().item();
+        let bad_term = values
+            .iter()
+            .find(|(_, v)| !v.is_finite())
+            .map(|(n, _)| n.clone());
+        let mut problem = match (&bad_term, loss.is_finite()) {
+            (Some(t), _) => Some(format!("loss term '{t}' is {}", values[t])),
+            (None, false) => Some(format!("total loss is {loss}")),
+            _ => None,
+        };
+        if problem.is_none() {
+            total.backward();
+            problem = non_finite_grad(&model).map(|p| format!("gradient of '{p}' is not finite"));
+        }
+        let skipped = problem.is_some();
+        if let Some(what) = problem {
+            if !cfg.skip_nonfinite {
+                bail!("step {step}: {what}; stopped before the optimiser step (no checkpoint written with it). Pass --skip-nonfinite to skip such batches.");
+            }
+            bar.println(format!(
+                "step {step}: {what}; batch skipped (--skip-nonfinite)"
+            ));
+        } else {
+            adam.step();
+        }
+        adam.zero_grad();
+        log.push(Record::Step(StepRecord {
+            step,
+            loss,
+            terms: values.clone(),
+            lr: adam.lr(),
+            seconds: t0.elapsed().as_secs_f64(),
+            skipped,
+        }))?;
+        let get = |kind: &str| {
+            values
+                .iter()
+                .filter(|(n, _)| n.contains(kind))
+                .map(|(_, v)| v)
+                .sum::<f64>()
+        };
+        bar.set_message(format!(
+            "loss {loss:.4} (photo {:.3} cons {:.3} reg {:.4} smooth {:.4} seg {:.3})",
+            get("photometric"),
+            get("consistency"),
+            get("regularisation"),
+            get("smoothness"),
+            get("segmentation")
+        ));
+        bar.set_position(step);
+        if step % cfg.checkpoint_every == 0 || step == cfg.steps {
+            last_ckpt = Some(checkpoints::save(&cfg.out, &model, &adam, cfg, step)?);
+        }
+        if step % cfg.validate_every == 0 && step != cfg.steps && !val_set.is_empty() {
+            validate(step, cfg.val_pairs, false, &mut log)?;
+        }
+    }
+    bar.finish_and_clear();
+    drop(loader);
+
+    let report = if val_set.is_empty() {
+        EvalReport::default()
+    } else {
+        validate(cfg.steps, usize::MAX, true, &mut log)?
+    };
+    let summary = Summary {
+        steps: cfg.steps,
+        seconds: start_time.elapsed().as_secs_f64(),
+        d1_all: report.raw.d1_all,
+        d1_noc: report.raw.d1_noc,
+        epe: report.raw.epe,
+        miou: report.miou,
+        validation_pairs: report.pairs,
+        checkpoint: last_ckpt.expect("the last step writes a checkpoint"),
+    };
+    let path = cfg.out.join("summary.json");
+    layers::checkpoint::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    let eval_path = cfg.out.join("validation.json");
+    layers::checkpoint::write_atomic(
+        &eval_path,
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    Ok(summary)
+}

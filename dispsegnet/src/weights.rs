@@ -1,0 +1,57 @@
+//! A trained network from a file: a checkpoint written by `train`, or a
+//! PyTorch `state_dict` saved with safetensors (f32 or f64, cast as needed).
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use layers::checkpoint::Checkpoint;
+
+use crate::model::{DispSegNet, ModelConfig, Preset};
+use crate::train::checkpoints::{CONFIG_KEY, PRESET_KEY};
+use crate::train::TrainConfig;
+
+/// Load `path` into a new network. The preset comes from the checkpoint's
+/// metadata where `train` wrote it, else from `preset`, else from the
+/// stem's width; a
+/// file whose tensors don't fit it is refused, naming every mismatch.
+pub fn load_model(path: &Path, preset: Option<Preset>) -> Result<DispSegNet> {
+    let ckpt = Checkpoint::read(path)?;
+    let meta = ckpt.metadata();
+    let stored: Option<Preset> = match meta.get(PRESET_KEY) {
+        Some(p) => Some(
+            p.parse()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+        ),
+        None => None,
+    };
+    if let (Some(s), Some(p)) = (stored, preset) {
+        if s != p {
+            bail!(
+                "{}: checkpoint of preset '{s}', not '{p}' (--preset)",
+                path.display()
+            );
+        }
+    }
+    // A PyTorch state_dict carries no metadata: its stem's width tells.
+    let guessed = ckpt.tensor("trunk.stem.conv.weight").and_then(|w| {
+        [Preset::Tiny, Preset::Paper]
+            .into_iter()
+            .find(|p| ModelConfig::preset(*p).width == w.dim(0))
+    });
+    let preset = stored.or(preset).or(guessed).unwrap_or(Preset::Tiny);
+    // A run trained without the refinement stage has no `refine.*` tensors.
+    let config: ModelConfig = match meta
+        .get(CONFIG_KEY)
+        .map(|c| serde_json::from_str::<TrainConfig>(c))
+    {
+        Some(Ok(c)) => c.model_config(),
+        _ => {
+            let mut c = ModelConfig::preset(preset);
+            c.refine = ckpt.names().any(|n| n.starts_with("refine."));
+            c
+        }
+    };
+    let model = DispSegNet::new(config, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
+    ckpt.load_module(&model, true)?;
+    Ok(model)
+}

@@ -1,0 +1,290 @@
+//! The programs as a user runs them: a short training run and its resume,
+//! eval and infer on its checkpoint, and bad input of every kind, each a
+//! one-line error naming what is wrong, a non-zero exit, no panic.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use layers::checkpoint::Checkpoint;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dispsegnet-programs-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(bin: &str, args: &[&str]) -> Output {
+    let exe = match bin {
+        "train" => env!("CARGO_BIN_EXE_train"),
+        "eval" => env!("CARGO_BIN_EXE_eval"),
+        "infer" => env!("CARGO_BIN_EXE_infer"),
+        "synth" => env!("CARGO_BIN_EXE_synth"),
+        other => panic!("no binary {other}"),
+    };
+    Command::new(exe)
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+/// A failed run: non-zero exit, no panic, a message containing `needle`.
+#[track_caller]
+fn assert_fails_with(o: &Output, needle: &str) {
+    let err = stderr(o);
+    assert!(
+        !o.status.success(),
+        "expected failure, got success; stderr: {err}"
+    );
+    assert!(
+        !err.contains("panicked"),
+        "panic instead of an error: {err}"
+    );
+    assert!(
+        err.contains(needle),
+        "message does not mention '{needle}': {err}"
+    );
+}
+
+/// A very small training run: 64×128 generated pairs, 64×128 crops.
+fn train_args<'a>(out: &'a str, data: &'a str, steps: &'a str) -> Vec<&'a str> {
+    vec![
+        "--out",
+        out,
+        "--synth-dir",
+        data,
+        "--synth-count",
+        "5",
+        "--synth-size",
+        "64x128",
+        "--crop",
+        "64x128",
+        "--steps",
+        steps,
+        "--checkpoint-every",
+        "2",
+        "--validate-every",
+        "2",
+        "--val-pairs",
+        "1",
+        "--quiet",
+    ]
+}
+
+fn tensors(path: &Path) -> Vec<(String, Vec<f64>)> {
+    let c = Checkpoint::read(path).unwrap();
+    let mut names: Vec<String> = c.names().map(String::from).collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| (n.clone(), c.tensor(&n).unwrap().to_vec_f64()))
+        .collect()
+}
+
+#[test]
+fn train_resume_eval_infer() {
+    let dir = temp_dir("train");
+    let data = dir.join("data");
+    let (straight, resumed) = (dir.join("straight"), dir.join("resumed"));
+    let (data_s, straight_s, resumed_s) = (
+        data.to_str().unwrap(),
+        straight.to_str().unwrap(),
+        resumed.to_str().unwrap(),
+    );
+
+    let o = run("train", &train_args(straight_s, data_s, "4"));
+    assert!(o.status.success(), "train failed: {}", stderr(&o));
+    for f in ["log.jsonl", "curves.png", "summary.json", "validation.json"] {
+        assert!(straight.join(f).is_file(), "{f} missing");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(straight.join("summary.json")).unwrap())
+            .unwrap();
+    for key in ["steps", "seconds", "d1_all", "d1_noc", "epe", "miou"] {
+        assert!(summary.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert!(std::fs::read_dir(straight.join("samples")).unwrap().count() > 0);
+
+    // Two steps, then resume from that checkpoint for the other two.
+    let o = run("train", &train_args(resumed_s, data_s, "2"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mid = resumed.join("checkpoints/step-0000002.safetensors");
+    let mut args = train_args(resumed_s, data_s, "4");
+    args.extend(["--resume", mid.to_str().unwrap()]);
+    let o = run("train", &args);
+    assert!(o.status.success(), "resume failed: {}", stderr(&o));
+    let last = "checkpoints/step-0000004.safetensors";
+    let (a, b) = (tensors(&straight.join(last)), tensors(&resumed.join(last)));
+    assert_eq!(a.len(), b.len());
+    for ((na, va), (nb, vb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert!(
+            va == vb,
+            "{na} differs between the resumed and the uninterrupted run"
+        );
+    }
+
+    // eval and infer on the checkpoint and the generated KITTI-layout folder.
+    let ckpt = straight.join(last);
+    let kitti = std::fs::read_dir(&data)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path()
+        .join("training");
+    let eval_json = dir.join("eval.json");
+    let o = run(
+        "eval",
+        &[
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--data",
+            kitti.to_str().unwrap(),
+            "--out",
+            eval_json.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "eval failed: {}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        table.contains("D1-all") && table.contains("post-processed"),
+        "{table}"
+    );
+    assert!(eval_json.is_file());
+
+    let infer_out = dir.join("infer");
+    let left = kitti.join("image_2/000000_10.png");
+    let right = kitti.join("image_3/000000_10.png");
+    let gt = kitti.join("disp_occ_0/000000_10.png");
+    let raw = dir.join("raw.safetensors");
+    let o = run(
+        "infer",
+        &[
+            "--left",
+            left.to_str().unwrap(),
+            "--right",
+            right.to_str().unwrap(),
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--out",
+            infer_out.to_str().unwrap(),
+            "--gt",
+            gt.to_str().unwrap(),
+            "--raw",
+            raw.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "infer failed: {}", stderr(&o));
+    for f in [
+        "disparity.png",
+        "disparity_color.png",
+        "segmentation.png",
+        "error.png",
+        "points.ply",
+    ] {
+        assert!(infer_out.join(f).is_file(), "{f} missing");
+    }
+    assert!(Checkpoint::read(&raw)
+        .unwrap()
+        .names()
+        .any(|n| n == "disp.left"));
+
+    // A checkpoint of another preset is refused, naming it.
+    let o = run(
+        "eval",
+        &[
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--data",
+            kitti.to_str().unwrap(),
+            "--preset",
+            "paper",
+        ],
+    );
+    assert_fails_with(&o, "preset");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_gives_one_line_errors() {
+    let dir = temp_dir("bad");
+    let missing = dir.join("nope.png");
+    let not_png = dir.join("not.png");
+    std::fs::write(&not_png, b"hello, not an image").unwrap();
+    let not_ckpt = dir.join("ckpt.safetensors");
+    std::fs::write(&not_ckpt, b"\x10\x00\x00\x00\x00\x00\x00\x00{garbage").unwrap();
+    let (m, n, c) = (
+        missing.to_str().unwrap(),
+        not_png.to_str().unwrap(),
+        not_ckpt.to_str().unwrap(),
+    );
+
+    assert_fails_with(
+        &run("infer", &["--left", m, "--right", m, "--checkpoint", c]),
+        "nope.png",
+    );
+    assert_fails_with(
+        &run("infer", &["--left", n, "--right", n, "--checkpoint", c]),
+        "not a PNG",
+    );
+    let small = dir.join("small.png");
+    let big = dir.join("big.png");
+    image::RgbImage::new(16, 8).save(&small).unwrap();
+    image::RgbImage::new(32, 8).save(&big).unwrap();
+    let o = run(
+        "infer",
+        &[
+            "--left",
+            small.to_str().unwrap(),
+            "--right",
+            big.to_str().unwrap(),
+            "--checkpoint",
+            c,
+        ],
+    );
+    assert_fails_with(&o, "differs");
+    let o = run(
+        "infer",
+        &[
+            "--left",
+            small.to_str().unwrap(),
+            "--right",
+            small.to_str().unwrap(),
+            "--checkpoint",
+            c,
+        ],
+    );
+    assert_fails_with(&o, "ckpt.safetensors");
+    assert_fails_with(&run("train", &["--preset", "huge"]), "huge");
+    assert_fails_with(&run("train", &["--data", "imagenet:/x"]), "imagenet");
+    assert_fails_with(&run("train", &["--crop", "12by3"]), "12by3");
+    assert_fails_with(&run("train", &["--device", "tpu"]), "tpu");
+    assert_fails_with(
+        &run("train", &["--data", &format!("kitti:{m}")]),
+        "nope.png",
+    );
+    // An output path that is a file of the user's is left alone.
+    let user_file = dir.join("precious.txt");
+    std::fs::write(&user_file, b"keep me").unwrap();
+    let o = run(
+        "infer",
+        &[
+            "--left",
+            small.to_str().unwrap(),
+            "--right",
+            small.to_str().unwrap(),
+            "--checkpoint",
+            c,
+            "--out",
+            user_file.to_str().unwrap(),
+        ],
+    );
+    assert_fails_with(&o, "precious.txt");
+    assert_eq!(std::fs::read(&user_file).unwrap(), b"keep me");
+    let _ = std::fs::remove_dir_all(&dir);
+}

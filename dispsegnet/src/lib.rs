@@ -1,6 +1,10 @@
 //! DispSegNet: the model of SPEC.md, its losses, metrics, data sets and programs.
 
+pub mod audit;
 pub mod data;
+pub mod loss;
 pub mod metrics;
+pub mod model;
 pub mod output;
 pub mod plot;
+pub mod postprocess;

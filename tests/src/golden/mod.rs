@@ -10,6 +10,7 @@ use serde_json::Value;
 use tensor::{DType, Tensor};
 
 mod basic;
+mod model;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {
@@ -233,6 +234,9 @@ pub fn run_case(case: &Case, dtype: DType) -> Outcome {
     match case.op.as_str() {
         "softmax" | "log_softmax" | "leaky_relu" | "cross_entropy" => {
             Outcome::Ran(basic::run(case, dtype))
+        }
+        "soft_argmin" | "ssim_dist" | "total_loss" | "model_weights" | "model_io" => {
+            model::run(case, dtype)
         }
         _ => Outcome::Unknown,
     }

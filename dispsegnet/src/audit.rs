@@ -1,0 +1,246 @@
+//! Gradient audit of the whole model: a float64 gradcheck (central
+//! differences against the analytic gradient, fast mode by default) of
+//! the total loss with respect to chosen parameters or chosen outputs.
+//!
+//! The losses treat some values as constants (the smoothness terms'
+//! left-right weights); the audit holds them at their values at the point
+//! it checks, so the numeric derivative is that of the function whose
+//! gradient the code computes.
+//!
+//! The model must be in float64 (`Module::to_dtype(DType::F64)`) and so
+//! must the inputs. Batch-norm runs in whatever mode the model is in; in
+//! training mode every evaluation updates the running statistics, so they
+//! are put back (with the parameters) when the audit ends.
+
+use autograd::{grad, gradcheck, no_grad, GradcheckError, GradcheckOptions, Var};
+use layers::Module;
+use tensor::{DType, Tensor};
+
+use crate::loss::{Detached, LossInputs, LossTerms, LossWeights};
+use crate::model::{DispSegNet, Outputs, ViewOutputs};
+
+/// Why an audit failed.
+#[derive(Debug, thiserror::Error)]
+pub enum AuditError {
+    #[error("gradient audit: {0} is {1}; the audit needs float64")]
+    NotFloat64(String, DType),
+    #[error("gradient audit: no parameter or output named '{0}'")]
+    UnknownName(String),
+    #[error("gradient audit: nothing to check (no names given)")]
+    Empty,
+    /// The analytic and numeric gradients disagree. `location` names the
+    /// parameter or output (and element, in full mode).
+    #[error("gradient audit failed at {location}: {source}")]
+    Mismatch {
+        location: String,
+        source: GradcheckError,
+    },
+}
+
+/// The output names an audit accepts: `<output>.<view>` with output
+/// `disp_init`, `disp`, `logits` or `embedding` and view `left` or `right`.
+pub const OUTPUT_NAMES: [&str; 8] = [
+    "disp_init.left",
+    "disp.left",
+    "logits.left",
+    "embedding.left",
+    "disp_init.right",
+    "disp.right",
+    "logits.right",
+    "embedding.right",
+];
+
+fn output_slot<'a>(o: &'a mut Outputs, name: &str) -> Option<&'a mut Var> {
+    let (field, view) = name.split_once('.')?;
+    let v: &mut ViewOutputs = match view {
+        "left" => &mut o.left,
+        "right" => &mut o.right,
+        _ => return None,
+    };
+    Some(match field {
+        "disp_init" => &mut v.disp_init,
+        "disp" => &mut v.disp,
+        "logits" => &mut v.logits,
+        "embedding" => &mut v.embedding,
+        _ => return None,
+    })
+}
+
+fn check_f64(what: &str, t: &Tensor) -> Result<(), AuditError> {
+    if t.dtype() == DType::F64 {
+        Ok(())
+    } else {
+        Err(AuditError::NotFloat64(what.to_string(), t.dtype()))
+    }
+}
+
+fn check_inputs(inputs: &LossInputs) -> Result<(), AuditError> {
+    check_f64("the left image", &inputs.left)?;
+    check_f64("the right image", &inputs.right)
+}
+
+/// `"name"`, or `"name[i, j, …]"` for an element in full mode.
+fn locate(names: &[String], sizes: &[Vec<usize>], e: &GradcheckError) -> String {
+    let Some(flat) = e.input_index.as_ref().map(|i| i[0]) else {
+        return if names.len() <= 3 {
+            format!("{} (a random projection)", names.join(", "))
+        } else {
+            format!("the {} parameters given (a random projection)", names.len())
+        };
+    };
+    let mut start = 0;
+    for (name, shape) in names.iter().zip(sizes) {
+        let n: usize = shape.iter().product();
+        if flat < start + n {
+            let idx = tensor::shape::strides(shape)
+                .iter()
+                .zip(shape)
+                .map(|(s, d)| ((flat - start) / s) % d)
+                .collect::<Vec<_>>();
+            return format!("{name}{idx:?}");
+        }
+        start += n;
+    }
+    names.join(", ")
+}
+
+/// Gradcheck of the total loss with respect to the parameters named in
+/// `names` (dotted, as `Module::named_params` gives them), seen as one
+/// flat vector: in fast mode each projection costs one forward and
+/// backward pass and two forward passes, however many parameters.
+pub fn audit_params(
+    model: &DispSegNet,
+    inputs: &LossInputs,
+    weights: &LossWeights,
+    names: &[&str],
+    opts: &GradcheckOptions,
+) -> Result<(), AuditError> {
+    if names.is_empty() {
+        return Err(AuditError::Empty);
+    }
+    check_inputs(inputs)?;
+    let all = model.named_params();
+    let mut params = Vec::new();
+    for &name in names {
+        let p = all
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, p)| p.clone())
+            .ok_or_else(|| AuditError::UnknownName(name.to_string()))?;
+        check_f64(name, &p.value())?;
+        params.push(p);
+    }
+    let saved: Vec<Tensor> = params.iter().map(|p| p.value()).collect();
+    let buffers: Vec<Tensor> = model.named_buffers().iter().map(|(_, b)| b.get()).collect();
+    let shapes: Vec<Vec<usize>> = saved.iter().map(|t| t.shape().to_vec()).collect();
+    let flat = Tensor::cat(
+        &saved
+            .iter()
+            .map(|t| t.reshape(&[t.numel()]))
+            .collect::<Vec<_>>()
+            .iter()
+            .collect::<Vec<_>>(),
+        0,
+    );
+    let left = Var::constant(inputs.left.clone());
+    let right = Var::constant(inputs.right.clone());
+    let mut detached = Detached::default();
+    no_grad(|| {
+        let outputs = model.forward(&left, &right);
+        LossTerms::compute_with(&outputs, inputs, weights, &mut detached)
+    });
+
+    let loss_of = |x: &[Var]| -> Var {
+        let v = x[0].value();
+        let mut start = 0;
+        for (p, shape) in params.iter().zip(&shapes) {
+            let n: usize = shape.iter().product();
+            p.set_value(v.narrow(0, start, n).reshape(shape));
+            start += n;
+        }
+        let outputs = model.forward(&left, &right);
+        let loss = LossTerms::compute_with(&outputs, inputs, weights, &mut detached.clone())
+            .total(weights);
+        let value = loss.value();
+        let wrt = params.clone();
+        // Link the flat input to the model's own parameters: the backward
+        // of this op is the backward of the whole network.
+        Var::from_op("audit_params", value, &[&x[0]], move |g| {
+            let refs: Vec<&Var> = wrt.iter().collect();
+            let gs = grad(&loss, g, &refs);
+            let parts: Vec<Tensor> = gs
+                .into_iter()
+                .zip(&wrt)
+                .map(|(g, p)| {
+                    let n = p.value().numel();
+                    g.map(|g| g.reshape(&[n]))
+                        .unwrap_or_else(|| Tensor::zeros(&[n], DType::F64))
+                })
+                .collect();
+            vec![Some(Tensor::cat(&parts.iter().collect::<Vec<_>>(), 0))]
+        })
+    };
+    let result = gradcheck(loss_of, &[flat], opts);
+    for (p, t) in params.iter().zip(saved) {
+        p.set_value(t);
+    }
+    for ((_, b), t) in model.named_buffers().iter().zip(buffers) {
+        b.set(t);
+    }
+    let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
+    result.map_err(|source| AuditError::Mismatch {
+        location: locate(&names, &shapes, &source),
+        source,
+    })
+}
+
+/// Gradcheck of the total loss with respect to the outputs named in
+/// `names` (see [`OUTPUT_NAMES`]), the other outputs held at the values
+/// the model gives.
+pub fn audit_outputs(
+    model: &DispSegNet,
+    inputs: &LossInputs,
+    weights: &LossWeights,
+    names: &[&str],
+    opts: &GradcheckOptions,
+) -> Result<(), AuditError> {
+    if names.is_empty() {
+        return Err(AuditError::Empty);
+    }
+    check_inputs(inputs)?;
+    let buffers: Vec<Tensor> = model.named_buffers().iter().map(|(_, b)| b.get()).collect();
+    let fixed = no_grad(|| {
+        model.forward(
+            &Var::constant(inputs.left.clone()),
+            &Var::constant(inputs.right.clone()),
+        )
+    });
+    for ((_, b), t) in model.named_buffers().iter().zip(buffers) {
+        b.set(t);
+    }
+    let mut start = Vec::new();
+    for &name in names {
+        let mut probe = fixed.clone();
+        let t = output_slot(&mut probe, name)
+            .ok_or_else(|| AuditError::UnknownName(name.to_string()))?
+            .value();
+        check_f64(name, &t)?;
+        start.push(t);
+    }
+    let mut detached = Detached::default();
+    no_grad(|| LossTerms::compute_with(&fixed, inputs, weights, &mut detached));
+    let loss_of = |x: &[Var]| -> Var {
+        let mut o = fixed.clone();
+        for (&name, v) in names.iter().zip(x) {
+            *output_slot(&mut o, name).expect("names checked above") = v.clone();
+        }
+        LossTerms::compute_with(&o, inputs, weights, &mut detached.clone()).total(weights)
+    };
+    gradcheck(loss_of, &start, opts).map_err(|source| AuditError::Mismatch {
+        location: match &source.input_index {
+            Some(i) => format!("{}{i:?}", names[source.input]),
+            None => format!("{} (a random projection)", names[source.input]),
+        },
+        source,
+    })
+}

@@ -1,0 +1,171 @@
+//! The building blocks of SPEC §1: conv → batch-norm (→ leaky ReLU), the
+//! ResNet bottleneck, the 2-D and 3-D residual blocks and the 3-D deconv.
+
+use autograd::Var;
+use layers::{BatchNorm2d, BatchNorm3d, Conv2d, Conv3d, ConvTranspose3d};
+use tensor::Rng;
+
+use super::apply::{batch_norm, conv2d, conv3d, conv_transpose3d};
+use super::config::LEAKY_SLOPE;
+
+/// CBA (with `act`) or CB (without): conv k×k, stride s, dilation d,
+/// padding d·⌊k/2⌋, no bias → batch-norm (→ leaky ReLU 0.2).
+pub struct Cba2d {
+    pub conv: Conv2d,
+    pub bn: BatchNorm2d,
+    act: bool,
+}
+layers::impl_module!(Cba2d { conv, bn });
+
+impl Cba2d {
+    pub fn new(
+        cin: usize,
+        cout: usize,
+        k: usize,
+        s: usize,
+        d: usize,
+        act: bool,
+        rng: &mut Rng,
+    ) -> Cba2d {
+        Cba2d {
+            conv: Conv2d::new(cin, cout, k, s, d * (k / 2), d, false, rng),
+            bn: BatchNorm2d::new(cout),
+            act,
+        }
+    }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        let y = batch_norm(&self.bn, &conv2d(&self.conv, x));
+        if self.act {
+            y.leaky_relu(LEAKY_SLOPE)
+        } else {
+            y
+        }
+    }
+}
+
+/// The 3-D CBA / CB: conv k×k×k, stride s, padding ⌊k/2⌋, no bias.
+pub struct Cba3d {
+    pub conv: Conv3d,
+    pub bn: BatchNorm3d,
+    act: bool,
+}
+layers::impl_module!(Cba3d { conv, bn });
+
+impl Cba3d {
+    pub fn new(cin: usize, cout: usize, k: usize, s: usize, act: bool, rng: &mut Rng) -> Cba3d {
+        Cba3d {
+            conv: Conv3d::new(cin, cout, k, s, k / 2, 1, false, rng),
+            bn: BatchNorm3d::new(cout),
+            act,
+        }
+    }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        let y = batch_norm(&self.bn, &conv3d(&self.conv, x));
+        if self.act {
+            y.leaky_relu(LEAKY_SLOPE)
+        } else {
+            y
+        }
+    }
+}
+
+/// ResNet-50 bottleneck: `a` 1×1 cin→mid, `b` 3×3 mid→mid (stride s,
+/// dilation d), `c` 1×1 mid→4·mid without activation, shortcut `down`
+/// (1×1 stride s, no activation) when the shape changes;
+/// out = lrelu(c + shortcut).
+pub struct Bottleneck {
+    pub a: Cba2d,
+    pub b: Cba2d,
+    pub c: Cba2d,
+    pub down: Option<Cba2d>,
+}
+layers::impl_module!(Bottleneck { a, b, c, down });
+
+impl Bottleneck {
+    pub fn new(cin: usize, mid: usize, s: usize, d: usize, rng: &mut Rng) -> Bottleneck {
+        let cout = 4 * mid;
+        Bottleneck {
+            a: Cba2d::new(cin, mid, 1, 1, 1, true, rng),
+            b: Cba2d::new(mid, mid, 3, s, d, true, rng),
+            c: Cba2d::new(mid, cout, 1, 1, 1, false, rng),
+            down: (s != 1 || cin != cout).then(|| Cba2d::new(cin, cout, 1, s, 1, false, rng)),
+        }
+    }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        let y = self.c.forward(&self.b.forward(&self.a.forward(x)));
+        let shortcut = match &self.down {
+            Some(down) => down.forward(x),
+            None => x.clone(),
+        };
+        y.add(&shortcut).leaky_relu(LEAKY_SLOPE)
+    }
+}
+
+/// 3-D residual block: out = lrelu(x + b(a(x))), `a` CBA and `b` CB 3×3×3.
+pub struct Res3d {
+    pub a: Cba3d,
+    pub b: Cba3d,
+}
+layers::impl_module!(Res3d { a, b });
+
+impl Res3d {
+    pub fn new(c: usize, rng: &mut Rng) -> Res3d {
+        Res3d {
+            a: Cba3d::new(c, c, 3, 1, true, rng),
+            b: Cba3d::new(c, c, 3, 1, false, rng),
+        }
+    }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        x.add(&self.b.forward(&self.a.forward(x)))
+            .leaky_relu(LEAKY_SLOPE)
+    }
+}
+
+/// 2-D residual block: out = lrelu(x + c(b(a(x)))), `a`, `b` CBA and `c`
+/// CB 3×3.
+pub struct Res2d {
+    pub a: Cba2d,
+    pub b: Cba2d,
+    pub c: Cba2d,
+}
+layers::impl_module!(Res2d { a, b, c });
+
+impl Res2d {
+    pub fn new(c: usize, rng: &mut Rng) -> Res2d {
+        Res2d {
+            a: Cba2d::new(c, c, 3, 1, 1, true, rng),
+            b: Cba2d::new(c, c, 3, 1, 1, true, rng),
+            c: Cba2d::new(c, c, 3, 1, 1, false, rng),
+        }
+    }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        let y = self.c.forward(&self.b.forward(&self.a.forward(x)));
+        x.add(&y).leaky_relu(LEAKY_SLOPE)
+    }
+}
+
+/// Conv-transpose 3×3×3, stride 2, padding 1, output padding 1, no bias →
+/// batch-norm → lrelu: doubles D, H and W.
+pub struct Deconv3d {
+    pub conv: ConvTranspose3d,
+    pub bn: BatchNorm3d,
+}
+layers::impl_module!(Deconv3d { conv, bn });
+
+impl Deconv3d {
+    pub fn new(cin: usize, cout: usize, rng: &mut Rng) -> Deconv3d {
+        Deconv3d {
+            conv: ConvTranspose3d::new(cin, cout, 3, 2, 1, 1, false, rng),
+            bn: BatchNorm3d::new(cout),
+        }
+    }
+
+    pub fn forward(&self, x: &Var) -> Var {
+        batch_norm(&self.bn, &conv_transpose3d(&self.conv, x)).leaky_relu(LEAKY_SLOPE)
+    }
+}

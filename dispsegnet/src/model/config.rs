@@ -1,0 +1,164 @@
+//! The sizes of the network (SPEC §6): presets `paper` and `tiny`, and the
+//! switches a training program may turn.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// The two presets of SPEC §6.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    /// The paper's network: ResNet-50 trunk, 30.4 M trainable values.
+    Paper,
+    /// A small network with the same structure, 0.3 M values.
+    Tiny,
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Tiny => "tiny",
+        }
+    }
+}
+
+impl fmt::Display for Preset {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Preset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Preset, String> {
+        match s {
+            "paper" => Ok(Preset::Paper),
+            "tiny" => Ok(Preset::Tiny),
+            other => Err(format!(
+                "unknown preset '{other}' (expected 'paper' or 'tiny')"
+            )),
+        }
+    }
+}
+
+/// A model configuration that cannot be built; the message names the field.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct ConfigError(pub String);
+
+/// Every size of the network. Build one from a preset and change fields to
+/// experiment; `validate` says what does not fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ModelConfig {
+    /// Trunk width: stem channels; bottleneck mids are width·1, 2, 4, 8.
+    pub width: usize,
+    /// Bottlenecks in layer1..layer4.
+    pub blocks: [usize; 4],
+    /// Stereo features F (3-D widths are F, 2F, 4F).
+    pub features: usize,
+    /// Embedding channels E.
+    pub embed: usize,
+    /// Channels of the PSP mix layer.
+    pub psp: usize,
+    /// Largest disparity (a multiple of 64); the cost volume has maxdisp/4 levels.
+    pub maxdisp: usize,
+    /// Channels of the refinement network.
+    pub refine_channels: usize,
+    /// Segmentation classes.
+    pub classes: usize,
+    /// Run the refinement stage; when false (an ablation) the refined
+    /// disparity is the initial one and `refine.*` holds no parameters.
+    pub refine: bool,
+}
+
+/// Inputs are padded to multiples of this (the trunk's and cost
+/// network's total stride).
+pub const SIZE_MULTIPLE: usize = 64;
+/// Slope of every leaky ReLU.
+pub const LEAKY_SLOPE: f64 = 0.2;
+/// Batch-norm ε and momentum.
+pub const BN_EPS: f64 = 1e-5;
+pub const BN_MOMENTUM: f64 = 0.1;
+
+impl ModelConfig {
+    pub fn preset(p: Preset) -> ModelConfig {
+        match p {
+            Preset::Paper => ModelConfig {
+                width: 64,
+                blocks: [3, 4, 6, 3],
+                features: 32,
+                embed: 32,
+                psp: 512,
+                maxdisp: 192,
+                refine_channels: 32,
+                classes: 19,
+                refine: true,
+            },
+            Preset::Tiny => ModelConfig {
+                width: 8,
+                blocks: [1, 1, 1, 1],
+                features: 8,
+                embed: 8,
+                psp: 16,
+                maxdisp: 64,
+                refine_channels: 8,
+                classes: 19,
+                refine: true,
+            },
+        }
+    }
+
+    pub fn paper() -> ModelConfig {
+        ModelConfig::preset(Preset::Paper)
+    }
+
+    pub fn tiny() -> ModelConfig {
+        ModelConfig::preset(Preset::Tiny)
+    }
+
+    /// Channels of the trunk's layer4 output (the PSP input): 4·8·width.
+    pub fn trunk_channels(&self) -> usize {
+        32 * self.width
+    }
+
+    /// Channels of layer1's output (the stereo head's input): 4·width.
+    pub fn layer1_channels(&self) -> usize {
+        4 * self.width
+    }
+
+    /// Cost-volume levels, maxdisp/4.
+    pub fn levels(&self) -> usize {
+        self.maxdisp / 4
+    }
+
+    /// Is every size usable? The message names the field that is not.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = [
+            ("width", self.width),
+            ("features", self.features),
+            ("embed", self.embed),
+            ("psp", self.psp),
+            ("maxdisp", self.maxdisp),
+            ("refine_channels", self.refine_channels),
+            ("classes", self.classes),
+        ];
+        if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(ConfigError(format!(
+                "model config: {name} must be positive"
+            )));
+        }
+        if let Some(i) = self.blocks.iter().position(|&b| b == 0) {
+            return Err(ConfigError(format!(
+                "model config: layer{} needs at least one block",
+                i + 1
+            )));
+        }
+        if !self.maxdisp.is_multiple_of(SIZE_MULTIPLE) {
+            return Err(ConfigError(format!(
+                "model config: maxdisp {} is not a multiple of {SIZE_MULTIPLE}",
+                self.maxdisp
+            )));
+        }
+        Ok(())
+    }
+}

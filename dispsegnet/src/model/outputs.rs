@@ -1,0 +1,33 @@
+//! What the network returns.
+
+use autograd::Var;
+use tensor::View;
+
+/// The network's outputs for one view, all at the input's resolution.
+#[derive(Clone)]
+pub struct ViewOutputs {
+    /// Soft-argmin disparity D_init, `N×1×H×W`, in pixels.
+    pub disp_init: Var,
+    /// Refined disparity D, `N×1×H×W` (D_init when refinement is off).
+    pub disp: Var,
+    /// Class logits, `N×classes×H×W`.
+    pub logits: Var,
+    /// Embedding, `N×E×H×W`.
+    pub embedding: Var,
+}
+
+/// Both views' outputs.
+#[derive(Clone)]
+pub struct Outputs {
+    pub left: ViewOutputs,
+    pub right: ViewOutputs,
+}
+
+impl Outputs {
+    pub fn view(&self, v: View) -> &ViewOutputs {
+        match v {
+            View::Left => &self.left,
+            View::Right => &self.right,
+        }
+    }
+}

@@ -1,0 +1,352 @@
+//! Golden runners of the model family: the soft argmin and SSIM
+//! composites, the total loss of SPEC §4, and the whole tiny network
+//! (`model_io`, with its weights from the `model_weights` file).
+
+use std::collections::BTreeSet;
+
+use autograd::{grad, no_grad, Var};
+use dispsegnet::loss::{ssim_dist, total_loss, LossInputs, LossWeights};
+use dispsegnet::model::{soft_argmin, DispSegNet, Outputs, Preset, ViewOutputs};
+use layers::Module;
+use tensor::{DType, Tensor};
+
+use super::{check, load_case, op_tolerance, Case, Check, Outcome, Tolerance};
+
+/// Through the whole network (or loss): f64 1e-8 relative, f32 1e-3.
+pub fn model_tolerance(dtype: DType) -> Tolerance {
+    match dtype {
+        DType::F64 => Tolerance {
+            output: 1e-8,
+            grad: 1e-8,
+        },
+        DType::F32 => Tolerance {
+            output: 1e-3,
+            grad: 1e-3,
+        },
+    }
+}
+
+pub fn run(case: &Case, dtype: DType) -> Outcome {
+    match case.op.as_str() {
+        "soft_argmin" => Outcome::Ran(soft_argmin_case(case, dtype)),
+        "ssim_dist" => Outcome::Ran(ssim_case(case, dtype)),
+        "total_loss" => Outcome::Ran(total_loss_case(case, dtype)),
+        "model_weights" => Outcome::Data,
+        "model_io" => Outcome::Ran(model_io_case(case, dtype)),
+        op => panic!("model::run called for op {op}"),
+    }
+}
+
+fn soft_argmin_case(case: &Case, dtype: DType) -> Vec<Check> {
+    let tol = op_tolerance(dtype);
+    let c = Var::param(case.get("c", dtype));
+    let y = soft_argmin(&c);
+    let g = grad(&y, &case.get("gy", dtype), &[&c]).remove(0);
+    vec![
+        check("y", &y.value(), &case.get("y", dtype), tol.output),
+        check(
+            "grad_c",
+            &g.expect("c gets a gradient"),
+            &case.get("grad_c", dtype),
+            tol.grad,
+        ),
+    ]
+}
+
+/// `ssim_dist-0` stores its output under `y`, the name of its second
+/// input, so the second input is not in the file. It can be rebuilt: the
+/// generator drew both inputs as `2·torch.rand(…) − 1` in float64 from
+/// PyTorch's CPU generator seeded with 0, `x` starting at 32-bit word
+/// 59822 of the stream and the second input right after it. The rebuilt
+/// stream must reproduce `x` exactly before its continuation is used.
+const SSIM_STREAM_OFFSET: usize = 59_822;
+
+/// MT19937, PyTorch's CPU generator (`torch.manual_seed(s)` seeds it as
+/// the reference `init_genrand(s)`).
+struct Mt19937 {
+    mt: [u32; 624],
+    i: usize,
+}
+
+impl Mt19937 {
+    fn new(seed: u32) -> Mt19937 {
+        let mut mt = [0u32; 624];
+        mt[0] = seed;
+        for i in 1..624 {
+            mt[i] = 1_812_433_253u32
+                .wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30))
+                .wrapping_add(i as u32);
+        }
+        Mt19937 { mt, i: 624 }
+    }
+
+    fn next_u32(&mut self) -> u32 {
+        if self.i == 624 {
+            for k in 0..624 {
+                let y = (self.mt[k] & 0x8000_0000) | (self.mt[(k + 1) % 624] & 0x7fff_ffff);
+                let mag = if y & 1 == 1 { 0x9908_b0df } else { 0 };
+                self.mt[k] = self.mt[(k + 397) % 624] ^ (y >> 1) ^ mag;
+            }
+            self.i = 0;
+        }
+        let mut y = self.mt[self.i];
+        self.i += 1;
+        y ^= y >> 11;
+        y ^= (y << 7) & 0x9d2c_5680;
+        y ^= (y << 15) & 0xefc6_0000;
+        y ^ (y >> 18)
+    }
+
+    /// A float64 of `torch.rand`: 53 bits of two words (first one high).
+    fn next_f64(&mut self) -> f64 {
+        let bits = (u64::from(self.next_u32()) << 32) | u64::from(self.next_u32());
+        (bits & ((1 << 53) - 1)) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// The second input of `ssim_dist-0`, or None when the stream does not
+/// reproduce the file's `x`.
+fn ssim_second_input(x: &Tensor) -> Option<Tensor> {
+    let mut rng = Mt19937::new(0);
+    (0..SSIM_STREAM_OFFSET).for_each(|_| {
+        rng.next_u32();
+    });
+    let mut draw = |n: usize| {
+        (0..n)
+            .map(|_| 2.0 * rng.next_f64() - 1.0)
+            .collect::<Vec<f64>>()
+    };
+    let again = draw(x.numel());
+    (again == x.to_vec_f64()).then(|| Tensor::from_vec(draw(x.numel()), x.shape()))
+}
+
+fn ssim_case(case: &Case, dtype: DType) -> Vec<Check> {
+    let tol = op_tolerance(dtype);
+    let x64 = case.get("x", DType::F64);
+    let Some(second) = ssim_second_input(&x64) else {
+        return vec![Check {
+            name:
+                "second input (not in the file, and the generator stream does not give back its x)"
+                    .into(),
+            err: f64::INFINITY,
+            tol: tol.output,
+        }];
+    };
+    let x = Var::param(x64.to_dtype(dtype));
+    let y_in = Var::param(second.to_dtype(dtype));
+    let out = ssim_dist(&x, &y_in);
+    let gs = grad(&out, &case.get("gy", dtype), &[&x, &y_in]);
+    vec![
+        check("y", &out.value(), &case.get("y", dtype), tol.output),
+        check(
+            "grad_x",
+            gs[0].as_ref().expect("x gets a gradient"),
+            &case.get("grad_x", dtype),
+            tol.grad,
+        ),
+        check(
+            "grad_y",
+            gs[1].as_ref().expect("y gets a gradient"),
+            &case.get("grad_y", dtype),
+            tol.grad,
+        ),
+    ]
+}
+
+/// The eight outputs of SPEC §4 under the golden file's names.
+const LOSS_OUTPUTS: [&str; 8] = ["dl0", "dr0", "dl", "dr", "logl", "logr", "embl", "embr"];
+
+fn total_loss_case(case: &Case, dtype: DType) -> Vec<Check> {
+    let tol = model_tolerance(dtype);
+    let v: Vec<Var> = LOSS_OUTPUTS
+        .iter()
+        .map(|n| Var::param(case.get(n, dtype)))
+        .collect();
+    let view = |d0: usize, d: usize, l: usize, e: usize| ViewOutputs {
+        disp_init: v[d0].clone(),
+        disp: v[d].clone(),
+        logits: v[l].clone(),
+        embedding: v[e].clone(),
+    };
+    let outputs = Outputs {
+        left: view(0, 2, 4, 6),
+        right: view(1, 3, 5, 7),
+    };
+    let inputs = LossInputs {
+        left: case.get("left", dtype),
+        right: case.get("right", dtype),
+        labels: Some(case.get("labels", dtype)),
+    };
+    let (loss, _) = total_loss(&outputs, &inputs, &LossWeights::paper());
+    let refs: Vec<&Var> = v.iter().collect();
+    let grads = grad(&loss, &loss.value().ones_like(), &refs);
+    let mut checks = vec![check(
+        "loss",
+        &loss.value().reshape(&[1]),
+        &case.get("loss", dtype),
+        tol.output,
+    )];
+    for (name, g) in LOSS_OUTPUTS.iter().zip(grads) {
+        let want = case.get(&format!("grad_{name}"), dtype);
+        let got = g.unwrap_or_else(|| want.zeros_like());
+        checks.push(check(&format!("grad_{name}"), &got, &want, tol.grad));
+    }
+    checks
+}
+
+/// The output of `o` named `<output>.<view>` as the golden file names it
+/// (`embed` for the embedding).
+fn output_named<'a>(o: &'a Outputs, name: &str, file: &Case) -> &'a Var {
+    let (field, view) = name
+        .split_once('.')
+        .unwrap_or_else(|| panic!("{}: bad output name '{name}'", file.path.display()));
+    let v = match view {
+        "left" => &o.left,
+        "right" => &o.right,
+        _ => panic!("{}: bad view in output name '{name}'", file.path.display()),
+    };
+    match field {
+        "disp_init" => &v.disp_init,
+        "disp" => &v.disp,
+        "logits" => &v.logits,
+        "embed" => &v.embedding,
+        _ => panic!("{}: unknown output '{name}'", file.path.display()),
+    }
+}
+
+/// The tiny network with the weights file's tensors, in `dtype`. Every
+/// tensor of the file must be used and every one of the model's given.
+fn load_model(case: &Case, dtype: DType) -> DispSegNet {
+    let preset: Preset = case.args["preset"]
+        .as_str()
+        .unwrap_or("tiny")
+        .parse()
+        .unwrap_or_else(|e| panic!("{}: {e}", case.path.display()));
+    let file = case.args["weights"]
+        .as_str()
+        .unwrap_or_else(|| panic!("{}: no 'weights' argument", case.path.display()));
+    let weights = load_case(&case.path.with_file_name(file));
+    let model = DispSegNet::preset(preset, 0);
+    model.to_dtype(dtype);
+    let mut unused: BTreeSet<&String> = weights.tensors.keys().collect();
+    for (name, p) in model.named_params() {
+        p.set_value(weights.get(&name, dtype));
+        unused.remove(&name);
+    }
+    for (name, b) in model.named_buffers() {
+        b.set(weights.get(&name, dtype));
+        unused.remove(&name);
+    }
+    assert!(
+        unused.is_empty(),
+        "{}: tensors the model lacks: {unused:?}",
+        weights.path.display()
+    );
+    model
+}
+
+/// A parameter's gradient against the golden one. Where the golden
+/// gradient vanishes next to the whole gradient (`cost.out.bias`: the
+/// soft argmin is invariant to a constant added to the cost, so that
+/// gradient is 0 and the stored value is rounding noise), the error is
+/// taken relative to the norm of the whole gradient instead.
+fn grad_check(name: &str, got: &Tensor, want: &Tensor, whole: f64, tol: f64) -> Check {
+    let norm = want.to_vec_f64().iter().map(|v| v * v).sum::<f64>().sqrt();
+    if norm >= 1e-10 * whole {
+        return check(name, got, want, tol);
+    }
+    let diff = got
+        .to_vec_f64()
+        .iter()
+        .zip(want.to_vec_f64())
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt();
+    Check {
+        name: format!("{name} (vanishing; error relative to the whole gradient)"),
+        err: diff / whole,
+        tol,
+    }
+}
+
+fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
+    let tol = model_tolerance(dtype);
+    let model = load_model(case, dtype);
+    let left = Var::constant(case.get("left", dtype));
+    let right = Var::constant(case.get("right", dtype));
+    let mut names: Vec<&String> = case.tensors.keys().collect();
+    names.sort();
+    let mut checks = Vec::new();
+
+    model.eval();
+    let eval = no_grad(|| model.forward(&left, &right));
+    for name in names.iter().filter_map(|n| n.strip_prefix("eval.")) {
+        let got = output_named(&eval, name, case).value();
+        checks.push(check(
+            &format!("eval.{name}"),
+            &got,
+            &case.get(&format!("eval.{name}"), dtype),
+            tol.output,
+        ));
+    }
+
+    model.train();
+    let train = model.forward(&left, &right);
+    let inputs = LossInputs {
+        left: left.value(),
+        right: right.value(),
+        labels: Some(case.get("labels", dtype)),
+    };
+    let (loss, _) = total_loss(&train, &inputs, &LossWeights::paper());
+    let params = model.named_params();
+    let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
+    let grads = grad(&loss, &loss.value().ones_like(), &refs);
+    checks.push(check(
+        "train.loss",
+        &loss.value().reshape(&[1]),
+        &case.get("train.loss", dtype),
+        tol.output,
+    ));
+    let buffers = model.named_buffers();
+    // Norm of the whole golden gradient, the scale for vanishing parts.
+    let grad_norm = names
+        .iter()
+        .filter(|n| n.starts_with("train.grad."))
+        .map(|n| {
+            case.get(n, DType::F64)
+                .to_vec_f64()
+                .iter()
+                .map(|v| v * v)
+                .sum::<f64>()
+        })
+        .sum::<f64>()
+        .sqrt();
+    for full in names.iter().filter(|n| n.starts_with("train.")) {
+        let want = case.get(full, dtype);
+        let name = &full["train.".len()..];
+        let got: Tensor = if let Some(p) = name.strip_prefix("grad.") {
+            let i = params
+                .iter()
+                .position(|(n, _)| n == p)
+                .unwrap_or_else(|| panic!("{}: no parameter '{p}'", case.path.display()));
+            grads[i].clone().unwrap_or_else(|| want.zeros_like())
+        } else if let Some(b) = name.strip_prefix("after.") {
+            buffers
+                .iter()
+                .find(|(n, _)| n == b)
+                .unwrap_or_else(|| panic!("{}: no buffer '{b}'", case.path.display()))
+                .1
+                .get()
+        } else if name == "loss" {
+            continue;
+        } else {
+            output_named(&train, name, case).value()
+        };
+        if name.starts_with("grad.") {
+            checks.push(grad_check(full, &got, &want, grad_norm, tol.grad));
+        } else {
+            checks.push(check(full, &got, &want, tol.output));
+        }
+    }
+    checks
+}

@@ -13,6 +13,7 @@ mod basic;
 mod conv;
 mod kernels;
 mod optim;
+mod model;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {
@@ -241,6 +242,9 @@ pub fn run_case(case: &Case, dtype: DType) -> Outcome {
         "conv2d" | "conv3d" | "conv_transpose3d" => Outcome::Ran(conv::run(case, dtype)),
         "batch_norm" | "max_pool2d" | "avg_pool2d" | "avg_pool2d_ceil" | "bilinear"
         | "trilinear" | "warp" | "cost_volume" => Outcome::Ran(kernels::run(case, dtype)),
+        "soft_argmin" | "ssim_dist" | "total_loss" | "model_weights" | "model_io" => {
+            model::run(case, dtype)
+        }
         _ => Outcome::Unknown,
     }
 }

@@ -12,8 +12,8 @@ use tensor::{DType, Tensor};
 mod basic;
 mod conv;
 mod kernels;
-mod optim;
 mod model;
+mod optim;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {

@@ -1,6 +1,6 @@
 //! Every golden file in the golden folder, in float64 and float32.
-//! Prints each case's errors; a file whose op no runner knows is listed as
-//! skipped (the model issue turns that into a failure).
+//! Prints each case's errors. Every op of the golden folder has a runner
+//! now, so a file whose op no runner knows is a failure.
 
 use integration_tests::golden::{case_files, golden_dir, load_case, run_case, Outcome};
 use tensor::DType;
@@ -41,14 +41,13 @@ fn golden_cases() {
             }
         }
     }
-    println!(
-        "ran {ran} case×dtype runs; skipped {} files for want of an op:",
-        skipped.len()
-    );
-    for s in &skipped {
-        println!("  skipped {s}");
-    }
+    println!("ran {ran} case×dtype runs");
     assert!(ran > 0, "no golden case ran");
+    assert!(
+        skipped.is_empty(),
+        "golden files of an op no runner knows:\n{}",
+        skipped.join("\n")
+    );
     assert!(
         failures.is_empty(),
         "golden mismatches:\n{}",

@@ -54,7 +54,7 @@ struct Args {
     /// Synthetic data: number of pairs, size HxW, and the folder they are kept in.
     #[arg(long, default_value_t = TrainConfig::default().synth_count)]
     synth_count: usize,
-    #[arg(long, default_value = "256x512", value_parser = parse_size)]
+    #[arg(long, default_value = "128x256", value_parser = parse_size)]
     synth_size: (usize, usize),
     #[arg(long, default_value = "runs/data")]
     synth_dir: PathBuf,

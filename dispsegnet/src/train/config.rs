@@ -116,7 +116,7 @@ impl Default for TrainConfig {
             preset: Preset::Tiny,
             data: DataSource::Synthetic,
             synth_count: 200,
-            synth_size: (256, 512),
+            synth_size: (128, 256),
             synth_dir: PathBuf::from("runs/data"),
             crop: (128, 256),
             steps: 400,

@@ -95,7 +95,9 @@ fn tick_label(v: f64) -> String {
     }
 }
 
-fn range(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+/// The span of the finite values, widened by `pad` of its length on each
+/// side (and to a unit span where all values are equal).
+fn range(values: impl Iterator<Item = f64>, pad: f64) -> Option<(f64, f64)> {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
@@ -119,7 +121,7 @@ fn draw_panel(img: &mut RgbImage, panel: &Panel, top: i64, width: i64, height: i
     text(img, x0, top + 8, &panel.title, BLACK);
     let pts = || panel.series.iter().flat_map(|s| s.points.iter());
     let (Some((xmin, xmax)), Some((ymin, ymax))) =
-        (range(pts().map(|p| p.0)), range(pts().map(|p| ty(p.1))))
+        (range(pts().map(|p| p.0), 0.0), range(pts().map(|p| ty(p.1)), 0.05))
     else {
         text(img, x0 + 20, (y0 + y1) / 2, "no data yet", BLACK);
         return;

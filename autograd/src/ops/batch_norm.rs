@@ -23,10 +23,11 @@ impl Var {
     ) -> (Var, Option<(Tensor, Tensor)>) {
         let x = self.value();
         let w = weight.value();
-        let (mean, invstd, running) = if training {
-            let stats = x.batch_norm_stats();
+        let (y, mean, invstd, running) = if training {
+            let (y, stats) = x.batch_norm_train(&w, &bias.value(), eps);
             let running = stats.update_running(running_mean, running_var, momentum);
-            (stats.mean.clone(), stats.invstd(eps), Some(running))
+            let invstd = stats.invstd(eps);
+            (y, stats.mean, invstd, Some(running))
         } else {
             let c = x.shape().get(1).copied().unwrap_or(0);
             for (name, t) in [("running_mean", running_mean), ("running_var", running_var)] {
@@ -37,14 +38,15 @@ impl Var {
                     x.shape()
                 );
             }
-            let invstd = running_var
+            let mean = running_mean.to_vec_f64();
+            let invstd: Vec<f64> = running_var
                 .to_vec_f64()
                 .iter()
                 .map(|v| 1.0 / (v + eps).sqrt())
                 .collect();
-            (running_mean.to_vec_f64(), invstd, None)
+            let y = x.batch_norm_apply(&mean, &invstd, &w, &bias.value());
+            (y, mean, invstd, None)
         };
-        let y = x.batch_norm_apply(&mean, &invstd, &w, &bias.value());
         let out = Var::from_op("batch_norm", y, &[self, weight, bias], move |g| {
             let (gx, gw, gb) = x.batch_norm_backward(g, &mean, &invstd, &w, training);
             vec![Some(gx), Some(gw), Some(gb)]

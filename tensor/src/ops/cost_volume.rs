@@ -7,9 +7,7 @@
 //! shifted slices; parallel over the `N·2F·L` output planes (forward) and
 //! the `N·F` feature planes (backward).
 
-use num_traits::Zero;
-
-use crate::ops::par::for_each_chunk;
+use crate::ops::par::build_chunks;
 use crate::tensor::Tensor;
 
 /// Which view's volume: its own features come first, the other view's
@@ -57,9 +55,8 @@ impl Tensor {
         let shape = [n, 2 * f, levels, h, w];
         crate::dispatch_dtype!(self.dtype(), T => {
             let (a, b) = (own.as_slice::<T>(), other.as_slice::<T>());
-            let mut out = vec![T::zero(); n * 2 * f * levels * plane];
-            let work = out.len();
-            for_each_chunk(&mut out, plane, work, |p, slice| {
+            let len = n * 2 * f * levels * plane;
+            let out = build_chunks(len, plane, len, |p, slice: &mut [T]| {
                 let d = p % levels;
                 let k = (p / levels) % (2 * f);
                 let b_idx = p / (levels * 2 * f);
@@ -92,9 +89,8 @@ impl Tensor {
             let g = self.as_slice::<T>();
             // half 0: the view's own features; half 1: the shifted ones.
             let grad_half = |half: usize| {
-                let mut out = vec![T::zero(); n * f * plane];
-                let work = levels * out.len();
-                for_each_chunk(&mut out, plane, work, |p, gp| {
+                let len = n * f * plane;
+                let out = build_chunks(len, plane, levels * len, |p, gp: &mut [T]| {
                     let (b_idx, k) = (p / f, p % f);
                     for d in 0..levels {
                         let src = &g[((b_idx * 2 * f + half * f + k) * levels + d) * plane..][..plane];

@@ -1,6 +1,7 @@
 //! Tensor operations, one file per family. Each is a method on `Tensor`
 //! that dispatches on device and element type to its kernel.
 
+pub(crate) mod avx2;
 pub mod batch_norm;
 pub mod cost_volume;
 pub mod elementwise;

@@ -1,9 +1,16 @@
 //! Parallel loops over independent, equally sized chunks of an output
 //! buffer: split across rayon's threads when the work is large enough to
 //! pay for it, sequential otherwise.
+//!
+//! `build_chunks` and `build_channels` also allocate the output: each chunk
+//! is zeroed by the thread that then fills it, right before, so there is
+//! no serial pass over the whole buffer and the chunk is in cache.
+
+use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
+use crate::dtype::Element;
 use crate::ops::elementwise::PAR_THRESHOLD;
 
 /// Fewest elements one parallel task should cover.
@@ -29,20 +36,6 @@ where
         out.chunks_mut(chunk_len)
             .enumerate()
             .for_each(|(i, c)| f(i, c));
-    }
-}
-
-/// `f(i)` for every `i < n`, collected in order; in parallel when `work`
-/// (elements touched in all) is large enough.
-pub(crate) fn map_range<R, F>(n: usize, work: usize, f: F) -> Vec<R>
-where
-    R: Send,
-    F: Fn(usize) -> R + Sync + Send,
-{
-    if work >= PAR_THRESHOLD && n > 1 {
-        (0..n).into_par_iter().map(f).collect()
-    } else {
-        (0..n).map(f).collect()
     }
 }
 
@@ -76,4 +69,78 @@ pub(crate) fn for_each_chunk2<A, B, F>(
             .enumerate()
             .for_each(|(i, (x, y))| f(i, x, y));
     }
+}
+
+/// Zero a chunk of fresh memory and view it as initialised.
+fn zero_init<T: Element>(c: &mut [MaybeUninit<T>]) -> &mut [T] {
+    c.fill(MaybeUninit::new(T::zero()));
+    // SAFETY: every element was initialised just above, and
+    // `MaybeUninit<T>` has the layout of `T`.
+    unsafe { &mut *(c as *mut [MaybeUninit<T>] as *mut [T]) }
+}
+
+/// A new vector of `len` values: `f(i, chunk)` fills the `i`-th
+/// `chunk_len`-sized chunk, zeroed beforehand (as `for_each_chunk`).
+pub(crate) fn build_chunks<T, F>(len: usize, chunk_len: usize, work: usize, f: F) -> Vec<T>
+where
+    T: Element,
+    F: Fn(usize, &mut [T]) + Sync + Send,
+{
+    if chunk_len == 0 {
+        assert_eq!(len, 0, "build_chunks: empty chunks of a non-empty buffer");
+        return Vec::new();
+    }
+    let mut v: Vec<T> = Vec::with_capacity(len);
+    for_each_chunk(
+        &mut v.spare_capacity_mut()[..len],
+        chunk_len,
+        work,
+        |i, c| f(i, zero_init(c)),
+    );
+    // SAFETY: the chunks cover all `len` slots and `zero_init` initialised
+    // each one (a panic in `f` propagates before this line).
+    unsafe { v.set_len(len) };
+    v
+}
+
+/// A new `N×C×S` buffer built channel by channel: `f(ch, planes)` fills
+/// channel `ch`'s N planes (batch order, zeroed beforehand) and returns a
+/// result; results in channel order. In parallel over channels when
+/// `work` is large enough.
+pub(crate) fn build_channels<T, R, F>(
+    n: usize,
+    c: usize,
+    s: usize,
+    work: usize,
+    f: F,
+) -> (Vec<T>, Vec<R>)
+where
+    T: Element,
+    R: Send,
+    F: Fn(usize, &mut [&mut [T]]) -> R + Sync + Send,
+{
+    let len = n * c * s;
+    let mut v: Vec<T> = Vec::with_capacity(len);
+    let results = {
+        let mut groups: Vec<Vec<&mut [MaybeUninit<T>]>> =
+            (0..c).map(|_| Vec::with_capacity(n)).collect();
+        if s > 0 {
+            for (p, plane) in v.spare_capacity_mut()[..len].chunks_mut(s).enumerate() {
+                groups[p % c].push(plane);
+            }
+        }
+        let run = |(ch, g): (usize, Vec<&mut [MaybeUninit<T>]>)| {
+            let mut planes: Vec<&mut [T]> = g.into_iter().map(zero_init).collect();
+            f(ch, &mut planes)
+        };
+        if work >= PAR_THRESHOLD && c > 1 {
+            groups.into_par_iter().enumerate().map(run).collect()
+        } else {
+            groups.into_iter().enumerate().map(run).collect()
+        }
+    };
+    // SAFETY: the planes cover all `len` slots (len = 0 when s = 0) and
+    // `zero_init` initialised each one.
+    unsafe { v.set_len(len) };
+    (v, results)
 }

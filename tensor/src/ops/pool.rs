@@ -4,7 +4,7 @@
 use num_traits::Zero;
 
 use crate::dtype::Element;
-use crate::ops::par::{for_each_chunk, for_each_chunk2};
+use crate::ops::par::{build_chunks, for_each_chunk2};
 use crate::tensor::Tensor;
 
 /// The window sweep along one axis.
@@ -245,8 +245,7 @@ impl Tensor {
         let (ip, op) = (p.in_plane(), p.out_plane());
         crate::dispatch_dtype!(self.dtype(), T => {
             let g = self.as_slice::<T>();
-            let mut gx = vec![T::zero(); p.n * p.c * ip];
-            for_each_chunk(&mut gx, ip, ip + g.len(), |i, out| {
+            let gx = build_chunks(p.n * p.c * ip, ip, ip + g.len(), |i, out: &mut [T]| {
                 for (&gv, &at) in g[i * op..(i + 1) * op].iter().zip(&indices[i * op..(i + 1) * op]) {
                     out[at as usize] += gv;
                 }
@@ -276,9 +275,8 @@ impl Tensor {
         let (ip, op) = (p.in_plane(), p.out_plane());
         crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
-            let mut y = vec![T::zero(); p.n * p.c * op];
             let work = x.len() * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
-            for_each_chunk(&mut y, op, work, |i, out| {
+            let y = build_chunks(p.n * p.c * op, op, work, |i, out: &mut [T]| {
                 avg_plane(&p, &x[i * ip..(i + 1) * ip], out)
             });
             Tensor::from_vec(y, &p.out_shape())
@@ -306,9 +304,9 @@ impl Tensor {
         let (ip, op) = (p.in_plane(), p.out_plane());
         crate::dispatch_dtype!(self.dtype(), T => {
             let g = self.as_slice::<T>();
-            let mut gx = vec![T::zero(); p.n * p.c * ip];
-            let work = gx.len() * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
-            for_each_chunk(&mut gx, ip, work, |i, out| {
+            let len = p.n * p.c * ip;
+            let work = len * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
+            let gx = build_chunks(len, ip, work, |i, out: &mut [T]| {
                 avg_plane_backward(&p, &g[i * op..(i + 1) * op], out)
             });
             Tensor::from_vec(gx, &p.in_shape())

@@ -9,7 +9,7 @@
 //! parallel over rows.
 
 use crate::dtype::Element;
-use crate::ops::par::for_each_chunk;
+use crate::ops::par::build_chunks;
 use crate::tensor::Tensor;
 
 /// A linear map along one axis: output `i` is `Σ weight[k]·input[src[k]]`
@@ -95,10 +95,10 @@ impl AxisMap {
     /// Apply along the middle axis of `x` viewed as `[outer, in_len, inner]`.
     fn apply<T: Element>(&self, x: &[T], outer: usize, inner: usize) -> Vec<T> {
         let w: Vec<T> = self.weight.iter().map(|&v| T::from_f64_lossy(v)).collect();
-        let mut out = vec![T::zero(); outer * self.out_len * inner];
-        let work = out.len() + x.len();
+        let len = outer * self.out_len * inner;
+        let work = len + x.len();
         if inner == 1 {
-            for_each_chunk(&mut out, self.out_len, work, |o, row| {
+            build_chunks(len, self.out_len, work, |o, row: &mut [T]| {
                 let xr = &x[o * self.in_len..(o + 1) * self.in_len];
                 for (i, y) in row.iter_mut().enumerate() {
                     let taps = self.start[i]..self.start[i + 1];
@@ -106,9 +106,9 @@ impl AxisMap {
                         .map(|k| w[k] * xr[self.src[k]])
                         .fold(T::zero(), |a, b| a + b);
                 }
-            });
+            })
         } else {
-            for_each_chunk(&mut out, inner, work, |r, row| {
+            build_chunks(len, inner, work, |r, row: &mut [T]| {
                 let (o, i) = (r / self.out_len, r % self.out_len);
                 let line = |j: usize| &x[(o * self.in_len + j) * inner..][..inner];
                 let taps = self.start[i]..self.start[i + 1];
@@ -134,9 +134,8 @@ impl AxisMap {
                         *y += wk * u;
                     }
                 }
-            });
+            })
         }
-        out
     }
 }
 

@@ -6,7 +6,7 @@
 use num_traits::{One, Zero};
 
 use crate::dtype::Element;
-use crate::ops::par::for_each_chunk;
+use crate::ops::par::build_chunks;
 use crate::tensor::Tensor;
 
 /// Where column `x` samples: the left neighbour `x0`, the fraction towards
@@ -50,8 +50,7 @@ impl Tensor {
             let img = self.as_slice::<T>();
             let d = disp.as_slice::<T>();
             let (s, last) = (T::from_f64_lossy(sign), T::from_f64_lossy((w - 1) as f64));
-            let mut out = vec![T::zero(); img.len()];
-            for_each_chunk(&mut out, w, 2 * img.len(), |r, row| {
+            let out = build_chunks(img.len(), w, 2 * img.len(), |r, row: &mut [T]| {
                 let (n, y) = (r / (c * h), r % h);
                 let src = &img[r * w..(r + 1) * w];
                 let dr = &d[(n * h + y) * w..(n * h + y + 1) * w];
@@ -74,8 +73,7 @@ impl Tensor {
             let g = self.as_slice::<T>();
             let d = disp.as_slice::<T>();
             let (s, last) = (T::from_f64_lossy(sign), T::from_f64_lossy((w - 1) as f64));
-            let mut gi = vec![T::zero(); g.len()];
-            for_each_chunk(&mut gi, w, 2 * g.len(), |r, row| {
+            let gi = build_chunks(g.len(), w, 2 * g.len(), |r, row: &mut [T]| {
                 let (n, y) = (r / (c * h), r % h);
                 let gr = &g[r * w..(r + 1) * w];
                 let dr = &d[(n * h + y) * w..(n * h + y + 1) * w];
@@ -108,8 +106,7 @@ impl Tensor {
             let gs = g.as_slice::<T>();
             let d = disp.as_slice::<T>();
             let (s, last) = (T::from_f64_lossy(sign), T::from_f64_lossy((w - 1) as f64));
-            let mut gd = vec![T::zero(); d.len()];
-            for_each_chunk(&mut gd, w, 3 * img.len(), |r, row| {
+            let gd = build_chunks(d.len(), w, 3 * img.len(), |r, row: &mut [T]| {
                 let (n, y) = (r / h, r % h);
                 let dr = &d[r * w..(r + 1) * w];
                 for (x, (o, &dv)) in row.iter_mut().zip(dr).enumerate() {

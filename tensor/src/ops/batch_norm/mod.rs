@@ -2,12 +2,15 @@
 //! over the batch and every spatial position): the per-channel statistics,
 //! the normalising affine map, the backward pass and the running-statistics
 //! update. Every sum accumulates in f64; the loops run in parallel over
-//! channels (reductions) or over `N·C` planes (element-wise maps).
-
-use num_traits::Zero;
+//! channels, each channel's maps done right after its sums.
 
 use crate::dtype::Element;
-use crate::ops::par::{for_each_chunk, map_range};
+mod sums;
+
+use sums::F64Sums;
+
+use crate::ops::avx2::avx2_dispatch;
+use crate::ops::par::build_channels;
 use crate::tensor::Tensor;
 
 /// Per-channel statistics of a batch: mean and biased variance over the
@@ -28,68 +31,41 @@ fn layout(shape: &[usize], op: &str) -> (usize, usize, usize) {
     (shape[0], shape[1], shape[2..].iter().product())
 }
 
-/// Sum of a slice in f64, with independent accumulators so the loop
-/// vectorises.
-fn sum_f64<T: Element>(x: &[T]) -> f64 {
-    let mut acc = [0f64; 8];
-    let chunks = x.chunks_exact(8);
-    let rest: f64 = chunks.remainder().iter().map(|v| v.to_f64_lossy()).sum();
-    for c in chunks {
-        for j in 0..8 {
-            acc[j] += c[j].to_f64_lossy();
+/// `(x − mean)·invstd·weight + bias` of one channel's planes.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn normalise<T: Element>(
+    x: &[T],
+    planes: &mut [&mut [T]],
+    c: usize,
+    s: usize,
+    ch: usize,
+    mean: f64,
+    invstd: f64,
+    weight: f64,
+    bias: f64,
+) {
+    let m = T::from_f64_lossy(mean);
+    let a = T::from_f64_lossy(weight * invstd);
+    let sh = T::from_f64_lossy(bias);
+    for (b, out) in planes.iter_mut().enumerate() {
+        let xp = &x[(b * c + ch) * s..(b * c + ch + 1) * s];
+        for (o, &v) in out.iter_mut().zip(xp) {
+            *o = (v - m) * a + sh;
         }
     }
-    acc.iter().sum::<f64>() + rest
-}
-
-/// Σ (x − m)² in f64.
-fn sum_sq_dev<T: Element>(x: &[T], m: f64) -> f64 {
-    let mut acc = [0f64; 8];
-    let chunks = x.chunks_exact(8);
-    let rest: f64 = chunks
-        .remainder()
-        .iter()
-        .map(|v| (v.to_f64_lossy() - m).powi(2))
-        .sum();
-    for c in chunks {
-        for j in 0..8 {
-            let d = c[j].to_f64_lossy() - m;
-            acc[j] += d * d;
-        }
-    }
-    acc.iter().sum::<f64>() + rest
-}
-
-/// (Σ g, Σ g·(x − m)) in f64.
-fn sums_g_gx<T: Element>(g: &[T], x: &[T], m: f64) -> (f64, f64) {
-    let mut sg = [0f64; 8];
-    let mut sgx = [0f64; 8];
-    let gc = g.chunks_exact(8);
-    let xc = x.chunks_exact(8);
-    let (mut rg, mut rgx) = (0.0, 0.0);
-    for (&gv, &xv) in gc.remainder().iter().zip(xc.remainder()) {
-        rg += gv.to_f64_lossy();
-        rgx += gv.to_f64_lossy() * (xv.to_f64_lossy() - m);
-    }
-    for (a, b) in gc.zip(xc) {
-        for j in 0..8 {
-            let gv = a[j].to_f64_lossy();
-            sg[j] += gv;
-            sgx[j] += gv * (b[j].to_f64_lossy() - m);
-        }
-    }
-    (sg.iter().sum::<f64>() + rg, sgx.iter().sum::<f64>() + rgx)
 }
 
 /// Mean and biased variance of one channel: two passes within each plane
 /// (a plane stays in cache), planes merged with Chan's pairwise formula.
-fn channel_stats<T: Element>(x: &[T], n: usize, c: usize, s: usize, ch: usize) -> (f64, f64) {
+#[inline(always)]
+fn channel_stats<T: F64Sums>(x: &[T], n: usize, c: usize, s: usize, ch: usize) -> (f64, f64) {
     let (mut count, mut mean, mut m2) = (0f64, 0f64, 0f64);
     for b in 0..n {
         let plane = &x[(b * c + ch) * s..(b * c + ch + 1) * s];
         let ns = s as f64;
-        let pm = sum_f64(plane) / ns;
-        let pm2 = sum_sq_dev(plane, pm);
+        let pm = T::sum_f64(plane) / ns;
+        let pm2 = T::sum_sq_dev(plane, pm);
         let total = count + ns;
         let delta = pm - mean;
         mean += delta * ns / total;
@@ -99,29 +75,132 @@ fn channel_stats<T: Element>(x: &[T], n: usize, c: usize, s: usize, ch: usize) -
     (mean, m2 / count)
 }
 
+/// Statistics of channel `ch`, then its normalised planes.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn train_channel<T: F64Sums>(
+    x: &[T],
+    planes: &mut [&mut [T]],
+    c: usize,
+    s: usize,
+    ch: usize,
+    weight: f64,
+    bias: f64,
+    eps: f64,
+) -> (f64, f64) {
+    let (mean, var) = channel_stats(x, planes.len(), c, s, ch);
+    normalise(
+        x,
+        planes,
+        c,
+        s,
+        ch,
+        mean,
+        1.0 / (var + eps).sqrt(),
+        weight,
+        bias,
+    );
+    (mean, var)
+}
+
+/// The sums (Σ g, Σ g·(x − mean)) of channel `ch`, then its planes of the
+/// gradient to x: `A·g + B·(x − mean) + C`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn backward_channel<T: F64Sums>(
+    x: &[T],
+    g: &[T],
+    planes: &mut [&mut [T]],
+    c: usize,
+    s: usize,
+    ch: usize,
+    mean: f64,
+    invstd: f64,
+    weight: f64,
+    batch_stats: bool,
+) -> (f64, f64) {
+    let n = planes.len();
+    let plane = |b: usize| (b * c + ch) * s..(b * c + ch + 1) * s;
+    // Plain loops (no iterator adaptors taking closures): they stay inside
+    // the AVX2 copy of this function.
+    let (mut sg, mut sgx) = (0.0, 0.0);
+    for b in 0..n {
+        let (a, d) = T::sums_g_gx(&g[plane(b)], &x[plane(b)], mean);
+        sg += a;
+        sgx += d;
+    }
+    let count = (n * s) as f64;
+    let a = weight * invstd;
+    let (bb, cc) = if batch_stats {
+        (-a * invstd * invstd * sgx / count, -a * sg / count)
+    } else {
+        (0.0, 0.0)
+    };
+    let (a, bb, cc, m) = (
+        T::from_f64_lossy(a),
+        T::from_f64_lossy(bb),
+        T::from_f64_lossy(cc),
+        T::from_f64_lossy(mean),
+    );
+    for (b, out) in planes.iter_mut().enumerate() {
+        let r = plane(b);
+        for ((o, &gv), &xv) in out.iter_mut().zip(&g[r.clone()]).zip(&x[r]) {
+            *o = a * gv + bb * (xv - m) + cc;
+        }
+    }
+    (sg, sgx)
+}
+
+avx2_dispatch! {
+    fn train_channel_fast<T: F64Sums>(x: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, weight: f64, bias: f64, eps: f64) -> (f64, f64) = train_channel;
+}
+avx2_dispatch! {
+    fn normalise_fast<T: Element>(x: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, mean: f64, invstd: f64, weight: f64, bias: f64) -> () = normalise;
+}
+avx2_dispatch! {
+    fn backward_channel_fast<T: F64Sums>(x: &[T], g: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, mean: f64, invstd: f64, weight: f64, batch_stats: bool) -> (f64, f64) = backward_channel;
+}
+
 impl Tensor {
-    /// Mean and biased variance of every channel (dim 1) of an `N×C×…`
-    /// tensor, over the batch and all spatial positions.
-    pub fn batch_norm_stats(&self) -> ChannelStats {
+    /// Batch normalisation by the batch's own statistics (training): per
+    /// channel (dim 1) of an `N×C×…` tensor, the mean and biased variance
+    /// over the batch and all spatial positions, then
+    /// `(x − mean)/sqrt(var + eps)·weight + bias`. Returns the output and
+    /// the statistics. Each channel is normalised right after its
+    /// statistics are taken, while its values are still in cache.
+    pub fn batch_norm_train(
+        &self,
+        weight: &Tensor,
+        bias: &Tensor,
+        eps: f64,
+    ) -> (Tensor, ChannelStats) {
         let (n, c, s) = layout(self.shape(), "batch_norm");
+        check_param("weight", weight, c, self);
+        check_param("bias", bias, c, self);
         assert!(
             n * s > 0,
             "batch_norm: input of shape {:?} has no values per channel",
             self.shape()
         );
-        let stats: Vec<(f64, f64)> = crate::dispatch_dtype!(self.dtype(), T => {
+        let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
+        let (y, stats) = crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
-            map_range(c, x.len(), |ch| channel_stats(x, n, c, s, ch))
+            let (y, stats) = build_channels(n, c, s, 3 * x.len(), |ch, planes| {
+                train_channel_fast(x, planes, c, s, ch, w[ch], b[ch], eps)
+            });
+            (Tensor::from_vec(y, self.shape()), stats)
         });
-        ChannelStats {
+        let stats = ChannelStats {
             mean: stats.iter().map(|p| p.0).collect(),
             var: stats.iter().map(|p| p.1).collect(),
             count: n * s,
-        }
+        };
+        (y, stats)
     }
 
-    /// `y = (x − mean)·invstd·weight + bias`, per channel (`mean`, `invstd`
-    /// of length C; `weight`, `bias` tensors of shape `[C]`).
+    /// `y = (x − mean)·invstd·weight + bias`, per channel, with given
+    /// statistics (evaluation; `mean`, `invstd` of length C, `weight`,
+    /// `bias` of shape `[C]`).
     pub fn batch_norm_apply(
         &self,
         mean: &[f64],
@@ -129,32 +208,26 @@ impl Tensor {
         weight: &Tensor,
         bias: &Tensor,
     ) -> Tensor {
-        let (_, c, s) = layout(self.shape(), "batch_norm");
+        let (n, c, s) = layout(self.shape(), "batch_norm");
         check_param("weight", weight, c, self);
         check_param("bias", bias, c, self);
         assert!(mean.len() == c && invstd.len() == c);
-        let w = weight.to_vec_f64();
-        let b = bias.to_vec_f64();
+        let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
         crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
-            let mut y = vec![T::zero(); x.len()];
-            for_each_chunk(&mut y, s, x.len(), |p, out| {
-                let ch = p % c;
-                let m = T::from_f64_lossy(mean[ch]);
-                let a = T::from_f64_lossy(w[ch] * invstd[ch]);
-                let sh = T::from_f64_lossy(b[ch]);
-                for (o, &v) in out.iter_mut().zip(&x[p * s..(p + 1) * s]) {
-                    *o = (v - m) * a + sh;
-                }
+            let (y, _) = build_channels(n, c, s, x.len(), |ch, planes| {
+                normalise_fast(x, planes, c, s, ch, mean[ch], invstd[ch], w[ch], b[ch])
             });
             Tensor::from_vec(y, self.shape())
         })
     }
 
-    /// Backward of `batch_norm_apply` at input `self`, upstream `g`:
+    /// Backward of batch normalisation at input `self`, upstream `g`:
     /// returns the gradients to x, weight and bias. With `batch_stats` the
     /// mean and invstd are the batch's own (training), so the gradient to x
     /// also flows through them; otherwise they are constants (evaluation).
+    /// Each channel's sums and its gradient are computed together, while
+    /// its values are still in cache.
     pub fn batch_norm_backward(
         &self,
         g: &Tensor,
@@ -172,43 +245,13 @@ impl Tensor {
             self.shape()
         );
         check_param("weight", weight, c, self);
+        assert!(mean.len() == c && invstd.len() == c);
         let w = weight.to_vec_f64();
-        let count = (n * s) as f64;
         crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
             let gs = g.as_slice::<T>();
-            let sums: Vec<(f64, f64)> = map_range(c, 2 * x.len(), |ch| {
-                (0..n).fold((0.0, 0.0), |acc, b| {
-                    let r = (b * c + ch) * s..(b * c + ch + 1) * s;
-                    let (a, d) = sums_g_gx(&gs[r.clone()], &x[r], mean[ch]);
-                    (acc.0 + a, acc.1 + d)
-                })
-            });
-            // gx = A·g + B·(x − mean) + C per channel.
-            let coef: Vec<(T, T, T, T)> = (0..c)
-                .map(|ch| {
-                    let a = w[ch] * invstd[ch];
-                    let (bb, cc) = if batch_stats {
-                        let (sg, sgx) = sums[ch];
-                        (-a * invstd[ch] * invstd[ch] * sgx / count, -a * sg / count)
-                    } else {
-                        (0.0, 0.0)
-                    };
-                    (
-                        T::from_f64_lossy(a),
-                        T::from_f64_lossy(bb),
-                        T::from_f64_lossy(cc),
-                        T::from_f64_lossy(mean[ch]),
-                    )
-                })
-                .collect();
-            let mut gx = vec![T::zero(); x.len()];
-            for_each_chunk(&mut gx, s, 2 * x.len(), |p, out| {
-                let (a, bb, cc, m) = coef[p % c];
-                let r = p * s..(p + 1) * s;
-                for ((o, &gv), &xv) in out.iter_mut().zip(&gs[r.clone()]).zip(&x[r]) {
-                    *o = a * gv + bb * (xv - m) + cc;
-                }
+            let (gx, sums) = build_channels(n, c, s, 5 * x.len(), |ch, planes| {
+                backward_channel_fast(x, gs, planes, c, s, ch, mean[ch], invstd[ch], w[ch], batch_stats)
             });
             let gw: Vec<T> = (0..c)
                 .map(|ch| T::from_f64_lossy(sums[ch].1 * invstd[ch]))

@@ -3,6 +3,7 @@
 
 pub(crate) mod avx2;
 pub mod batch_norm;
+pub mod conv;
 pub mod cost_volume;
 pub mod elementwise;
 pub mod matmul;

@@ -6,12 +6,21 @@ use tensor::Tensor;
 /// Σ_d d·softmax_d(−cost) over dim 1 of an `N×D×H×W` cost: the expected
 /// disparity (d = 0..D−1), `N×1×H×W`.
 pub fn soft_argmin(cost: &Var) -> Var {
-    let c = cost.value();
-    let levels = c.dim(1);
-    let d = Tensor::arange(0.0, levels as f64, 1.0, c.dtype())
-        .reshape(&[1, levels, 1, 1])
-        .to_device(c.device());
-    cost.neg().softmax(1).mul(&Var::constant(d)).sum(&[1], true)
+    expected_level(&cost.neg().softmax(1))
+}
+
+/// Σ_d d·p_d of `N×D×H×W` probabilities, as the product of the row
+/// (0, 1, …, D−1) with each `D×HW` plane: no `N×D×H×W` temporary.
+fn expected_level(p: &Var) -> Var {
+    let s = p.shape();
+    let (n, levels, h, w) = (s[0], s[1], s[2], s[3]);
+    let v = p.value();
+    let d = Tensor::arange(0.0, levels as f64, 1.0, v.dtype())
+        .reshape(&[1, 1, levels])
+        .to_device(v.device());
+    Var::constant(d)
+        .matmul(&p.reshape(&[n, levels, h * w]))
+        .reshape(&[n, 1, h, w])
 }
 
 /// The network's disparity from its `N×1×L×h×w` cost: trilinear resize
@@ -22,6 +31,13 @@ pub fn disparity_from_cost(cost: &Var, maxdisp: usize, size: [usize; 2]) -> Var 
         s.len() == 5 && s[1] == 1,
         "disparity_from_cost: expected an N×1×L×h×w cost, got shape {s:?}"
     );
-    let up = cost.resize_trilinear([maxdisp, size[0], size[1]], false);
-    soft_argmin(&up.squeeze(1))
+    // Negating before resizing is exact (the resize is linear) and leaves
+    // one full-size temporary fewer: the resized cost is freed when this
+    // statement ends, before the product below.
+    let p = cost
+        .neg()
+        .resize_trilinear([maxdisp, size[0], size[1]], false)
+        .squeeze(1)
+        .softmax(1);
+    expected_level(&p)
 }

@@ -2,9 +2,12 @@
 
 pub mod audit;
 pub mod data;
+pub mod evaluate;
 pub mod loss;
 pub mod metrics;
 pub mod model;
 pub mod output;
 pub mod plot;
 pub mod postprocess;
+pub mod train;
+pub mod weights;

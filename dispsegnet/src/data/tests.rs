@@ -212,6 +212,7 @@ fn synth_respects_max_disp_and_camera() {
             assert!(m > 1.0);
             assert_eq!(p.calib.focal, cfg.focal());
             assert_eq!(p.calib.baseline, baseline);
+            assert_eq!((p.calib.cx, p.calib.cy), (63.5, 31.5));
         }
     }
     assert!(SynthConfig {
@@ -240,7 +241,10 @@ fn generated_set_loads_through_kitti_reader() {
     assert!((calib.focal - cfg.focal()).abs() < 1e-9 && calib.baseline == cfg.baseline);
     for i in 0..5 {
         let s = ds.get(i).unwrap();
-        let mem = generate(&cfg, 7, i as u64).to_sample(&synth::pair_name(i));
+        let pair = generate(&cfg, 7, i as u64);
+        // calib.txt holds every pair's camera.
+        assert_eq!(pair.calib, calib);
+        let mem = pair.to_sample(&synth::pair_name(i));
         assert_eq!(s.name, format!("{i:06}_10"));
         assert_eq!(s, mem, "sample {i} differs from the in-memory one");
         assert!(s.left.iter().all(|v| (-1.0..=1.0).contains(v)));
@@ -601,6 +605,7 @@ fn loader_yields_crops_in_background_deterministically() {
         prefetch: 2,
         workers: 2,
         epochs: Some(2),
+        start: 0,
     };
     let loader = Loader::new(Arc::clone(&ds), cfg.clone()).unwrap();
     assert_eq!(loader.total(), Some(10));
@@ -641,6 +646,18 @@ fn loader_yields_crops_in_background_deterministically() {
     .map(|r| r.unwrap())
     .collect();
     assert_eq!(a, c);
+    // Started at position 3 (a resumed run): the rest of the same stream.
+    let resumed = Loader::new(
+        Arc::clone(&ds),
+        LoaderConfig {
+            start: 3,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(resumed.total(), Some(7));
+    let r: Vec<StereoSample> = resumed.map(|r| r.unwrap()).collect();
+    assert_eq!(r, a[3..]);
     // An endless loader can be dropped while its workers are blocked.
     let mut endless = Loader::new(
         ds,

@@ -10,7 +10,10 @@ use serde_json::Value;
 use tensor::{DType, Tensor};
 
 mod basic;
+mod conv;
+mod kernels;
 mod model;
+mod optim;
 
 /// One golden file: its op, its arguments and every tensor in it (as f64).
 pub struct Case {
@@ -235,6 +238,10 @@ pub fn run_case(case: &Case, dtype: DType) -> Outcome {
         "softmax" | "log_softmax" | "leaky_relu" | "cross_entropy" => {
             Outcome::Ran(basic::run(case, dtype))
         }
+        "adam" => Outcome::Ran(optim::run(case, dtype)),
+        "conv2d" | "conv3d" | "conv_transpose3d" => Outcome::Ran(conv::run(case, dtype)),
+        "batch_norm" | "max_pool2d" | "avg_pool2d" | "avg_pool2d_ceil" | "bilinear"
+        | "trilinear" | "warp" | "cost_volume" => Outcome::Ran(kernels::run(case, dtype)),
         "soft_argmin" | "ssim_dist" | "total_loss" | "model_weights" | "model_io" => {
             model::run(case, dtype)
         }

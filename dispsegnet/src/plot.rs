@@ -107,7 +107,7 @@ fn range(values: impl Iterator<Item = f64>, pad: f64) -> Option<(f64, f64)> {
         return None;
     }
     let pad = if hi > lo {
-        0.05 * (hi - lo)
+        pad * (hi - lo)
     } else {
         0.5 * lo.abs().max(1.0)
     };

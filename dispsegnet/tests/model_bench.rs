@@ -27,7 +27,10 @@ fn pair(h: usize, w: usize) -> LossInputs {
 
 /// One training step's forward pass, loss and backward pass; the loss.
 fn forward_backward(model: &DispSegNet, x: &LossInputs) -> f64 {
-    let out = model.forward(&Var::constant(x.left.clone()), &Var::constant(x.right.clone()));
+    let out = model.forward(
+        &Var::constant(x.left.clone()),
+        &Var::constant(x.right.clone()),
+    );
     let (loss, _) = total_loss(&out, x, &LossWeights::paper());
     loss.backward();
     loss.value().item()
@@ -47,7 +50,10 @@ fn paper_forward_backward_64x128() {
         model.zero_grad();
         let t = Instant::now();
         let loss = forward_backward(&model, &x);
-        println!("paper 64×128 forward+backward #{i}: {:.3} s (loss {loss:.4})", seconds(t));
+        println!(
+            "paper 64×128 forward+backward #{i}: {:.3} s (loss {loss:.4})",
+            seconds(t)
+        );
     }
 }
 
@@ -57,7 +63,10 @@ fn paper_forward_384x1280() {
     let model = DispSegNet::preset(Preset::Paper, 0);
     model.eval();
     let x = pair(384, 1280);
-    let (l, r) = (Var::constant(x.left.clone()), Var::constant(x.right.clone()));
+    let (l, r) = (
+        Var::constant(x.left.clone()),
+        Var::constant(x.right.clone()),
+    );
     let t = Instant::now();
     let out = no_grad(|| model.forward(&l, &r));
     println!(

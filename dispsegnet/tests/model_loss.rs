@@ -56,22 +56,33 @@ fn regularisation_by_hand() {
 fn paper_weights_are_stage_times_term() {
     let w = LossWeights::paper();
     let close = |name: &str, want: f64| {
-        let got = w.get(name).unwrap_or_else(|| panic!("no weight for {name}"));
+        let got = w
+            .get(name)
+            .unwrap_or_else(|| panic!("no weight for {name}"));
         assert!((got - want).abs() < 1e-15, "{name}: {got} != {want}");
     };
     for v in [View::Left, View::Right] {
         close(&term_name(Stage::Init, Term::Photometric, v), 0.3 * 0.8);
         close(&term_name(Stage::Init, Term::Consistency, v), 0.3 * 0.01);
-        close(&term_name(Stage::Init, Term::Regularisation, v), 0.3 * 0.001);
+        close(
+            &term_name(Stage::Init, Term::Regularisation, v),
+            0.3 * 0.001,
+        );
         close(&term_name(Stage::Refined, Term::Photometric, v), 0.7 * 0.8);
         close(&term_name(Stage::Refined, Term::Consistency, v), 0.7 * 0.05);
         close(&term_name(Stage::Refined, Term::Smoothness, v), 0.7 * 0.005);
         close(&segmentation_name(v), 0.1);
         assert_eq!(w.get(&term_name(Stage::Init, Term::Smoothness, v)), None);
-        assert_eq!(w.get(&term_name(Stage::Refined, Term::Regularisation, v)), None);
+        assert_eq!(
+            w.get(&term_name(Stage::Refined, Term::Regularisation, v)),
+            None
+        );
     }
     assert_eq!(w.iter().count(), 14);
-    assert_eq!(term_name(Stage::Refined, Term::Smoothness, View::Left), "ref.smoothness.left");
+    assert_eq!(
+        term_name(Stage::Refined, Term::Smoothness, View::Left),
+        "ref.smoothness.left"
+    );
 }
 
 #[test]
@@ -111,7 +122,15 @@ fn weights_can_change_terms_be_dropped_and_added() {
     let want: f64 = base
         .iter()
         .filter(|(n, _)| !n.starts_with("init."))
-        .map(|(n, v)| LossWeights::paper().get(n).unwrap() * v * if n.starts_with("segmentation.") { 2.0 } else { 1.0 })
+        .map(|(n, v)| {
+            LossWeights::paper().get(n).unwrap()
+                * v
+                * if n.starts_with("segmentation.") {
+                    2.0
+                } else {
+                    1.0
+                }
+        })
         .sum::<f64>()
         + 0.5 * o.left.disp.value().mean_all().item();
     assert!((total - want).abs() < 1e-12, "{total} != {want}");
@@ -147,7 +166,9 @@ fn the_gradient_of_one_term() {
         "ref.photometric.left",
         &[&o.left.disp, &o.right.disp, &o.left.disp_init],
     );
-    assert!(g[0].as_ref().is_some_and(|g| g.abs().sum_all().item() > 0.0));
+    assert!(g[0]
+        .as_ref()
+        .is_some_and(|g| g.abs().sum_all().item() > 0.0));
     assert!(g[1].is_none());
     assert!(g[2].is_none());
 }

@@ -5,7 +5,6 @@ use autograd::Var;
 use layers::{BatchNorm2d, BatchNorm3d, Conv2d, Conv3d, ConvTranspose3d};
 use tensor::Rng;
 
-use super::apply::{batch_norm, conv2d, conv3d, conv_transpose3d};
 use super::config::LEAKY_SLOPE;
 
 /// CBA (with `act`) or CB (without): conv k×k, stride s, dilation d,
@@ -35,7 +34,7 @@ impl Cba2d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = batch_norm(&self.bn, &conv2d(&self.conv, x));
+        let y = self.bn.forward(&self.conv.forward(x));
         if self.act {
             y.leaky_relu(LEAKY_SLOPE)
         } else {
@@ -62,7 +61,7 @@ impl Cba3d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = batch_norm(&self.bn, &conv3d(&self.conv, x));
+        let y = self.bn.forward(&self.conv.forward(x));
         if self.act {
             y.leaky_relu(LEAKY_SLOPE)
         } else {
@@ -166,6 +165,8 @@ impl Deconv3d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        batch_norm(&self.bn, &conv_transpose3d(&self.conv, x)).leaky_relu(LEAKY_SLOPE)
+        self.bn
+            .forward(&self.conv.forward(x))
+            .leaky_relu(LEAKY_SLOPE)
     }
 }

@@ -5,7 +5,6 @@ use autograd::Var;
 use layers::Conv3d;
 use tensor::Rng;
 
-use super::apply::conv3d;
 use super::blocks::{Cba3d, Deconv3d, Res3d};
 use super::config::ModelConfig;
 
@@ -74,6 +73,6 @@ impl CostNet {
         let y2 = self.d2.forward(&y3).add(&self.skip2.forward(&x2));
         let y1 = self.d1.forward(&y2).add(&self.skip1.forward(&x1));
         let y0 = self.d0.forward(&y1).add(&self.skip0.forward(&x0));
-        conv3d(&self.out, &y0)
+        self.out.forward(&y0)
     }
 }

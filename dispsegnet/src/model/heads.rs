@@ -5,7 +5,6 @@ use autograd::Var;
 use layers::Conv2d;
 use tensor::Rng;
 
-use super::apply::conv2d;
 use super::blocks::Cba2d;
 use super::config::ModelConfig;
 
@@ -26,7 +25,7 @@ impl StereoHead {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        conv2d(&self.out, &self.inp.forward(x))
+        self.out.forward(&self.inp.forward(x))
     }
 }
 
@@ -80,6 +79,6 @@ impl Psp {
         let mut parts = vec![x];
         parts.extend(pooled.iter());
         let m = self.mix.forward(&Var::cat(&parts, 1));
-        (self.embed.forward(&m), conv2d(&self.classifier, &m))
+        (self.embed.forward(&m), self.classifier.forward(&m))
     }
 }

@@ -2,7 +2,6 @@
 //! network with a soft argmin, a PSP segmentation head and a refinement
 //! network, built from `layers` modules with PyTorch's parameter names.
 
-mod apply;
 mod blocks;
 mod config;
 mod cost;

@@ -5,7 +5,6 @@ use autograd::Var;
 use layers::Conv2d;
 use tensor::Rng;
 
-use super::apply::conv2d;
 use super::blocks::{Cba2d, Res2d};
 use super::config::ModelConfig;
 
@@ -39,6 +38,6 @@ impl Refine {
     pub fn forward(&self, disp_init: &Var, embedding: &Var) -> Var {
         let x = Var::cat(&[&(disp_init / self.maxdisp), embedding], 1);
         let h = self.res2.forward(&self.res1.forward(&self.inp.forward(&x)));
-        disp_init.add(&conv2d(&self.out, &h))
+        disp_init.add(&self.out.forward(&h))
     }
 }

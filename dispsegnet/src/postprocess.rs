@@ -33,11 +33,10 @@ pub fn left_right_mask(disp_left: &Tensor, disp_right: &Tensor, threshold: f64) 
         disp_left.shape(),
         disp_right.shape()
     );
-    let seen = no_grad(|| {
-        Var::constant(disp_right.clone())
-            .warp(&Var::constant(disp_left.clone()), -1.0)
-            .value()
-    });
+    // warp takes N×C×H×W maps: view every plane as a batch item.
+    let (n, h, w) = planes(disp_left, "left_right_mask");
+    let as4 = |t: &Tensor| Var::constant(t.reshape(&[n, 1, h, w]));
+    let seen = no_grad(|| as4(disp_right).warp(&as4(disp_left), -1.0).value());
     let ok: Vec<f64> = disp_left
         .to_vec_f64()
         .iter()

@@ -93,6 +93,10 @@ fn left_right_check_by_hand() {
     let dr = t(&[2.0, 2.0, 5.0, 2.0, 2.0, 2.0, 2.0, 2.0], &[1, 1, 1, 8]);
     let m = left_right_mask(&dl, &dr, 1.0).to_vec_f64();
     assert_eq!(m, vec![1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0]);
+    // The same as N×H×W maps.
+    let m3 = left_right_mask(&dl.reshape(&[1, 1, 8]), &dr.reshape(&[1, 1, 8]), 1.0);
+    assert_eq!(m3.shape(), &[1, 1, 8]);
+    assert_eq!(m3.to_vec_f64(), m);
     // Halfway between samples: D_L(4) = 1.5 samples D_R at 2.5, the mean of
     // 5 and 2 = 3.5, off by 2; D_L(5) = 2.5 samples at 2.5 too, off by 1: kept.
     let dl = t(&[2.0, 2.0, 2.0, 2.0, 1.5, 2.5, 2.0, 2.0], &[1, 1, 1, 8]);

@@ -76,9 +76,6 @@ pub struct ModelConfig {
 pub const SIZE_MULTIPLE: usize = 64;
 /// Slope of every leaky ReLU.
 pub const LEAKY_SLOPE: f64 = 0.2;
-/// Batch-norm ε and momentum.
-pub const BN_EPS: f64 = 1e-5;
-pub const BN_MOMENTUM: f64 = 0.1;
 
 impl ModelConfig {
     pub fn preset(p: Preset) -> ModelConfig {

@@ -15,9 +15,7 @@ use autograd::Var;
 use tensor::{PadMode, Rng, View};
 
 pub use blocks::{Bottleneck, Cba2d, Cba3d, Deconv3d, Res2d, Res3d};
-pub use config::{
-    ConfigError, ModelConfig, Preset, BN_EPS, BN_MOMENTUM, LEAKY_SLOPE, SIZE_MULTIPLE,
-};
+pub use config::{ConfigError, ModelConfig, Preset, LEAKY_SLOPE, SIZE_MULTIPLE};
 pub use cost::CostNet;
 pub use heads::{Psp, StereoHead};
 pub use outputs::{Outputs, ViewOutputs};
@@ -25,6 +23,8 @@ pub use refine::Refine;
 pub use soft_argmin::{disparity_from_cost, soft_argmin};
 pub use trunk::Trunk;
 
+/// The network. Its parameters and running statistics are visited (as
+/// `layers::Module`) under the names of `params-<preset>.txt`.
 pub struct DispSegNet {
     config: ModelConfig,
     pub trunk: Trunk,
@@ -105,34 +105,35 @@ impl DispSegNet {
                 x.narrow(2, 0, h).narrow(3, 0, w)
             }
         };
-        let both = Var::cat(&[&pad(left), &pad(right)], 0);
-        let (l1, l4) = self.trunk.forward(&both);
-        let features = self.stereo_head.forward(&l1);
-        let (embedding, logits) = self.seg.forward(&l4);
+        // In a block, so that without a graph the trunk's maps are freed
+        // before the cost network runs.
+        let (features, embedding, logits) = {
+            let (l1, l4) = self.trunk.forward(&Var::cat(&[&pad(left), &pad(right)], 0));
+            let features = self.stereo_head.forward(&l1);
+            let (embedding, logits) = self.seg.forward(&l4);
+            (features, embedding, logits)
+        };
         let embedding = embedding.resize_bilinear([hp, wp], false);
         let logits = logits.resize_bilinear([hp, wp], false);
         let (fl, fr) = (features.narrow(0, 0, n), features.narrow(0, n, n));
-        let mut views = [View::Left, View::Right]
-            .into_iter()
-            .enumerate()
-            .map(|(i, view)| {
-                let volume = fl.cost_volume(&fr, self.config.levels(), view);
-                let cost = self.cost.forward(&volume);
-                let disp_init = disparity_from_cost(&cost, self.config.maxdisp, [hp, wp]);
-                let emb = embedding.narrow(0, i * n, n);
-                let disp = match &self.refine {
-                    Some(r) => r.forward(&disp_init, &emb),
-                    None => disp_init.clone(),
-                };
-                ViewOutputs {
-                    disp_init: crop(disp_init),
-                    disp: crop(disp),
-                    logits: crop(logits.narrow(0, i * n, n)),
-                    embedding: crop(emb),
-                }
-            });
-        let left = views.next().expect("left view");
-        let right = views.next().expect("right view");
+        let view = |i: usize, view: View| {
+            let volume = fl.cost_volume(&fr, self.config.levels(), view);
+            let cost = self.cost.forward(&volume);
+            let disp_init = disparity_from_cost(&cost, self.config.maxdisp, [hp, wp]);
+            let emb = embedding.narrow(0, i * n, n);
+            let disp = match &self.refine {
+                Some(r) => r.forward(&disp_init, &emb),
+                None => disp_init.clone(),
+            };
+            ViewOutputs {
+                disp_init: crop(disp_init),
+                disp: crop(disp),
+                logits: crop(logits.narrow(0, i * n, n)),
+                embedding: crop(emb),
+            }
+        };
+        let left = view(0, View::Left);
+        let right = view(1, View::Right);
         Outputs { left, right }
     }
 }

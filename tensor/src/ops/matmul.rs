@@ -64,12 +64,14 @@ pub fn gemm<T: Element>(
     } else {
         Accum::Replace
     };
-    let par = if parallel && m * n * k >= PAR_GEMM_FLOPS {
-        Par::rayon(0)
-    } else {
-        Par::Seq
-    };
+    let parallel = parallel && m * n * k >= PAR_GEMM_FLOPS;
+    let par = if parallel { Par::rayon(0) } else { Par::Seq };
     matmul(dst, beta, lhs, rhs, T::one(), par);
+    if parallel {
+        crate::simd::clear_upper_registers_everywhere();
+    } else {
+        crate::simd::clear_upper_registers();
+    }
 }
 
 impl Tensor {

@@ -41,6 +41,7 @@ pub(crate) fn conv_input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Ve
             let dst = MatMut::from_row_major_slice_mut(dxp, channels, in_vol);
             let rhs = MatRef::from_row_major_slice(gyn, c_out, out_vol);
             matmul(dst, Accum::Replace, wt, rhs, T::one(), Par::Seq);
+            crate::simd::clear_upper_registers();
             return;
         }
         let tl = tile_len::<T>(rows, out_vol);
@@ -52,6 +53,7 @@ pub(crate) fn conv_input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Ve
             let rhs = MatRef::from_row_major_slice_with_stride(&gyn[p0..], c_out, len, out_vol);
             let dst = MatMut::from_row_major_slice_mut(col, rows, len);
             matmul(dst, Accum::Replace, wt, rhs, T::one(), Par::Seq);
+            crate::simd::clear_upper_registers();
             plan.plan(g, p0, p0 + len);
             plan.col2vol(col, dxp);
         }
@@ -101,6 +103,7 @@ pub(crate) fn conv_weight_grad<T: Element>(g: &Geometry, x: &[T], gy: &[T]) -> V
                 );
                 let dst = MatMut::from_row_major_slice_mut(&mut acc, c_out, rows);
                 matmul(dst, Accum::Add, gyt, cols.transpose(), T::one(), Par::Seq);
+                crate::simd::clear_upper_registers();
             }
             acc
         })

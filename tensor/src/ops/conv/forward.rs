@@ -81,6 +81,7 @@ pub(crate) fn conv_forward<T: Element>(
                 MatRef::from_row_major_slice(&col[..rows * len], rows, len)
             };
             matmul(dst, beta, lhs, rhs, T::one(), Par::Seq);
+            crate::simd::clear_upper_registers();
         },
     );
     y

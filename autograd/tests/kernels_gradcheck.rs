@@ -109,6 +109,80 @@ fn max_pool2d_ties_go_to_the_first_maximum() {
     assert_eq!(x.grad().unwrap().to_vec_f64(), vec![0.0, 1.0, 0.0, 0.0]);
 }
 
+/// PyTorch's scan: each window row-major, the first maximum wins, a NaN
+/// wins (the last one), the index starts at the window's first in-bounds
+/// element.
+fn max_pool_reference(
+    x: &[f64],
+    h: usize,
+    w: usize,
+    k: Win,
+    s: Win,
+    p: Win,
+) -> (Vec<f64>, Vec<usize>) {
+    let out = |n: usize, a: usize| (n + 2 * p[a] - k[a]) / s[a] + 1;
+    let (ho, wo) = (out(h, 0), out(w, 1));
+    let (mut y, mut at) = (vec![], vec![]);
+    for oh in 0..ho {
+        for ow in 0..wo {
+            let hs = (oh * s[0]) as isize - p[0] as isize;
+            let ws = (ow * s[1]) as isize - p[1] as isize;
+            let (h0, w0) = (hs.max(0) as usize, ws.max(0) as usize);
+            let h1 = ((hs + k[0] as isize) as usize).min(h);
+            let w1 = ((ws + k[1] as isize) as usize).min(w);
+            let (mut best, mut idx) = (f64::NEG_INFINITY, h0 * w + w0);
+            for ih in h0..h1 {
+                for iw in w0..w1 {
+                    if x[ih * w + iw] > best || x[ih * w + iw].is_nan() {
+                        best = x[ih * w + iw];
+                        idx = ih * w + iw;
+                    }
+                }
+            }
+            y.push(best);
+            at.push(idx);
+        }
+    }
+    (y, at)
+}
+
+#[test]
+fn max_pool2d_matches_a_direct_scan_with_ties() {
+    // Small integers make many ties; a −∞ row makes windows with no finite
+    // value; in every other case two NaNs sit side by side.
+    let cases: [(usize, usize, Win, Win, Win); 5] = [
+        (7, 9, [3, 3], [2, 2], [1, 1]),
+        (6, 5, [2, 2], [1, 1], [1, 0]),
+        (5, 8, [3, 2], [1, 3], [0, 1]),
+        (4, 4, [4, 4], [1, 1], [2, 2]),
+        (9, 6, [3, 3], [3, 2], [1, 1]),
+    ];
+    for (i, (h, w, k, s, p)) in cases.into_iter().enumerate() {
+        let mut x: Vec<f64> = uniform(&[h * w], 0.0, 3.0, 800 + i as u64)
+            .to_vec_f64()
+            .iter()
+            .map(|v| v.floor())
+            .collect();
+        x[..w].fill(f64::NEG_INFINITY);
+        let (want_y, want_at) = max_pool_reference(&x, h, w, k, s, p);
+        let xv = Var::param(Tensor::from_vec(x, &[1, 1, h, w]));
+        let y = xv.max_pool2d(k, s, p);
+        assert_eq!(
+            y.value().to_vec_f64(),
+            want_y,
+            "max_pool2d {h}x{w} k{k:?} s{s:?} p{p:?}"
+        );
+        y.sum_all().backward();
+        let mut want_g = vec![0.0; h * w];
+        want_at.iter().for_each(|&a| want_g[a] += 1.0);
+        assert_eq!(
+            xv.grad().unwrap().to_vec_f64(),
+            want_g,
+            "max_pool2d gradient {h}x{w} k{k:?}"
+        );
+    }
+}
+
 #[test]
 fn avg_pool2d_paddings_and_ceil_mode_overhang() {
     // (input shape, [kernel, stride, padding], ceil mode, output size)

@@ -64,6 +64,19 @@ impl Axis {
         (start, end)
     }
 
+    /// The outputs whose window column `k` falls inside the input, and the
+    /// input index the first of them reads (output `o` reads
+    /// `o·stride + k − pad`; meaningless for an empty range).
+    fn reading(&self, k: usize) -> (std::ops::Range<usize>, usize) {
+        let (s, p) = (self.stride, self.pad);
+        let lo = p.saturating_sub(k).div_ceil(s).min(self.output);
+        let hi = (self.input + p)
+            .saturating_sub(k)
+            .div_ceil(s)
+            .clamp(lo, self.output);
+        (lo..hi, (lo * s + k).saturating_sub(p))
+    }
+
     /// Window `o` clipped to the input: `[start, end)`.
     fn clipped(&self, o: usize) -> (usize, usize) {
         let (s, e) = self.padded(o);
@@ -135,55 +148,123 @@ impl Pool2d {
     }
 }
 
-fn max_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T], idx: &mut [u32]) {
+// The plane kernels work one output row at a time: for every input row and
+// kernel column they update all outputs of the row, visiting each output's
+// window in PyTorch's row-major order, so each output's chain of updates
+// runs independently of its neighbours' and the loops pipeline.
+
+/// Window `(oh, ow)` scanned as PyTorch does: row-major, the first maximum
+/// wins, a NaN wins and propagates, the index starting at the window's
+/// first element.
+fn max_window<T: Element>(p: &Pool2d, x: &[T], oh: usize, ow: usize) -> (T, u32) {
     let wi = p.w.input;
+    let ((hs, he), (ws, we)) = (p.h.clipped(oh), p.w.clipped(ow));
+    let (mut best, mut at) = (T::neg_infinity(), hs * wi + ws);
+    for ih in hs..he {
+        for iw in ws..we {
+            let v = x[ih * wi + iw];
+            if v > best || v.is_nan() {
+                best = v;
+                at = ih * wi + iw;
+            }
+        }
+    }
+    (best, at as u32)
+}
+
+/// Two sweeps per output row with no data-dependent branch (random data
+/// would mispredict most of them): the maxima, then the index of each
+/// maximum's first occurrence (the window visited in reverse order, the
+/// last match kept). A row holding a NaN is redone by `max_window`.
+fn max_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T], idx: &mut [u32]) {
+    let (wi, wo, s) = (p.w.input, p.w.output, p.w.stride);
     for oh in 0..p.h.output {
         let (hs, he) = p.h.clipped(oh);
-        for ow in 0..p.w.output {
-            let (ws, we) = p.w.clipped(ow);
-            let mut best = T::neg_infinity();
-            let mut at = hs * wi + ws;
-            for ih in hs..he {
-                for (iw, &v) in x[ih * wi + ws..ih * wi + we].iter().enumerate() {
-                    // First maximum wins; NaN propagates (as PyTorch).
-                    if v > best || v.is_nan() {
-                        best = v;
-                        at = ih * wi + ws + iw;
-                    }
+        let yr = &mut y[oh * wo..(oh + 1) * wo];
+        let ir = &mut idx[oh * wo..(oh + 1) * wo];
+        yr.fill(T::neg_infinity());
+        let mut nan = false;
+        for ih in hs..he {
+            let row = &x[ih * wi..(ih + 1) * wi];
+            for kw in 0..p.w.kernel {
+                let (outs, first) = p.w.reading(kw);
+                if outs.is_empty() {
+                    continue;
+                }
+                for (j, b) in yr[outs].iter_mut().enumerate() {
+                    let v = row[first + j * s];
+                    *b = if v > *b { v } else { *b };
+                    nan |= v.is_nan();
                 }
             }
-            y[oh * p.w.output + ow] = best;
-            idx[oh * p.w.output + ow] = at as u32;
+        }
+        if nan {
+            for ow in 0..wo {
+                (yr[ow], ir[ow]) = max_window(p, x, oh, ow);
+            }
+            continue;
+        }
+        for (ow, at) in ir.iter_mut().enumerate() {
+            *at = (hs * wi + p.w.clipped(ow).0) as u32;
+        }
+        for ih in (hs..he).rev() {
+            let row = &x[ih * wi..(ih + 1) * wi];
+            for kw in (0..p.w.kernel).rev() {
+                let (outs, first) = p.w.reading(kw);
+                if outs.is_empty() {
+                    continue;
+                }
+                let (yr, ir) = (&yr[outs.clone()], &mut ir[outs]);
+                for (j, (at, &b)) in ir.iter_mut().zip(yr).enumerate() {
+                    let pos = (ih * wi + first + j * s) as u32;
+                    let hit = ((row[first + j * s] == b) as u32).wrapping_neg();
+                    *at = (*at & !hit) | (pos & hit);
+                }
+            }
         }
     }
 }
 
 fn avg_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T]) {
-    let wi = p.w.input;
+    let (wi, wo, s) = (p.w.input, p.w.output, p.w.stride);
     for oh in 0..p.h.output {
         let (hs, he) = p.h.clipped(oh);
-        for ow in 0..p.w.output {
-            let (ws, we) = p.w.clipped(ow);
-            let mut s = T::zero();
-            for ih in hs..he {
-                for &v in &x[ih * wi + ws..ih * wi + we] {
-                    s += v;
+        let yr = &mut y[oh * wo..(oh + 1) * wo];
+        for ih in hs..he {
+            let row = &x[ih * wi..(ih + 1) * wi];
+            for kw in 0..p.w.kernel {
+                let (outs, first) = p.w.reading(kw);
+                if outs.is_empty() {
+                    continue;
+                }
+                for (o, &v) in yr[outs].iter_mut().zip(row[first..].iter().step_by(s)) {
+                    *o += v;
                 }
             }
-            y[oh * p.w.output + ow] = s / T::from_f64_lossy(p.divisor(oh, ow));
+        }
+        for (ow, o) in yr.iter_mut().enumerate() {
+            let sum = *o;
+            *o = sum / T::from_f64_lossy(p.divisor(oh, ow));
         }
     }
 }
 
 fn avg_plane_backward<T: Element>(p: &Pool2d, g: &[T], gx: &mut [T]) {
-    let wi = p.w.input;
+    let (wi, wo, s) = (p.w.input, p.w.output, p.w.stride);
+    let mut share = vec![T::zero(); wo];
     for oh in 0..p.h.output {
         let (hs, he) = p.h.clipped(oh);
-        for ow in 0..p.w.output {
-            let (ws, we) = p.w.clipped(ow);
-            let v = g[oh * p.w.output + ow] / T::from_f64_lossy(p.divisor(oh, ow));
-            for ih in hs..he {
-                for o in &mut gx[ih * wi + ws..ih * wi + we] {
+        for (ow, v) in share.iter_mut().enumerate() {
+            *v = g[oh * wo + ow] / T::from_f64_lossy(p.divisor(oh, ow));
+        }
+        for ih in hs..he {
+            let row = &mut gx[ih * wi..(ih + 1) * wi];
+            for kw in 0..p.w.kernel {
+                let (outs, first) = p.w.reading(kw);
+                if outs.is_empty() {
+                    continue;
+                }
+                for (o, &v) in row[first..].iter_mut().step_by(s).zip(&share[outs]) {
                     *o += v;
                 }
             }

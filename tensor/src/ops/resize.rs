@@ -98,8 +98,17 @@ impl AxisMap {
         let len = outer * self.out_len * inner;
         let work = len + x.len();
         if inner == 1 {
+            // Forward maps have two taps per output: a direct loop.
+            let two = self.start.iter().enumerate().all(|(i, &k)| k == 2 * i);
             build_chunks(len, self.out_len, work, |o, row: &mut [T]| {
                 let xr = &x[o * self.in_len..(o + 1) * self.in_len];
+                if two {
+                    let taps = self.src.chunks_exact(2).zip(w.chunks_exact(2));
+                    for (y, (j, wt)) in row.iter_mut().zip(taps) {
+                        *y = wt[0] * xr[j[0]] + wt[1] * xr[j[1]];
+                    }
+                    return;
+                }
                 for (i, y) in row.iter_mut().enumerate() {
                     let taps = self.start[i]..self.start[i + 1];
                     *y = taps

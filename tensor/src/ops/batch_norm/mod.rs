@@ -4,11 +4,11 @@
 //! update. Every sum accumulates in f64; the loops run in parallel over
 //! channels, each channel's maps done right after its sums.
 
-use crate::dtype::Element;
 mod sums;
 
 use sums::F64Sums;
 
+use crate::dtype::Element;
 use crate::ops::avx2::avx2_dispatch;
 use crate::ops::par::build_channels;
 use crate::tensor::Tensor;

@@ -120,9 +120,10 @@ fn draw_panel(img: &mut RgbImage, panel: &Panel, top: i64, width: i64, height: i
     let ty = |y: f64| if panel.log_y { y.max(1e-12).log10() } else { y };
     text(img, x0, top + 8, &panel.title, BLACK);
     let pts = || panel.series.iter().flat_map(|s| s.points.iter());
-    let (Some((xmin, xmax)), Some((ymin, ymax))) =
-        (range(pts().map(|p| p.0), 0.0), range(pts().map(|p| ty(p.1)), 0.05))
-    else {
+    let (Some((xmin, xmax)), Some((ymin, ymax))) = (
+        range(pts().map(|p| p.0), 0.0),
+        range(pts().map(|p| ty(p.1)), 0.05),
+    ) else {
         text(img, x0 + 20, (y0 + y1) / 2, "no data yet", BLACK);
         return;
     };

@@ -2,6 +2,8 @@
 //! `Wᵀ · gy` per tile, scattered back by col2vol), weight gradient
 //! (`gy · cols(x)ᵀ` accumulated tile by tile) and bias gradient.
 
+use std::mem::MaybeUninit;
+
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
@@ -16,22 +18,30 @@ use crate::dtype::Element;
 pub(crate) fn conv_input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Vec<T> {
     let (c_in, c_out, in_vol, out_vol, k_vol) =
         (g.c_in, g.c_out, g.in_vol(), g.out_vol(), g.k_vol());
-    let mut dx = vec![T::zero(); g.batch * c_in * in_vol];
-    if dx.is_empty() || out_vol == 0 || c_out == 0 {
-        return dx;
+    let size = g.batch * c_in * in_vol;
+    if size == 0 || out_vol == 0 || c_out == 0 {
+        return vec![T::zero(); size];
     }
     let groups = rayon::current_num_threads()
         .div_ceil(g.batch)
         .clamp(1, c_in);
     let group = c_in.div_ceil(groups);
-    let mut parts: Vec<(usize, usize, &mut [T])> = Vec::new();
-    for (n, image) in dx.chunks_mut(c_in * in_vol).enumerate() {
+    let mut dx = Vec::with_capacity(size);
+    let mut parts = Vec::new();
+    for (n, image) in dx.spare_capacity_mut()[..size]
+        .chunks_mut(c_in * in_vol)
+        .enumerate()
+    {
         for (i, part) in image.chunks_mut(group * in_vol).enumerate() {
             parts.push((n, i * group, part));
         }
     }
     let wmat = MatRef::from_row_major_slice(w, c_out, g.col_rows());
-    parts.into_par_iter().for_each(|(n, c0, dxp)| {
+    parts.into_par_iter().for_each(|(n, c0, part)| {
+        // Zeroed by its own task, in parallel, rather than all up front.
+        part.fill(MaybeUninit::new(T::zero()));
+        // SAFETY: every value of the part was just initialised.
+        let dxp = unsafe { &mut *(part as *mut [MaybeUninit<T>] as *mut [T]) };
         let channels = dxp.len() / in_vol;
         let rows = channels * k_vol;
         // Wᵀ restricted to this group's rows of the column matrix.
@@ -56,6 +66,8 @@ pub(crate) fn conv_input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Ve
             plan.col2vol(col, dxp);
         }
     });
+    // SAFETY: the parts cover the buffer and each task initialised its own.
+    unsafe { dx.set_len(size) };
     dx
 }
 

@@ -122,16 +122,30 @@ impl TilePlan {
                 let row = &mut col[(c * self.k_vol + k) * self.len..][..self.len];
                 for r in &self.runs[k * self.rows..(k + 1) * self.rows] {
                     let seg = &mut row[r.col..r.col + r.len];
-                    seg[..r.lo].fill(T::zero());
-                    let n = r.hi - r.lo;
-                    if sw == 1 {
-                        seg[r.lo..r.hi].copy_from_slice(&xc[r.src..r.src + n]);
-                    } else {
-                        for (j, v) in seg[r.lo..r.hi].iter_mut().enumerate() {
-                            *v = xc[r.src + j * sw];
+                    let (head, rest) = seg.split_at_mut(r.lo);
+                    let (body, tail) = rest.split_at_mut(r.hi - r.lo);
+                    // Most runs have no padding: skip the empty fills.
+                    if !head.is_empty() {
+                        head.fill(T::zero());
+                    }
+                    let src = &xc[r.src..];
+                    match sw {
+                        1 => body.copy_from_slice(&src[..body.len()]),
+                        // Fixed-stride chunks vectorise; a runtime step does not.
+                        2 => {
+                            for (v, s) in body.iter_mut().zip(src.chunks(2)) {
+                                *v = s[0];
+                            }
+                        }
+                        _ => {
+                            for (v, &s) in body.iter_mut().zip(src.iter().step_by(sw)) {
+                                *v = s;
+                            }
                         }
                     }
-                    seg[r.hi..].fill(T::zero());
+                    if !tail.is_empty() {
+                        tail.fill(T::zero());
+                    }
                 }
             }
         }
@@ -148,14 +162,22 @@ impl TilePlan {
                 let row = &col[(c * self.k_vol + k) * self.len..][..self.len];
                 for r in &self.runs[k * self.rows..(k + 1) * self.rows] {
                     let seg = &row[r.col + r.lo..r.col + r.hi];
-                    if sw == 1 {
-                        let dst = &mut dc[r.src..r.src + seg.len()];
-                        for (d, &v) in dst.iter_mut().zip(seg) {
-                            *d += v;
+                    let dst = &mut dc[r.src..];
+                    match sw {
+                        1 => {
+                            for (d, &v) in dst.iter_mut().zip(seg) {
+                                *d += v;
+                            }
                         }
-                    } else {
-                        for (j, &v) in seg.iter().enumerate() {
-                            dc[r.src + j * sw] += v;
+                        2 => {
+                            for (d, &v) in dst.chunks_mut(2).zip(seg) {
+                                d[0] += v;
+                            }
+                        }
+                        _ => {
+                            for (d, &v) in dst.iter_mut().step_by(sw).zip(seg) {
+                                *d += v;
+                            }
                         }
                     }
                 }

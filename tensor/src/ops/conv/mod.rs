@@ -161,14 +161,17 @@ impl Geometry {
     }
 }
 
-/// Output positions per tile: enough columns to keep GEMM efficient, few
-/// enough that a tile's `rows` column values stay near `TILE_BYTES`
-/// (cache-resident between vol2col and GEMM).
+/// Output positions per tile: a multiple of 96 (a multiple of the GEMM
+/// micro-kernel's height for either element type, so no ragged edge) with
+/// the tile's `rows` column values near `TILE_BYTES`, which keeps a tile and
+/// GEMM's packed panels in a core's L2 between vol2col and GEMM. Measured on
+/// the conv3d and conv2d 3×3 benchmarks: 512 KiB with rounding did about
+/// 20% more work per CPU-second than 1 MiB without, 2 MiB and up far less.
 pub(crate) fn tile_len<T>(rows: usize, out_vol: usize) -> usize {
-    const TILE_BYTES: usize = 1 << 20;
-    const MIN_TILE: usize = 64;
-    let t = (TILE_BYTES / (rows.max(1) * std::mem::size_of::<T>())).max(MIN_TILE);
-    t.min(out_vol).max(1)
+    const TILE_BYTES: usize = 512 << 10;
+    const STEP: usize = 96;
+    let t = TILE_BYTES / (rows.max(1) * std::mem::size_of::<T>());
+    ((t / STEP).max(1) * STEP).min(out_vol).max(1)
 }
 
 fn assert_same_dtype(op: &str, a: &Tensor, b: &Tensor) {

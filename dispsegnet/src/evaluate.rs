@@ -8,6 +8,7 @@ use layers::Module;
 use serde::Serialize;
 use tensor::{DType, Tensor};
 
+use crate::data::labels::CLASS_NAMES;
 use crate::data::{DataError, Dataset, StereoSample};
 use crate::metrics::{ConfusionMatrix, DisparityErrors, StereoMetrics, NUM_CLASSES};
 use crate::model::DispSegNet;
@@ -119,29 +120,6 @@ pub struct EvalReport {
     pub miou: Option<f64>,
     pub per_class: Vec<ClassD1>,
 }
-
-/// The 19 Cityscapes train classes, by train id.
-pub const CLASS_NAMES: [&str; NUM_CLASSES] = [
-    "road",
-    "sidewalk",
-    "building",
-    "wall",
-    "fence",
-    "pole",
-    "traffic light",
-    "traffic sign",
-    "vegetation",
-    "terrain",
-    "sky",
-    "person",
-    "rider",
-    "car",
-    "truck",
-    "bus",
-    "train",
-    "motorcycle",
-    "bicycle",
-];
 
 /// The element type the model's parameters are stored in.
 pub fn model_dtype(model: &DispSegNet) -> DType {

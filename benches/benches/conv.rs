@@ -133,16 +133,15 @@ impl Case {
     /// Floating-point operations of the forward pass: 2 per multiply-add.
     fn flops(&self, y_shape: &[usize]) -> f64 {
         let k: usize = self.weight[2..].iter().product();
-        let (c_in, c_out) = (self.weight[1], self.weight[0]);
         match self.kind {
-            // Each output value sums c_in·k products.
+            // Each output value sums C_in·k products (weight C_out × C_in × k).
             Kind::Conv2d | Kind::Conv3d => {
-                2.0 * (y_shape.iter().product::<usize>() * c_in * k) as f64
+                2.0 * (y_shape.iter().product::<usize>() * self.weight[1] * k) as f64
             }
-            // Each input value is spread over k values of each of the
-            // weight's C_out = weight[1] output channels.
+            // Each input value is spread over k values of each output
+            // channel (weight C_in × C_out × k).
             Kind::ConvTranspose3d => {
-                2.0 * (self.input.iter().product::<usize>() * c_out * k) as f64
+                2.0 * (self.input.iter().product::<usize>() * self.weight[1] * k) as f64
             }
         }
     }

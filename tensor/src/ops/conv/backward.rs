@@ -9,7 +9,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
 use super::im2col::TilePlan;
-use super::{tile_len, Geometry};
+use super::{init_block, tasks, tile_len, Geometry};
 use crate::dtype::Element;
 
 /// Gradient with respect to the input (`batch × c_in × in_vol`) given the
@@ -22,9 +22,7 @@ pub(crate) fn conv_input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Ve
     if size == 0 || out_vol == 0 || c_out == 0 {
         return vec![T::zero(); size];
     }
-    let groups = rayon::current_num_threads()
-        .div_ceil(g.batch)
-        .clamp(1, c_in);
+    let groups = tasks().div_ceil(g.batch).clamp(1, c_in);
     let group = c_in.div_ceil(groups);
     let mut dx = Vec::with_capacity(size);
     let mut parts = Vec::new();
@@ -38,21 +36,37 @@ pub(crate) fn conv_input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Ve
     }
     let wmat = MatRef::from_row_major_slice(w, c_out, g.col_rows());
     parts.into_par_iter().for_each(|(n, c0, part)| {
-        // Zeroed by its own task, in parallel, rather than all up front.
-        part.fill(MaybeUninit::new(T::zero()));
-        // SAFETY: every value of the part was just initialised.
-        let dxp = unsafe { &mut *(part as *mut [MaybeUninit<T>] as *mut [T]) };
-        let channels = dxp.len() / in_vol;
+        let channels = part.len() / in_vol;
         let rows = channels * k_vol;
         // Wᵀ restricted to this group's rows of the column matrix.
         let wt = wmat.subcols(c0 * k_vol, rows).transpose();
         let gyn = &gy[n * c_out * out_vol..(n + 1) * c_out * out_vol];
         if g.pointwise() {
-            let dst = MatMut::from_row_major_slice_mut(dxp, channels, in_vol);
-            let rhs = MatRef::from_row_major_slice(gyn, c_out, out_vol);
-            matmul(dst, Accum::Replace, wt, rhs, T::one(), Par::Seq);
+            // The column gradient is the input gradient: GEMM writes it in
+            // place, tile by tile, each tile set just before.
+            let tl = tile_len::<T>(channels, out_vol);
+            for p0 in (0..out_vol).step_by(tl) {
+                let len = tl.min(out_vol - p0);
+                // SAFETY: the block lies in this task's part, borrowed
+                // exclusively, and is the only view of it.
+                let dst = unsafe {
+                    init_block(
+                        part.as_mut_ptr() as *mut T,
+                        channels,
+                        in_vol,
+                        (p0, len),
+                        |_| T::zero(),
+                    )
+                };
+                let rhs = MatRef::from_row_major_slice_with_stride(&gyn[p0..], c_out, len, out_vol);
+                matmul(dst, Accum::Replace, wt, rhs, T::one(), Par::Seq);
+            }
             return;
         }
+        // col2vol adds into the part: zeroed by its own task, in parallel.
+        part.fill(MaybeUninit::new(T::zero()));
+        // SAFETY: every value of the part was just initialised.
+        let dxp = unsafe { &mut *(part as *mut [MaybeUninit<T>] as *mut [T]) };
         let tl = tile_len::<T>(rows, out_vol);
         let mut col = vec![T::zero(); rows * tl];
         let mut plan = TilePlan::default();
@@ -87,7 +101,7 @@ pub(crate) fn conv_weight_grad<T: Element>(g: &Geometry, x: &[T], gy: &[T]) -> V
     let tl = tile_len::<T>(rows, out_vol);
     let tiles = out_vol.div_ceil(tl);
     let units = g.batch * tiles;
-    let chunk = units.div_ceil(2 * rayon::current_num_threads()).max(1);
+    let chunk = units.div_ceil(tasks()).max(1);
     let partials: Vec<Vec<T>> = (0..units.div_ceil(chunk))
         .into_par_iter()
         .map(|ci| {

@@ -22,6 +22,10 @@ mod im2col;
 mod tests;
 mod transpose;
 
+use std::mem::MaybeUninit;
+
+use faer::MatMut;
+
 use crate::dtype::Element;
 use crate::tensor::Tensor;
 
@@ -172,6 +176,36 @@ pub(crate) fn tile_len<T>(rows: usize, out_vol: usize) -> usize {
     const STEP: usize = 96;
     let t = TILE_BYTES / (rows.max(1) * std::mem::size_of::<T>());
     ((t / STEP).max(1) * STEP).min(out_vol).max(1)
+}
+
+/// Parallel tasks where the work is cut into a fixed number of pieces: two
+/// per thread, so a thread slowed by others on a shared machine can hand
+/// work over (four measured no better).
+pub(crate) fn tasks() -> usize {
+    2 * rayon::current_num_threads()
+}
+
+/// Columns `p0..p0 + len` of the `rows × stride` row-major matrix at
+/// `base`, row `r` first set to `init(r)`. Setting values just before GEMM
+/// overwrites or adds to them costs far less than zeroing a whole output
+/// first, and lets outputs be allocated uninitialised.
+///
+/// # Safety
+/// The block must lie in one allocation that the caller may write, and no
+/// other reference to it may be live.
+pub(crate) unsafe fn init_block<'a, T: Copy>(
+    base: *mut T,
+    rows: usize,
+    stride: usize,
+    (p0, len): (usize, usize),
+    init: impl Fn(usize) -> T,
+) -> MatMut<'a, T> {
+    let base = base.add(p0);
+    for r in 0..rows {
+        let row = std::slice::from_raw_parts_mut(base.add(r * stride) as *mut MaybeUninit<T>, len);
+        row.fill(MaybeUninit::new(init(r)));
+    }
+    MatMut::from_raw_parts_mut(base, rows, len, stride as isize, 1)
 }
 
 fn assert_same_dtype(op: &str, a: &Tensor, b: &Tensor) {

@@ -2,9 +2,10 @@
 //! forward+backward (gradients of input and weight), with PyTorch's
 //! figures (2 threads, Zen 1) for comparison. Criterion reports the
 //! throughput in elements/s, an element being one floating-point operation
-//! (so Gelem/s = GFLOP/s); each case also prints its median time, GFLOP/s
-//! (and best) time, GFLOP/s and the ratio of its median throughput to
-//! PyTorch's.
+//! (so Gelem/s = GFLOP/s); each case also prints a `RESULT` line with its
+//! median (and best) time, GFLOP/s and the ratio of its median throughput
+//! to PyTorch's, and how many CPUs the process got meanwhile (the machine
+//! may be shared). Run one case with a filter, e.g. `-- conv3d_64to32`.
 
 use std::time::{Duration, Instant};
 

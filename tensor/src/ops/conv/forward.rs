@@ -1,6 +1,9 @@
 //! Forward convolution: for each tile of output positions of each image,
 //! `y[:, tile] = W · cols(x)[:, tile] (+ b)`, tiles in parallel, each with
-//! its own scratch and a sequential GEMM.
+//! its own scratch and a sequential GEMM. (One tile stream with faer's
+//! parallel GEMM was measured on the single-image conv3d benchmarks: no
+//! faster in wall time on a loaded machine, and it did about 30% less work
+//! per CPU-second.)
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatRef, Par};

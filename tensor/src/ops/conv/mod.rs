@@ -169,8 +169,8 @@ impl Geometry {
 /// micro-kernel's height for either element type, so no ragged edge) with
 /// the tile's `rows` column values near `TILE_BYTES`, which keeps a tile and
 /// GEMM's packed panels in a core's L2 between vol2col and GEMM. Measured on
-/// the conv3d and conv2d 3×3 benchmarks: 512 KiB with rounding did about
-/// 20% more work per CPU-second than 1 MiB without, 2 MiB and up far less.
+/// the conv3d and conv2d 3×3 benchmarks: 512 KiB with rounding did 20–35%
+/// more work per CPU-second than 1 MiB without; 2 MiB and up did far less.
 pub(crate) fn tile_len<T>(rows: usize, out_vol: usize) -> usize {
     const TILE_BYTES: usize = 512 << 10;
     const STEP: usize = 96;

@@ -2,6 +2,8 @@
 //! and every numeric kernel of the project (forward and backward). It knows
 //! nothing of gradients; `autograd` builds on it.
 
+#[cfg(feature = "cuda")]
+pub mod cuda;
 pub mod device;
 pub mod dtype;
 pub mod ops;

@@ -96,15 +96,41 @@ impl Tensor {
     }
 
     pub fn zeros_like(&self) -> Tensor {
-        Tensor::zeros(&self.shape, self.dtype()).to_device(self.device())
+        self.full_like(0.0)
     }
 
     pub fn ones_like(&self) -> Tensor {
-        Tensor::ones(&self.shape, self.dtype()).to_device(self.device())
+        self.full_like(1.0)
     }
 
+    /// A tensor of this one's shape, element type and device filled with
+    /// `value` (made where it lives, no copy).
     pub fn full_like(&self, value: f64) -> Tensor {
-        Tensor::full(&self.shape, value, self.dtype()).to_device(self.device())
+        Tensor::full_on(&self.shape, value, self.dtype(), self.device())
+    }
+
+    /// `full` made directly on `device`.
+    pub fn full_on(shape: &[usize], value: f64, dtype: DType, device: Device) -> Tensor {
+        match device {
+            Device::Cpu => Tensor::full(shape, value, dtype),
+            #[cfg(feature = "cuda")]
+            Device::Cuda(i) => {
+                let dev =
+                    crate::cuda::CudaDevice::get(i).unwrap_or_else(|e| panic!("full_on: {e}"));
+                let n = shape.iter().product();
+                Tensor::from_cuda(
+                    crate::cuda::elementwise::full(&dev, dtype, n, value),
+                    shape.to_vec(),
+                )
+            }
+            #[cfg(not(feature = "cuda"))]
+            Device::Cuda(_) => panic!("full_on: {}", crate::device::cuda_unavailable_message()),
+        }
+    }
+
+    /// `zeros` made directly on `device`.
+    pub fn zeros_on(shape: &[usize], dtype: DType, device: Device) -> Tensor {
+        Tensor::full_on(shape, 0.0, dtype, device)
     }
 
     /// `start, start + step, …` up to (excluding) `end`, as a 1-D tensor.
@@ -169,7 +195,24 @@ impl Tensor {
     pub fn device(&self) -> Device {
         match &*self.storage {
             Storage::Cpu(_) => Device::Cpu,
+            #[cfg(feature = "cuda")]
+            Storage::Cuda(s) => Device::Cuda(s.device().ordinal()),
         }
+    }
+
+    /// The GPU buffer, when the tensor lives on a GPU.
+    #[cfg(feature = "cuda")]
+    pub fn cuda_storage(&self) -> Option<&crate::cuda::CudaStorage> {
+        match &*self.storage {
+            Storage::Cuda(s) => Some(s),
+            Storage::Cpu(_) => None,
+        }
+    }
+
+    #[cfg(feature = "cuda")]
+    pub(crate) fn from_cuda(storage: crate::cuda::CudaStorage, shape: Vec<usize>) -> Tensor {
+        debug_assert_eq!(storage.len(), shape.iter().product::<usize>());
+        Tensor::from_storage(Storage::Cuda(storage), shape)
     }
 
     pub fn storage(&self) -> &Storage {
@@ -186,6 +229,12 @@ impl Tensor {
     pub fn cpu_storage(&self) -> &CpuStorage {
         match &*self.storage {
             Storage::Cpu(s) => s,
+            #[cfg(feature = "cuda")]
+            Storage::Cuda(s) => panic!(
+                "host access to a tensor on cuda:{} (shape {:?}): this operation has no CUDA kernel, or the caller must move the tensor with to_device(Device::Cpu) first",
+                s.device().ordinal(),
+                self.shape
+            ),
         }
     }
 
@@ -210,6 +259,11 @@ impl Tensor {
                     panic!("make_mut: tensor holds {dt}, asked for {}", T::DTYPE)
                 })
             }
+            #[cfg(feature = "cuda")]
+            Storage::Cuda(s) => panic!(
+                "make_mut: host access to a tensor on cuda:{}; move it with to_device(Device::Cpu) first",
+                s.device().ordinal()
+            ),
         }
     }
 
@@ -250,6 +304,10 @@ impl Tensor {
                     .collect::<Vec<T>>())));
                 Tensor::from_cpu(out, self.shape.clone())
             }
+            #[cfg(feature = "cuda")]
+            Storage::Cuda(s) => {
+                Tensor::from_cuda(crate::cuda::elementwise::cast(s, dtype), self.shape.clone())
+            }
         }
     }
 
@@ -258,9 +316,39 @@ impl Tensor {
         if device == self.device() {
             return self.clone();
         }
+        self.try_to_device(device)
+            .unwrap_or_else(|e| panic!("to_device: {e}"))
+    }
+
+    /// Like `to_device`, returning an error when the device cannot be
+    /// opened (no CUDA build, no driver, no such GPU).
+    pub fn try_to_device(&self, device: Device) -> Result<Tensor, String> {
+        if device == self.device() {
+            return Ok(self.clone());
+        }
+        let host = match &*self.storage {
+            Storage::Cpu(s) => s,
+            #[cfg(feature = "cuda")]
+            Storage::Cuda(s) => {
+                let on_host = Tensor::from_cpu(s.download(), self.shape.clone());
+                return on_host.try_to_device(device);
+            }
+        };
         match device {
-            Device::Cpu => unreachable!("all non-CPU storages are handled above"),
-            Device::Cuda(_) => panic!("{}", crate::device::cuda_unavailable_message()),
+            Device::Cpu => unreachable!("a host tensor returned above"),
+            #[cfg(feature = "cuda")]
+            Device::Cuda(i) => {
+                let dev = crate::cuda::CudaDevice::get(i)?;
+                Ok(Tensor::from_cuda(
+                    crate::cuda::CudaStorage::upload(&dev, host),
+                    self.shape.clone(),
+                ))
+            }
+            #[cfg(not(feature = "cuda"))]
+            Device::Cuda(_) => {
+                let _ = host;
+                Err(crate::device::cuda_unavailable_message())
+            }
         }
     }
 
@@ -315,6 +403,8 @@ fn unique_storage(arc: &mut Arc<Storage>) -> &mut Storage {
     if Arc::get_mut(arc).is_none() {
         let copy = match &**arc {
             Storage::Cpu(s) => Storage::Cpu(s.clone()),
+            #[cfg(feature = "cuda")]
+            Storage::Cuda(s) => Storage::Cuda(s.duplicate()),
         };
         *arc = Arc::new(copy);
     }

@@ -289,12 +289,23 @@ impl Tensor {
                 crate::map_cpu!(s, |v: T| unary_kernel::<T>(op, v)),
                 self.shape().to_vec(),
             ),
+            #[cfg(feature = "cuda")]
+            Storage::Cuda(s) => Tensor::from_cuda(
+                crate::cuda::elementwise::unary(s, op),
+                self.shape().to_vec(),
+            ),
         }
     }
 
     pub fn binary(&self, other: &Tensor, op: BinaryOp) -> Tensor {
         check_same_dtype(&format!("{op:?}"), self, other);
         let out_shape = broadcast_shapes(self.shape(), other.shape(), &format!("{op:?}"));
+        #[cfg(feature = "cuda")]
+        if let (Some(a), Some(b)) = (self.cuda_storage(), other.cuda_storage()) {
+            let y =
+                crate::cuda::elementwise::binary(a, self.shape(), b, other.shape(), &out_shape, op);
+            return Tensor::from_cuda(y, out_shape);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => {
             let (a, b) = (self.as_slice::<T>(), other.as_slice::<T>());
             let v = if self.shape() == other.shape() {
@@ -313,6 +324,16 @@ impl Tensor {
         check_same_dtype("where", cond, a);
         let s = broadcast_shapes(cond.shape(), a.shape(), "where");
         let s = broadcast_shapes(&s, b.shape(), "where");
+        #[cfg(feature = "cuda")]
+        if let (Some(cs), Some(xa), Some(xb)) =
+            (cond.cuda_storage(), a.cuda_storage(), b.cuda_storage())
+        {
+            let shapes = [cond.shape(), a.shape(), b.shape()];
+            return Tensor::from_cuda(
+                crate::cuda::elementwise::where_cond(cs, xa, xb, shapes, &s),
+                s,
+            );
+        }
         let data = crate::dispatch_dtype!(a.dtype(), T => T::into_storage(where_kernel(
             cond.as_slice::<T>(),
             a.as_slice::<T>(),

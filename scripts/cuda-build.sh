@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Build, on a machine without a GPU, every CUDA test binary (the test files
+# named cuda_*.rs in any crate) and the CUDA programs, stripped, into
+# .device-carry/bin. Then, on the GPU machine, from the repository root:
+#
+#     scripts/cuda-run.sh            # every CUDA test
+#     scripts/cuda-run.sh cuda_conv  # only the binaries whose name matches
+#
+# The GPU machine needs the NVIDIA driver (libcuda), NVRTC and, for the
+# cuDNN convolutions, libcudnn; nothing is compiled there.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=.device-carry/bin
+rm -rf "$out"
+mkdir -p "$out"
+filter=${1:-cuda_}
+cargo test --workspace --features cuda --no-run --message-format=json 2>/dev/null |
+    grep -o '"executable":"[^"]*"' | sed 's/"executable":"//; s/"$//' |
+    while read -r exe; do
+        name=$(basename "$exe")
+        case "$name" in
+        ${filter}*) cp "$exe" "$out/${name%-*}" ;;
+        esac
+    done
+cargo build --release --features cuda -p dispsegnet --bins 2>/dev/null
+for b in train eval infer cuda-bench; do
+    [ -f "target/release/$b" ] && cp "target/release/$b" "$out/"
+done
+strip "$out"/* 2>/dev/null || true
+ls -la "$out"
+du -sh "$out"

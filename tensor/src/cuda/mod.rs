@@ -1,0 +1,42 @@
+//! The CUDA backend, behind the cargo feature `cuda`.
+//!
+//! - `device.rs`: one context and one stream per GPU, opened on first use;
+//!   kernels compiled once per process by NVRTC, per element type; cuBLAS.
+//! - `storage.rs`: device buffers (stream-ordered allocation from the
+//!   driver's memory pool, which keeps freed memory for reuse).
+//! - `launch.rs`: a small builder that launches a kernel with raw arguments.
+//! - one file per op family beside them, each with its CUDA C source in
+//!   `kernels/`.
+//!
+//! Work is queued on the device's stream; only copies to the host wait.
+
+mod device;
+pub(crate) mod elementwise;
+mod launch;
+mod storage;
+
+pub use device::{available, device_count, CudaDevice, MemoryStats};
+pub(crate) use launch::{grid_1d, KernelSource, Launch};
+pub use storage::{CudaBuf, CudaStorage};
+
+/// Every kernel source of the backend (register new ones here), so that
+/// `check_kernel_sources` can compile them all without a GPU.
+const SOURCES: &[&KernelSource] = &[&elementwise::SOURCE];
+
+/// Compile every kernel source for both element types with NVRTC alone (no
+/// driver or GPU needed) for the given virtual architecture, e.g.
+/// `compute_90`. Returns the first compile log on failure.
+pub fn check_kernel_sources(arch: &str) -> Result<usize, String> {
+    // SAFETY: only probes whether the shared library can be opened.
+    if !unsafe { cudarc::nvrtc::sys::is_culib_present() } {
+        return Err("NVRTC (libnvrtc) not found".into());
+    }
+    let mut n = 0;
+    for src in SOURCES {
+        for dtype in [crate::DType::F32, crate::DType::F64] {
+            launch::compile(src, dtype, arch)?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}

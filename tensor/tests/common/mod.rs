@@ -1,0 +1,44 @@
+//! Shared helpers of the CUDA-against-CPU tests.
+#![allow(dead_code)]
+
+use tensor::{DType, Device, Rng, Tensor};
+
+/// The GPU to test on, or `None` (with the reason printed) where there is
+/// none, so the suite passes on machines without CUDA.
+pub fn gpu() -> Option<Device> {
+    if tensor::cuda::available() {
+        Some(Device::Cuda(0))
+    } else {
+        eprintln!("skipped: no CUDA driver or GPU on this machine");
+        None
+    }
+}
+
+/// Random values in [-1, 1) with a fixed seed.
+pub fn rand(shape: &[usize], dtype: DType, seed: u64) -> Tensor {
+    Tensor::rand_uniform(shape, -1.0, 1.0, dtype, &mut Rng::new(seed))
+}
+
+/// Relative tolerance of a CUDA result against its CPU twin.
+pub fn tolerance(dtype: DType) -> f64 {
+    match dtype {
+        DType::F32 => 1e-5,
+        DType::F64 => 1e-12,
+    }
+}
+
+/// Assert `gpu` (any device) equals `cpu` within `rtol` relative to the
+/// largest magnitude of `cpu`, naming `what` on failure.
+pub fn assert_close(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64) {
+    assert_eq!(cpu.shape(), gpu.shape(), "{what}: shapes differ");
+    assert_eq!(cpu.dtype(), gpu.dtype(), "{what}: dtypes differ");
+    let (a, b) = (cpu.to_vec_f64(), gpu.to_vec_f64());
+    let scale = a.iter().fold(0f64, |m, x| m.max(x.abs())).max(1e-30);
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        let same_nan = x.is_nan() && y.is_nan();
+        assert!(
+            same_nan || (x - y).abs() <= rtol * scale,
+            "{what}: element {i}: cpu {x}, cuda {y} (rtol {rtol}, scale {scale})"
+        );
+    }
+}

@@ -1,0 +1,122 @@
+//! Element-wise ops on CUDA against their CPU twins.
+#![cfg(feature = "cuda")]
+
+mod common;
+
+use common::{assert_close, gpu, rand, tolerance};
+use tensor::{BinaryOp, DType, Device, Tensor, UnaryOp};
+
+const DTYPES: [DType; 2] = [DType::F32, DType::F64];
+
+#[test]
+fn copies_round_trip_and_fill() {
+    let Some(dev) = gpu() else { return };
+    for dt in DTYPES {
+        let x = rand(&[3, 5, 7], dt, 1);
+        let g = x.to_device(dev);
+        assert_eq!(g.device(), dev);
+        assert_eq!(g.to_device(Device::Cpu).to_vec_f64(), x.to_vec_f64());
+        assert_eq!(g.full_like(2.5).to_vec_f64(), vec![2.5; 105]);
+        assert_eq!(g.zeros_like().to_vec_f64(), vec![0.0; 105]);
+        let other = if dt == DType::F32 {
+            DType::F64
+        } else {
+            DType::F32
+        };
+        assert_close("cast", &x.to_dtype(other), &g.to_dtype(other), 1e-7);
+        // An empty tensor travels too.
+        let e = Tensor::zeros(&[0, 4], dt).to_device(dev);
+        assert_eq!(e.shape(), &[0, 4]);
+        assert!(e.to_vec_f64().is_empty());
+    }
+}
+
+#[test]
+fn unary_ops_match_cpu() {
+    let Some(dev) = gpu() else { return };
+    let ops = [
+        UnaryOp::Neg,
+        UnaryOp::Exp,
+        UnaryOp::Log,
+        UnaryOp::Abs,
+        UnaryOp::Sqrt,
+        UnaryOp::Recip,
+        UnaryOp::Square,
+        UnaryOp::Sign,
+        UnaryOp::Powf(1.7),
+        UnaryOp::Clamp(-0.3, 0.4),
+        UnaryOp::Affine(2.0, -0.5),
+        UnaryOp::LeakyRelu(0.2),
+        UnaryOp::LeakyReluGrad(0.2),
+        UnaryOp::InRange(-0.3, 0.4),
+    ];
+    for dt in DTYPES {
+        // Positive inputs for log, sqrt and powf; mixed signs for the rest.
+        let mixed = rand(&[4, 1000], dt, 2);
+        let positive = mixed.abs().add_scalar(0.1);
+        for op in ops {
+            let x = match op {
+                UnaryOp::Log | UnaryOp::Sqrt | UnaryOp::Powf(_) => &positive,
+                _ => &mixed,
+            };
+            let cpu = x.unary(op);
+            let cuda = x.to_device(dev).unary(op);
+            assert_close(&format!("{op:?} {dt}"), &cpu, &cuda, tolerance(dt) * 4.0);
+        }
+    }
+}
+
+#[test]
+fn binary_ops_broadcast_like_cpu() {
+    let Some(dev) = gpu() else { return };
+    let ops = [
+        BinaryOp::Add,
+        BinaryOp::Sub,
+        BinaryOp::Mul,
+        BinaryOp::Div,
+        BinaryOp::Maximum,
+        BinaryOp::Minimum,
+        BinaryOp::Eq,
+        BinaryOp::Ne,
+        BinaryOp::Lt,
+        BinaryOp::Le,
+        BinaryOp::Gt,
+        BinaryOp::Ge,
+    ];
+    let shapes: [(&[usize], &[usize]); 4] = [
+        (&[2, 3, 4], &[2, 3, 4]),
+        (&[2, 3, 4], &[4]),
+        (&[2, 1, 4], &[1, 3, 1]),
+        (&[5, 1, 1, 6], &[2, 3, 1]),
+    ];
+    for dt in DTYPES {
+        for (i, (sa, sb)) in shapes.iter().enumerate() {
+            let a = rand(sa, dt, 10 + i as u64);
+            // Ties for the comparisons: b shares some of a's values.
+            let b = rand(sb, dt, 20 + i as u64).mul_scalar(0.5).clamp(-0.2, 0.2);
+            for op in ops {
+                let cpu = a.binary(&b, op);
+                let cuda = a.to_device(dev).binary(&b.to_device(dev), op);
+                assert_close(
+                    &format!("{op:?} {sa:?}×{sb:?} {dt}"),
+                    &cpu,
+                    &cuda,
+                    tolerance(dt),
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn where_cond_matches_cpu() {
+    let Some(dev) = gpu() else { return };
+    for dt in DTYPES {
+        let c = rand(&[3, 1, 5], dt, 3).gt(&Tensor::scalar(0.0, dt));
+        let a = rand(&[1, 4, 5], dt, 4);
+        let b = rand(&[5], dt, 5);
+        let cpu = Tensor::where_cond(&c, &a, &b);
+        let cuda = Tensor::where_cond(&c.to_device(dev), &a.to_device(dev), &b.to_device(dev));
+        assert_close(&format!("where {dt}"), &cpu, &cuda, 0.0);
+    }
+}

@@ -23,7 +23,7 @@ cargo test --workspace --features cuda --no-run --message-format=json 2>/dev/nul
         esac
     done
 cargo build --release --features cuda -p dispsegnet --bins 2>/dev/null
-for b in train eval infer cuda-bench; do
+for b in train eval infer bench-model; do
     [ -f "target/release/$b" ] && cp "target/release/$b" "$out/"
 done
 strip "$out"/* 2>/dev/null || true

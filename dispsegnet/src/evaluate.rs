@@ -6,7 +6,7 @@
 use autograd::{no_grad, Var};
 use layers::Module;
 use serde::Serialize;
-use tensor::{DType, Tensor};
+use tensor::{DType, Device, Tensor};
 
 use crate::data::labels::CLASS_NAMES;
 use crate::data::{DataError, Dataset, StereoSample};
@@ -57,24 +57,29 @@ pub fn sample_images(s: &StereoSample, dtype: DType) -> (Tensor, Tensor) {
 /// Run the network on one pair in evaluation mode (batch statistics are
 /// neither used nor updated) without recording a graph; the model's
 /// training flag is restored afterwards by the caller's `train()`.
+///
+/// The images may be anywhere: they go to the model's device, and the
+/// prediction comes back to the host.
 pub fn predict(model: &DispSegNet, left: &Tensor, right: &Tensor) -> Prediction {
     model.eval();
-    let out =
-        no_grad(|| model.forward(&Var::constant(left.clone()), &Var::constant(right.clone())));
+    let dev = model_device(model);
+    let (l, r) = (left.to_device(dev), right.to_device(dev));
+    let out = no_grad(|| model.forward(&Var::constant(l), &Var::constant(r)));
+    let host = |v: &Var| v.value().to_device(Device::Cpu);
     let (h, w) = (left.dim(2), left.dim(3));
     let mut raw = Vec::new();
     for (view, v) in [("left", &out.left), ("right", &out.right)] {
-        raw.push((format!("disp_init.{view}"), v.disp_init.value()));
-        raw.push((format!("disp.{view}"), v.disp.value()));
-        raw.push((format!("logits.{view}"), v.logits.value()));
-        raw.push((format!("embedding.{view}"), v.embedding.value()));
+        raw.push((format!("disp_init.{view}"), host(&v.disp_init)));
+        raw.push((format!("disp.{view}"), host(&v.disp)));
+        raw.push((format!("logits.{view}"), host(&v.logits)));
+        raw.push((format!("embedding.{view}"), host(&v.embedding)));
     }
     Prediction {
         height: h,
         width: w,
-        disp: out.left.disp.value(),
-        disp_right: out.right.disp.value(),
-        logits: out.left.logits.value(),
+        disp: host(&out.left.disp),
+        disp_right: host(&out.right.disp),
+        logits: host(&out.left.logits),
         raw,
     }
 }
@@ -126,6 +131,13 @@ pub fn model_dtype(model: &DispSegNet) -> DType {
     let mut dtype = DType::F32;
     model.visit_params("", &mut |_, p| dtype = p.value().dtype());
     dtype
+}
+
+/// The device the model's parameters live on.
+pub fn model_device(model: &DispSegNet) -> Device {
+    let mut device = Device::Cpu;
+    model.visit_params("", &mut |_, p| device = p.value().device());
+    device
 }
 
 fn gt_tensor(v: &[f32], h: usize, w: usize) -> Tensor {

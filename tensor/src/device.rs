@@ -46,3 +46,63 @@ pub fn cuda_unavailable_message() -> String {
             .to_string()
     }
 }
+
+/// Bytes taken from a GPU's memory pool: now, at the peak since the last
+/// `reset_peak_memory`, and held by the pool (in use or cached).
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub struct MemoryStats {
+    pub used_bytes: u64,
+    pub peak_used_bytes: u64,
+    pub reserved_bytes: u64,
+}
+
+/// Wait until the work queued on `device` has finished (nothing to wait for
+/// on the CPU). For timing; values copied to the host wait by themselves.
+pub fn synchronize(device: Device) -> Result<(), String> {
+    match device {
+        Device::Cpu => Ok(()),
+        #[cfg(feature = "cuda")]
+        Device::Cuda(i) => {
+            crate::cuda::CudaDevice::get(i)?.synchronize();
+            Ok(())
+        }
+        #[cfg(not(feature = "cuda"))]
+        Device::Cuda(_) => Err(cuda_unavailable_message()),
+    }
+}
+
+/// Memory statistics of a GPU (`None` for the CPU).
+pub fn memory_stats(device: Device) -> Result<Option<MemoryStats>, String> {
+    match device {
+        Device::Cpu => Ok(None),
+        #[cfg(feature = "cuda")]
+        Device::Cuda(i) => Ok(Some(crate::cuda::CudaDevice::get(i)?.memory_stats())),
+        #[cfg(not(feature = "cuda"))]
+        Device::Cuda(_) => Err(cuda_unavailable_message()),
+    }
+}
+
+/// Start a new peak-memory measurement on a GPU (nothing on the CPU).
+pub fn reset_peak_memory(device: Device) -> Result<(), String> {
+    match device {
+        Device::Cpu => Ok(()),
+        #[cfg(feature = "cuda")]
+        Device::Cuda(i) => {
+            crate::cuda::CudaDevice::get(i)?.reset_peak_memory();
+            Ok(())
+        }
+        #[cfg(not(feature = "cuda"))]
+        Device::Cuda(_) => Err(cuda_unavailable_message()),
+    }
+}
+
+/// Whether `device` can be used by this build on this machine.
+pub fn check_available(device: Device) -> Result<(), String> {
+    match device {
+        Device::Cpu => Ok(()),
+        #[cfg(feature = "cuda")]
+        Device::Cuda(i) => crate::cuda::CudaDevice::get(i).map(|_| ()),
+        #[cfg(not(feature = "cuda"))]
+        Device::Cuda(_) => Err(cuda_unavailable_message()),
+    }
+}

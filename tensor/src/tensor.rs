@@ -322,6 +322,8 @@ impl Tensor {
 
     /// Like `to_device`, returning an error when the device cannot be
     /// opened (no CUDA build, no driver, no such GPU).
+    // Without the `cuda` feature the storage match below has one arm.
+    #[allow(clippy::infallible_destructuring_match)]
     pub fn try_to_device(&self, device: Device) -> Result<Tensor, String> {
         if device == self.device() {
             return Ok(self.clone());

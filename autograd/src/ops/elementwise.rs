@@ -189,10 +189,8 @@ macro_rules! impl_operator {
         impl std::ops::$tr<f64> for &Var {
             type Output = Var;
             fn $m(self, o: f64) -> Var {
-                let c = Var::constant(
-                    tensor::Tensor::scalar(o, self.value().dtype())
-                        .to_device(self.value().device()),
-                );
+                let v = self.value();
+                let c = Var::constant(tensor::Tensor::full_on(&[], o, v.dtype(), v.device()));
                 self.$f(&c)
             }
         }

@@ -27,15 +27,21 @@ impl Var {
         let classes =
             Tensor::arange(0.0, c as f64, 1.0, x.dtype()).reshape(&class_shape(x.ndim(), c));
         let onehot = lab.eq_mask(&classes.to_device(x.device()));
-        let valid =
-            lab.ne_mask(&Tensor::scalar(ignore_index as f64, x.dtype()).to_device(x.device()));
-        let n = valid.sum_all().item().max(1.0);
+        let valid = lab.ne_mask(&Tensor::full_on(
+            &[],
+            ignore_index as f64,
+            x.dtype(),
+            x.device(),
+        ));
+        // The count of labelled positions stays on the tensor's device.
+        let one = Tensor::full_on(&[], 1.0, x.dtype(), x.device());
+        let inv_n = valid.sum_all().maximum(&one).recip();
         let picked = logp.mul(&onehot).sum_all();
-        let loss = picked.mul_scalar(-1.0 / n);
+        let loss = picked.mul(&inv_n).mul_scalar(-1.0);
         Var::from_op("cross_entropy", loss, &[self], move |g| {
             // d/dx = (softmax − onehot) · valid / n
             let p = logp.exp().mul(&valid);
-            let d = p.sub(&onehot).mul_scalar(g.item() / n);
+            let d = p.sub(&onehot).mul(&g.mul(&inv_n));
             vec![Some(d)]
         })
     }

@@ -133,18 +133,15 @@ impl Args {
             no_refine: self.no_refine,
             skip_nonfinite: self.skip_nonfinite,
             workers: self.workers,
+            device: self.device,
         }
     }
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if args.device != Device::Cpu {
-        eprintln!(
-            "error: --device {}: {}",
-            args.device,
-            tensor::device::cuda_unavailable_message()
-        );
+    if let Err(e) = tensor::device::check_available(args.device) {
+        eprintln!("error: --device {}: {e}", args.device);
         return ExitCode::FAILURE;
     }
     let cfg = args.config();

@@ -304,8 +304,8 @@ impl LossTerms {
                     [l, r]
                 }
                 None => {
-                    let zero =
-                        Var::constant(Tensor::scalar(0.0, outputs.left.logits.value().dtype()));
+                    let like = outputs.left.logits.value();
+                    let zero = Var::constant(Tensor::zeros_on(&[], like.dtype(), like.device()));
                     [zero.clone(), zero]
                 }
             };

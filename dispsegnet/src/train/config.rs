@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
-use tensor::View;
+use tensor::{Device, View};
 
 use crate::loss::{segmentation_name, term_name, LossWeights, Stage, Term};
 use crate::model::{ModelConfig, Preset};
@@ -106,6 +106,9 @@ pub struct TrainConfig {
     pub skip_nonfinite: bool,
     /// Background loader threads.
     pub workers: usize,
+    /// Where the network trains; a run may resume on another device.
+    #[serde(default, with = "device_name")]
+    pub device: Device,
 }
 
 impl Default for TrainConfig {
@@ -134,6 +137,7 @@ impl Default for TrainConfig {
             no_refine: false,
             skip_nonfinite: false,
             workers: 1,
+            device: Device::Cpu,
         }
     }
 }
@@ -213,6 +217,21 @@ impl TrainConfig {
 }
 
 /// A preset in JSON as its name (`"tiny"`, `"paper"`).
+mod device_name {
+    use serde::{Deserialize, Deserializer, Serializer};
+    use tensor::Device;
+
+    pub fn serialize<S: Serializer>(d: &Device, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&d.to_string())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Device, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
+}
+
 mod preset_name {
     use super::Preset;
     use serde::{Deserialize, Deserializer, Serializer};

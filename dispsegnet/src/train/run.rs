@@ -91,8 +91,23 @@ fn labels_tensor(s: &StereoSample, like: &Tensor) -> Option<Tensor> {
     })
 }
 
-/// The first parameter whose gradient holds a NaN or an infinity.
+/// The first parameter whose gradient holds a NaN or an infinity. One
+/// value comes back from the device: Σ 0·g over every gradient, which is
+/// NaN exactly when some value is not finite; only then are they searched.
 fn non_finite_grad(model: &DispSegNet) -> Option<String> {
+    let mut probe: Option<Tensor> = None;
+    model.visit_params("", &mut |_, p| {
+        if let Some(g) = p.grad() {
+            let s = g.mul_scalar(0.0).sum_all();
+            probe = Some(match probe.take() {
+                Some(t) => t.add(&s),
+                None => s,
+            });
+        }
+    });
+    if probe.is_none_or(|t| t.item().is_finite()) {
+        return None;
+    }
     let mut bad = None;
     model.visit_params("", &mut |name, p| {
         if bad.is_none()
@@ -232,6 +247,9 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
 
     let model =
         DispSegNet::new(cfg.model_config(), cfg.seed).map_err(|e| anyhow::anyhow!("{e}"))?;
+    tensor::device::check_available(cfg.device)
+        .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
+    model.to_device(cfg.device);
     let dtype = model_dtype(&model);
     let mut adam = Adam::new(model.named_params(), cfg.lr);
     if cfg.lr_halve_every > 0 {
@@ -309,8 +327,9 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
         let t0 = Instant::now();
         let sample = loader.next().context("the data loader stopped")??;
         let (left, right) = sample_images(&sample, dtype);
+        let (left, right) = (left.to_device(cfg.device), right.to_device(cfg.device));
         let inputs = LossInputs {
-            labels: labels_tensor(&sample, &left),
+            labels: labels_tensor(&sample, &left).map(|l| l.to_device(cfg.device)),
             left: left.clone(),
             right: right.clone(),
         };

@@ -7,6 +7,7 @@ use cudarc::cublas::CudaBlas;
 use cudarc::driver::{sys, CudaContext, CudaFunction, CudaModule, CudaStream};
 
 use super::launch::KernelSource;
+use crate::device::MemoryStats;
 use crate::dtype::DType;
 
 /// A GPU opened for this process. Every tensor on it shares its one stream,
@@ -25,14 +26,6 @@ impl std::fmt::Debug for CudaDevice {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "CudaDevice(cuda:{}, {})", self.ordinal, self.arch)
     }
-}
-
-/// Peak and current bytes taken from the device's memory pool.
-#[derive(Copy, Clone, Debug, Default)]
-pub struct MemoryStats {
-    pub used_bytes: u64,
-    pub peak_used_bytes: u64,
-    pub reserved_bytes: u64,
 }
 
 fn driver_present() -> bool {

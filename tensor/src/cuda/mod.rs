@@ -15,7 +15,7 @@ pub(crate) mod elementwise;
 mod launch;
 mod storage;
 
-pub use device::{available, device_count, CudaDevice, MemoryStats};
+pub use device::{available, device_count, CudaDevice};
 pub(crate) use launch::{grid_1d, KernelSource, Launch};
 pub use storage::{CudaBuf, CudaStorage};
 

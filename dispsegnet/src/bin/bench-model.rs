@@ -1,0 +1,150 @@
+//! `bench-model`: times the network as `../shared/peers/bench_ref.py` times
+//! PyTorch's: inference on one pair at 384×1280 and one Adam training step
+//! (forward, the total loss, backward, update) on a 256×512 pair, batch 1.
+//! Prints one JSON line per measurement: median seconds and, on a GPU, the
+//! peak memory taken from the device's pool.
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{anyhow, Result};
+use autograd::{no_grad, Var};
+use clap::Parser;
+use dispsegnet::loss::{total_loss, LossInputs, LossWeights};
+use dispsegnet::model::{DispSegNet, Preset};
+use dispsegnet::train::parse_size;
+use layers::{Adam, Module};
+use serde_json::json;
+use tensor::{device, DType, Device, Rng, Tensor};
+
+/// Time DispSegNet's inference and training step.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    #[arg(long, default_value = "paper")]
+    preset: Preset,
+    /// cpu, or cuda / cuda:N (needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    device: Device,
+    /// Inference size HxW.
+    #[arg(long, default_value = "384x1280", value_parser = parse_size)]
+    infer: (usize, usize),
+    /// Training crop HxW.
+    #[arg(long, default_value = "256x512", value_parser = parse_size)]
+    crop: (usize, usize),
+    /// Timed repetitions (the median is printed) after the warm-up ones.
+    #[arg(long, default_value_t = 10)]
+    reps: usize,
+    #[arg(long, default_value_t = 3)]
+    warmup: usize,
+    /// Skip the inference or the training measurement.
+    #[arg(long)]
+    no_infer: bool,
+    #[arg(long)]
+    no_train: bool,
+}
+
+/// Median wall time of `reps` runs of `f` after `warm` untimed ones, each
+/// waited for on the device.
+fn median_seconds(dev: Device, warm: usize, reps: usize, mut f: impl FnMut()) -> Result<f64> {
+    for _ in 0..warm {
+        f();
+    }
+    device::synchronize(dev).map_err(|e| anyhow!(e))?;
+    let mut times = Vec::with_capacity(reps);
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        f();
+        device::synchronize(dev).map_err(|e| anyhow!(e))?;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(|a, b| a.total_cmp(b));
+    Ok(times[times.len() / 2])
+}
+
+fn peak_mib(dev: Device) -> Result<Option<f64>> {
+    let stats = device::memory_stats(dev).map_err(|e| anyhow!(e))?;
+    Ok(stats.map(|s| s.peak_used_bytes as f64 / (1u64 << 20) as f64))
+}
+
+/// A 1×3×H×W image in [−1, 1) on `dev`.
+fn image(h: usize, w: usize, rng: &mut Rng, dev: Device) -> Tensor {
+    Tensor::rand_uniform(&[1, 3, h, w], -1.0, 1.0, DType::F32, rng).to_device(dev)
+}
+
+/// Random class labels 0..19, as the peer draws them.
+fn labels(h: usize, w: usize, rng: &mut Rng) -> Tensor {
+    let v: Vec<f32> = (0..h * w)
+        .map(|_| (rng.next_f64() * 19.0).floor() as f32)
+        .collect();
+    Tensor::from_vec(v, &[1, h, w])
+}
+
+fn run(args: &Args) -> Result<()> {
+    let dev = args.device;
+    device::check_available(dev).map_err(|e| anyhow!("--device {dev}: {e}"))?;
+    let model = DispSegNet::preset(args.preset, 0);
+    model.to_device(dev);
+    let preset = format!("{:?}", args.preset).to_lowercase();
+    println!(
+        "{}",
+        json!({"what": "params", "preset": preset, "n": model.num_params()})
+    );
+    let mut rng = Rng::new(0);
+
+    if !args.no_infer {
+        let (h, w) = args.infer;
+        model.eval();
+        let (l, r) = (image(h, w, &mut rng, dev), image(h, w, &mut rng, dev));
+        device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
+        let t = median_seconds(dev, args.warmup, args.reps, || {
+            no_grad(|| drop(model.forward(&Var::constant(l.clone()), &Var::constant(r.clone()))));
+        })?;
+        println!(
+            "{}",
+            json!({"what": "infer", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
+                   "median_s": t, "peak_mib": peak_mib(dev)?})
+        );
+    }
+
+    if !args.no_train {
+        let (h, w) = args.crop;
+        model.train();
+        let mut adam = Adam::new(model.named_params(), 1e-4);
+        let inputs = LossInputs {
+            left: image(h, w, &mut rng, dev),
+            right: image(h, w, &mut rng, dev),
+            labels: Some(labels(h, w, &mut rng).to_device(dev)),
+        };
+        let weights = LossWeights::default();
+        device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
+        let t = median_seconds(dev, args.warmup.min(2), args.reps, || {
+            adam.zero_grad();
+            let out = model.forward(
+                &Var::constant(inputs.left.clone()),
+                &Var::constant(inputs.right.clone()),
+            );
+            let (loss, _) = total_loss(&out, &inputs, &weights);
+            drop(out);
+            loss.backward();
+            adam.step();
+        })?;
+        println!(
+            "{}",
+            json!({"what": "train_step", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
+                   "median_s": t, "peak_mib": peak_mib(dev)?})
+        );
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -11,5 +11,6 @@ pub mod pool;
 pub mod reduce;
 pub mod resize;
 pub mod shape;
+pub mod soft_argmin;
 pub mod softmax;
 pub mod warp;

@@ -25,19 +25,17 @@ fn expected_level(p: &Var) -> Var {
 
 /// The network's disparity from its `N×1×L×h×w` cost: trilinear resize
 /// (half-pixel centres) to `maxdisp×H×W`, then the soft argmin, in pixels.
+///
+/// The resize is separable: a bilinear resize of the `L` levels to `H×W`,
+/// then the level axis, which the fused `depth_soft_argmin` interpolates
+/// per pixel on the fly: the `N×maxdisp×H×W` volume never exists.
 pub fn disparity_from_cost(cost: &Var, maxdisp: usize, size: [usize; 2]) -> Var {
     let s = cost.shape();
     assert!(
         s.len() == 5 && s[1] == 1,
         "disparity_from_cost: expected an N×1×L×h×w cost, got shape {s:?}"
     );
-    // Negating before resizing is exact (the resize is linear) and leaves
-    // one full-size temporary fewer: the resized cost is freed when this
-    // statement ends, before the product below.
-    let p = cost
-        .neg()
-        .resize_trilinear([maxdisp, size[0], size[1]], false)
-        .squeeze(1)
-        .softmax(1);
-    expected_level(&p)
+    cost.squeeze(1)
+        .resize_bilinear(size, false)
+        .depth_soft_argmin(maxdisp)
 }

@@ -12,5 +12,6 @@ pub mod pool;
 pub mod reduce;
 pub mod resize;
 pub mod shape_ops;
+pub mod soft_argmin;
 pub mod softmax;
 pub mod warp;

@@ -25,7 +25,7 @@ struct AxisMap {
 
 /// PyTorch's `area_pixel_compute_scale` and `area_pixel_compute_source_index`
 /// (linear, not cubic): the source coordinate of output index `i`.
-fn source_coord(in_len: usize, out_len: usize, align_corners: bool, i: usize) -> f64 {
+pub(crate) fn source_coord(in_len: usize, out_len: usize, align_corners: bool, i: usize) -> f64 {
     if align_corners {
         let scale = if out_len > 1 {
             (in_len - 1) as f64 / (out_len - 1) as f64

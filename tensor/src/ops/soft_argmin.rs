@@ -1,0 +1,183 @@
+//! The disparity head's last step, fused: linear upsampling along the
+//! level axis to `D` disparities, softmax over them of the negated cost,
+//! and the expected disparity (soft argmin, SPEC §2).
+//!
+//! Input `N×L×H×W` (the cost already resized to full resolution in H and
+//! W), output `N×1×H×W`. The `N×D×H×W` volume never exists: each pixel
+//! interpolates its `D` costs from its `L` on the fly. With the bilinear
+//! resize in front this is exactly the trilinear resize (the map is
+//! separable) followed by the soft argmin, with a quarter of the memory
+//! for `D = 4L`.
+
+use crate::dtype::Element;
+use crate::ops::par::build_chunks;
+use crate::ops::resize::source_coord;
+use crate::tensor::Tensor;
+
+/// The two taps (lower level, upper level, weight of the upper) of each of
+/// the `d` output disparities, half-pixel centres as the resize uses.
+pub(crate) fn level_taps(levels: usize, d: usize) -> Vec<(usize, usize, f64)> {
+    (0..d)
+        .map(|i| {
+            let s = source_coord(levels, d, false, i);
+            let l0 = (s.floor() as usize).min(levels - 1);
+            let lambda = (s - l0 as f64).clamp(0.0, 1.0);
+            (l0, (l0 + 1).min(levels - 1), lambda)
+        })
+        .collect()
+}
+
+fn check_input(x: &Tensor, d: usize, op: &str) -> (usize, usize, usize, usize) {
+    assert!(
+        x.ndim() == 4 && x.dim(1) > 0 && d > 0,
+        "{op}: expected an N×L×H×W cost with L > 0 and D > 0, got shape {:?} and D = {d}",
+        x.shape()
+    );
+    let s = x.shape();
+    (s[0], s[1], s[2], s[3])
+}
+
+/// One row of pixels: the softmax's maximum `m` and normaliser `s` of
+/// −cost over the `D` levels, and the expected level `e`.
+struct RowStats<T> {
+    m: Vec<T>,
+    s: Vec<T>,
+    e: Vec<T>,
+}
+
+/// The costs of level `d` along one row: `(1 − λ)·x[l0] + λ·x[l1]`.
+#[inline(always)]
+fn level_cost<T: Element>(x: &[T], plane: usize, tap: (usize, usize, T, T), j: usize) -> T {
+    let (l0, l1, w0, w1) = tap;
+    w0 * x[l0 * plane + j] + w1 * x[l1 * plane + j]
+}
+
+fn typed_taps<T: Element>(levels: usize, d: usize) -> Vec<(usize, usize, T, T)> {
+    level_taps(levels, d)
+        .into_iter()
+        .map(|(l0, l1, lambda)| {
+            let c = T::from_f64_lossy;
+            (l0, l1, c(1.0 - lambda), c(lambda))
+        })
+        .collect()
+}
+
+/// `x` starts at this row's first pixel of level 0; levels are `plane`
+/// apart.
+fn row_stats<T: Element>(
+    x: &[T],
+    plane: usize,
+    w: usize,
+    taps: &[(usize, usize, T, T)],
+) -> RowStats<T> {
+    let mut m = vec![T::neg_infinity(); w];
+    for &tap in taps {
+        for (j, mj) in m.iter_mut().enumerate() {
+            *mj = mj.max(-level_cost(x, plane, tap, j));
+        }
+    }
+    let (mut s, mut t) = (vec![T::zero(); w], vec![T::zero(); w]);
+    for (d, &tap) in taps.iter().enumerate() {
+        let level = T::from_f64_lossy(d as f64);
+        for j in 0..w {
+            let p = (-level_cost(x, plane, tap, j) - m[j]).exp();
+            s[j] += p;
+            t[j] += level * p;
+        }
+    }
+    let e = t.iter().zip(&s).map(|(&t, &s)| t / s).collect();
+    RowStats { m, s, e }
+}
+
+fn forward_kernel<T: Element>(x: &[T], shape: (usize, usize, usize, usize), d: usize) -> Vec<T> {
+    let (n, levels, h, w) = shape;
+    let taps = typed_taps::<T>(levels, d);
+    let plane = h * w;
+    build_chunks(n * h * w, w, n * d * h * w, |row, out| {
+        let (b, y) = (row / h, row % h);
+        let xr = &x[b * levels * plane + y * w..];
+        out.copy_from_slice(&row_stats(xr, plane, w, &taps).e);
+    })
+}
+
+fn backward_kernel<T: Element>(
+    x: &[T],
+    g: &[T],
+    shape: (usize, usize, usize, usize),
+    d: usize,
+) -> Vec<T> {
+    let (n, levels, h, w) = shape;
+    let taps = typed_taps::<T>(levels, d);
+    let plane = h * w;
+    // One chunk per (image, level): the gradient of each row is computed
+    // for all levels at once, so chunks are whole images here.
+    build_chunks(
+        n * levels * plane,
+        levels * plane,
+        n * d * h * w,
+        |b, out| {
+            let xb = &x[b * levels * plane..(b + 1) * levels * plane];
+            for y in 0..h {
+                let xr = &xb[y * w..];
+                let st = row_stats(xr, plane, w, &taps);
+                let gr = &g[(b * h + y) * w..(b * h + y + 1) * w];
+                for (dd, &(l0, l1, w0, w1)) in taps.iter().enumerate() {
+                    let level = T::from_f64_lossy(dd as f64);
+                    for j in 0..w {
+                        let c = level_cost(xr, plane, (l0, l1, w0, w1), j);
+                        let p = (-c - st.m[j]).exp() / st.s[j];
+                        // d E / d cost_d = −p_d·(d − E)
+                        let q = -gr[j] * p * (level - st.e[j]);
+                        out[l0 * plane + y * w + j] += w0 * q;
+                        out[l1 * plane + y * w + j] += w1 * q;
+                    }
+                }
+            }
+        },
+    )
+}
+
+impl Tensor {
+    /// `Σ_d d·softmax_d(−up(x))` over `D = levels` disparities, where `up`
+    /// interpolates the `L` levels of `x` (`N×L×H×W`) linearly to `D` with
+    /// half-pixel centres. Returns `N×1×H×W`.
+    pub fn depth_soft_argmin(&self, levels: usize) -> Tensor {
+        let shape = check_input(self, levels, "depth_soft_argmin");
+        let (n, _, h, w) = shape;
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            let y = crate::cuda::soft_argmin::forward(s, shape, levels);
+            return Tensor::from_cuda(y, vec![n, 1, h, w]);
+        }
+        let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(
+            forward_kernel(self.as_slice::<T>(), shape, levels)
+        ));
+        Tensor::from_cpu(data, vec![n, 1, h, w])
+    }
+
+    /// Gradient of `depth_soft_argmin` with respect to its input `self`,
+    /// given the output gradient `g` (`N×1×H×W`).
+    pub fn depth_soft_argmin_backward(&self, g: &Tensor, levels: usize) -> Tensor {
+        let shape = check_input(self, levels, "depth_soft_argmin_backward");
+        let (n, _, h, w) = shape;
+        assert!(
+            g.shape() == [n, 1, h, w] && g.dtype() == self.dtype() && g.device() == self.device(),
+            "depth_soft_argmin_backward: gradient {:?} ({}, {}) for input {:?} ({}, {})",
+            g.shape(),
+            g.dtype(),
+            g.device(),
+            self.shape(),
+            self.dtype(),
+            self.device()
+        );
+        #[cfg(feature = "cuda")]
+        if let (Some(s), Some(gs)) = (self.cuda_storage(), g.cuda_storage()) {
+            let y = crate::cuda::soft_argmin::backward(s, gs, shape, levels);
+            return Tensor::from_cuda(y, self.shape().to_vec());
+        }
+        let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(
+            backward_kernel(self.as_slice::<T>(), g.as_slice::<T>(), shape, levels)
+        ));
+        Tensor::from_cpu(data, self.shape().to_vec())
+    }
+}

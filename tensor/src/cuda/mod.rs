@@ -10,18 +10,20 @@
 //!
 //! Work is queued on the device's stream; only copies to the host wait.
 
+pub(crate) mod conv;
 mod device;
 pub(crate) mod elementwise;
 mod launch;
 mod storage;
 
+pub use conv::{allow_tf32, cudnn_available, force_conv_fallback, set_allow_tf32};
 pub use device::{available, device_count, CudaDevice, MemoryStats};
 pub(crate) use launch::{grid_1d, KernelSource, Launch};
 pub use storage::{CudaBuf, CudaStorage};
 
 /// Every kernel source of the backend (register new ones here), so that
 /// `check_kernel_sources` can compile them all without a GPU.
-const SOURCES: &[&KernelSource] = &[&elementwise::SOURCE];
+const SOURCES: &[&KernelSource] = &[&elementwise::SOURCE, &conv::SOURCE];
 
 /// Compile every kernel source for both element types with NVRTC alone (no
 /// driver or GPU needed) for the given virtual architecture, e.g.

@@ -216,6 +216,21 @@ fn assert_same_dtype(op: &str, a: &Tensor, b: &Tensor) {
         a.dtype(),
         b.dtype()
     );
+    assert_eq!(
+        a.device(),
+        b.device(),
+        "{op}: tensors on different devices ({} vs {})",
+        a.device(),
+        b.device()
+    );
+}
+
+/// The GPU buffer of `t`, an operand of an op whose first operand is on
+/// the same GPU (checked by `assert_same_dtype`).
+#[cfg(feature = "cuda")]
+fn gpu(t: &Tensor) -> &crate::cuda::CudaStorage {
+    t.cuda_storage()
+        .expect("operands checked to share the device")
 }
 
 fn check_bias(op: &str, bias: Option<&Tensor>, channels: usize, x: &Tensor) {
@@ -239,6 +254,11 @@ impl Tensor {
         let g = Geometry::new(op, self.shape(), weight.shape(), params);
         assert_same_dtype(op, self, weight);
         check_bias(op, bias, g.c_out, self);
+        #[cfg(feature = "cuda")]
+        if let Some(x) = self.cuda_storage() {
+            let y = crate::cuda::conv::forward(x, gpu(weight), bias.map(gpu), &g, params.spatial());
+            return Tensor::from_cuda(y, g.output_shape(params.spatial()));
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(forward::conv_forward(
             &g,
             self.as_slice::<T>(),
@@ -282,6 +302,11 @@ impl Tensor {
         let g = Geometry::new(op, input_shape, weight.shape(), params);
         check_grad_out(op, self, &g, params);
         assert_same_dtype(op, self, weight);
+        #[cfg(feature = "cuda")]
+        if let Some(gy) = self.cuda_storage() {
+            let dx = crate::cuda::conv::input_grad(gy, gpu(weight), &g, params.spatial());
+            return Tensor::from_cuda(dx, input_shape.to_vec());
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(backward::conv_input_grad(
             &g,
             self.as_slice::<T>(),
@@ -302,6 +327,11 @@ impl Tensor {
         let g = Geometry::new(op, self.shape(), weight_shape, params);
         check_grad_out(op, grad_out, &g, params);
         assert_same_dtype(op, self, grad_out);
+        #[cfg(feature = "cuda")]
+        if let Some(x) = self.cuda_storage() {
+            let dw = crate::cuda::conv::weight_grad(x, gpu(grad_out), &g, params.spatial());
+            return Tensor::from_cuda(dw, weight_shape.to_vec());
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(backward::conv_weight_grad(
             &g,
             self.as_slice::<T>(),
@@ -320,6 +350,10 @@ impl Tensor {
         );
         let (n, c) = (self.shape()[0], self.shape()[1]);
         let vol: usize = self.shape()[2..].iter().product();
+        #[cfg(feature = "cuda")]
+        if let Some(gy) = self.cuda_storage() {
+            return Tensor::from_cuda(crate::cuda::conv::bias_grad(gy, n, c, vol), vec![c]);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(
             backward::channel_sums(self.as_slice::<T>(), n, c, vol)));
         Tensor::from_cpu(data, vec![c])

@@ -75,6 +75,17 @@ impl Tensor {
         check_bias(op, bias, g.c_in, self);
         let mut shape = vec![g.batch, g.c_in];
         shape.extend_from_slice(&g.input[3 - params.spatial()..]);
+        #[cfg(feature = "cuda")]
+        if let Some(x) = self.cuda_storage() {
+            let y = crate::cuda::conv::transpose(
+                x,
+                super::gpu(weight),
+                bias.map(super::gpu),
+                &g,
+                params.spatial(),
+            );
+            return Tensor::from_cuda(y, shape);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => {
             let mut y = backward::conv_input_grad(&g, self.as_slice::<T>(), weight.as_slice::<T>());
             if let Some(b) = bias {

@@ -1,0 +1,209 @@
+//! Convolutions on the GPU: forward, input and weight gradients (and so the
+//! transposed convolution, their adjoint), bias add and bias gradient.
+//!
+//! - `cudnn.rs`: cuDNN where its library loads, algorithms measured once
+//!   per problem;
+//! - `fallback.rs`: im2col + cuBLAS otherwise, or for a problem cuDNN
+//!   cannot take, or when `force_conv_fallback(true)` asks for it;
+//! - `kernels/conv.cu`: the column kernels of the fallback and the bias
+//!   kernels both paths use.
+//!
+//! f32 is computed in strict FP32 unless `set_allow_tf32(true)` (or
+//! `DISPSEGNET_TF32=1` in the environment at the first convolution) lets
+//! cuDNN and cuBLAS use TF32 tensor cores: about 3 significant digits per
+//! product, several times the throughput on Ampere and later.
+
+mod cudnn;
+mod fallback;
+
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+
+use super::{CudaStorage, KernelSource, Launch};
+use crate::dtype::DType;
+use crate::ops::conv::Geometry;
+use cudarc::driver::LaunchConfig;
+
+pub(crate) const SOURCE: KernelSource = KernelSource {
+    name: "conv",
+    code: include_str!("../kernels/conv.cu"),
+};
+
+/// TF32 switch: unset (read the environment), off, on.
+static TF32: AtomicU8 = AtomicU8::new(TF32_UNSET);
+const TF32_UNSET: u8 = 0;
+const TF32_OFF: u8 = 1;
+const TF32_ON: u8 = 2;
+
+/// Let f32 convolutions use TF32 tensor cores (cuDNN's default math, and
+/// cuBLAS's TF32 compute type on the im2col path), for the whole process.
+/// Off by default; `DISPSEGNET_TF32=1` in the environment turns it on
+/// unless this was called first. Takes effect at the next convolution
+/// (algorithms are chosen and cached per setting).
+pub fn set_allow_tf32(allow: bool) {
+    TF32.store(if allow { TF32_ON } else { TF32_OFF }, Ordering::Relaxed);
+}
+
+/// Whether f32 convolutions may use TF32 (see `set_allow_tf32`).
+pub fn allow_tf32() -> bool {
+    match TF32.load(Ordering::Relaxed) {
+        TF32_UNSET => {
+            let on = std::env::var("DISPSEGNET_TF32").is_ok_and(|v| v == "1");
+            let want = if on { TF32_ON } else { TF32_OFF };
+            // A concurrent `set_allow_tf32` wins over the environment.
+            match TF32.compare_exchange(TF32_UNSET, want, Ordering::Relaxed, Ordering::Relaxed) {
+                Ok(_) => on,
+                Err(now) => now == TF32_ON,
+            }
+        }
+        v => v == TF32_ON,
+    }
+}
+
+static FALLBACK: AtomicBool = AtomicBool::new(false);
+
+/// Route every convolution through the im2col + cuBLAS path even where
+/// cuDNN is present (for tests and comparisons), process-wide.
+pub fn force_conv_fallback(force: bool) {
+    FALLBACK.store(force, Ordering::Relaxed);
+}
+
+/// Whether the cuDNN library was found (convolutions then use it unless
+/// `force_conv_fallback(true)`).
+pub fn cudnn_available() -> bool {
+    cudnn::present()
+}
+
+fn use_cudnn() -> bool {
+    !FALLBACK.load(Ordering::Relaxed) && cudnn::present()
+}
+
+/// Convolution of `x` by `w` (+ `bias`) with `spatial` (2 or 3) axes.
+pub(crate) fn forward(
+    x: &CudaStorage,
+    w: &CudaStorage,
+    bias: Option<&CudaStorage>,
+    g: &Geometry,
+    spatial: usize,
+) -> CudaStorage {
+    let (dev, dt) = (x.device(), x.dtype());
+    let len = g.batch * g.c_out * g.out_vol();
+    let y = if g.col_rows() == 0 || len == 0 {
+        CudaStorage::zeros(dev, dt, len)
+    } else {
+        let y = CudaStorage::alloc(dev, dt, len);
+        if !(use_cudnn() && cudnn::run(cudnn::Op::Forward, g, spatial, x, w, &y)) {
+            fallback::forward(x, w, &y, g);
+        }
+        y
+    };
+    if let Some(b) = bias {
+        add_bias(&y, b, g.batch, g.c_out, g.out_vol());
+    }
+    y
+}
+
+/// Gradient of the input of the convolution `g`, given its output
+/// gradient `gy`.
+pub(crate) fn input_grad(
+    gy: &CudaStorage,
+    w: &CudaStorage,
+    g: &Geometry,
+    spatial: usize,
+) -> CudaStorage {
+    let (dev, dt) = (gy.device(), gy.dtype());
+    let len = g.batch * g.c_in * g.in_vol();
+    if g.c_out == 0 || len == 0 {
+        return CudaStorage::zeros(dev, dt, len);
+    }
+    let dx = CudaStorage::alloc(dev, dt, len);
+    if !(use_cudnn() && cudnn::run(cudnn::Op::Data, g, spatial, &dx, w, gy)) {
+        fallback::input_grad(gy, w, &dx, g);
+    }
+    dx
+}
+
+/// Gradient of the weight of the convolution `g` of `x`, given its output
+/// gradient `gy`.
+pub(crate) fn weight_grad(
+    x: &CudaStorage,
+    gy: &CudaStorage,
+    g: &Geometry,
+    spatial: usize,
+) -> CudaStorage {
+    let (dev, dt) = (x.device(), x.dtype());
+    let len = g.c_out * g.col_rows();
+    if g.batch == 0 || len == 0 {
+        return CudaStorage::zeros(dev, dt, len);
+    }
+    let dw = CudaStorage::alloc(dev, dt, len);
+    if !(use_cudnn() && cudnn::run(cudnn::Op::Filter, g, spatial, x, &dw, gy)) {
+        fallback::weight_grad(x, gy, &dw, g);
+    }
+    dw
+}
+
+/// Transposed convolution of `x` by `w`: the input gradient of its adjoint
+/// convolution `g` (+ `bias` over `g.c_in` channels).
+pub(crate) fn transpose(
+    x: &CudaStorage,
+    w: &CudaStorage,
+    bias: Option<&CudaStorage>,
+    g: &Geometry,
+    spatial: usize,
+) -> CudaStorage {
+    let y = input_grad(x, w, g, spatial);
+    if let Some(b) = bias {
+        add_bias(&y, b, g.batch, g.c_in, g.in_vol());
+    }
+    y
+}
+
+/// `y[i][ch][..] += bias[ch]` for `n` images of `c` planes of `vol` values.
+fn add_bias(y: &CudaStorage, bias: &CudaStorage, n: usize, c: usize, vol: usize) {
+    let total = n * c * vol;
+    Launch::new(y.device(), &SOURCE, y.dtype(), "add_bias")
+        .buf(y)
+        .buf(bias)
+        .int(n as i64)
+        .int(c as i64)
+        .int(vol as i64)
+        .run(super::grid_1d(total));
+}
+
+/// Values of one plane that one block of the bias gradient sums.
+const SUM_CHUNK: usize = 1 << 14;
+/// Threads per block of the bias-gradient kernels (`SUM_THREADS`).
+const SUM_THREADS: u32 = 256;
+
+/// Per-channel sums of `gy` (`n × c × vol`), accumulated in f64 in a fixed
+/// order (so the same from run to run, as the CPU's).
+pub(crate) fn bias_grad(gy: &CudaStorage, n: usize, c: usize, vol: usize) -> CudaStorage {
+    let (dev, dt) = (gy.device(), gy.dtype());
+    if n * vol == 0 || c == 0 {
+        return CudaStorage::zeros(dev, dt, c);
+    }
+    let pieces = vol.div_ceil(SUM_CHUNK);
+    let blocks = c * n * pieces;
+    let partial = CudaStorage::alloc(dev, DType::F64, blocks);
+    let block = |grid: usize| LaunchConfig {
+        grid_dim: (u32::try_from(grid).expect("bias gradient grid"), 1, 1),
+        block_dim: (SUM_THREADS, 1, 1),
+        shared_mem_bytes: 0,
+    };
+    Launch::new(dev, &SOURCE, dt, "channel_partials")
+        .buf(gy)
+        .buf(&partial)
+        .int(n as i64)
+        .int(c as i64)
+        .int(vol as i64)
+        .int(SUM_CHUNK as i64)
+        .int(pieces as i64)
+        .run(block(blocks));
+    let out = CudaStorage::alloc(dev, dt, c);
+    Launch::new(dev, &SOURCE, dt, "channel_finish")
+        .buf(&partial)
+        .buf(&out)
+        .int((n * pieces) as i64)
+        .run(block(c));
+    out
+}

@@ -13,6 +13,9 @@
 //! math allows TF32 on Ampere and later), and only algorithms reporting FMA
 //! math are taken. With `set_allow_tf32(true)` the search starts from
 //! `CUDNN_DEFAULT_MATH` and takes whatever math the winner reports.
+//!
+//! `DISPSEGNET_CUDNN_LOG=1` in the environment prints each search's outcome
+//! (algorithm, math, workspace, time) on stderr.
 
 use std::collections::HashMap;
 use std::ffi::{c_int, c_void};
@@ -169,6 +172,8 @@ struct Problem {
     w: FilterDesc,
     y: TensorDesc,
     conv: ConvDesc,
+    /// The shapes and parameters, for the search log.
+    label: String,
     /// Per direction: not searched yet (`None`), or the search's answer
     /// (`Some(None)`: no algorithm, the im2col path serves it).
     choices: [Option<Option<Choice>>; 3],
@@ -225,6 +230,11 @@ impl Problem {
             w,
             y,
             conv,
+            label: format!(
+                "x {:?} w {:?} stride {stride:?} padding {pad:?} dilation {dil:?}",
+                shape(g.batch, g.c_in, &g.input),
+                wdims
+            ),
             choices: [None; 3],
         })
     }
@@ -362,10 +372,11 @@ fn search(
         sys::cudnnMathType_t::CUDNN_DEFAULT_MATH
     };
     p.set_math(start_math).ok()?;
-    // The search times kernels with its own synchronisation: let the
-    // queued work that fills the inputs finish first.
-    dev.synchronize();
     let ws = CudaStorage::alloc(dev, DType::F32, WORKSPACE_LIMIT / 4);
+    // The search times kernels with its own synchronisation: let the
+    // queued work that fills the inputs (and the workspace's allocation)
+    // finish first.
+    dev.synchronize();
     let wsp = ws.device_ptr() as *mut c_void;
     let (xp, wp, yp) = (
         x.device_ptr() as *mut c_void,
@@ -428,8 +439,33 @@ fn search(
         }
     };
     drop(ws);
-    check(status).ok()?;
-    let usable: Vec<&Perf> = perf[..found.clamp(0, want) as usize]
+    if let Err(e) = check(status) {
+        if log_searches() {
+            eprintln!(
+                "cuDNN {op:?} {dtype} {}: search failed ({e}); im2col path",
+                p.label
+            );
+        }
+        return None;
+    }
+    let records = &perf[..found.clamp(0, want) as usize];
+    if log_searches() {
+        let all: Vec<String> = records
+            .iter()
+            .map(|r| {
+                format!(
+                    "{}: status {} math {} {:.3} ms {} B",
+                    r.algo, r.status, r.math, r.time, r.memory
+                )
+            })
+            .collect();
+        eprintln!(
+            "cuDNN {op:?} {dtype} {}: measured [{}]",
+            p.label,
+            all.join("; ")
+        );
+    }
+    let usable: Vec<&Perf> = records
         .iter()
         .filter(|r| {
             r.status == 0
@@ -440,17 +476,44 @@ fn search(
         })
         .collect();
     // The records come fastest first.
-    let best = usable
+    let Some(best) = usable
         .iter()
         .find(|r| r.determinism == DETERMINISTIC)
-        .or_else(|| usable.first())?;
+        .or_else(|| usable.first())
+    else {
+        if log_searches() {
+            eprintln!(
+                "cuDNN {op:?} {dtype} {}: none of {found} algorithms usable; im2col path",
+                p.label
+            );
+        }
+        return None;
+    };
     // SAFETY: the value is one of cudnnMathType_t's (checked above).
     let math = unsafe { std::mem::transmute::<u32, sys::cudnnMathType_t>(best.math) };
+    if log_searches() {
+        eprintln!(
+            "cuDNN {op:?} {dtype}{} {}: algorithm {} ({math:?}, {}), {} B workspace, {:.3} ms; {} of {found} usable",
+            if tf32 { " tf32" } else { "" },
+            p.label,
+            best.algo,
+            if best.determinism == DETERMINISTIC { "deterministic" } else { "non-deterministic" },
+            best.memory,
+            best.time,
+            usable.len(),
+        );
+    }
     Some(Choice {
         algo: best.algo,
         math,
         workspace: best.memory,
     })
+}
+
+/// Whether `DISPSEGNET_CUDNN_LOG=1` asks for each search's outcome on stderr.
+fn log_searches() -> bool {
+    static LOG: OnceLock<bool> = OnceLock::new();
+    *LOG.get_or_init(|| std::env::var("DISPSEGNET_CUDNN_LOG").is_ok_and(|v| v == "1"))
 }
 
 /// Queue direction `op` with the chosen algorithm.

@@ -10,7 +10,7 @@
 use std::collections::BTreeMap;
 
 use autograd::Var;
-use tensor::{dispatch_dtype, Element, Tensor};
+use tensor::Tensor;
 
 /// Multiply the learning rate by `factor` every `every` steps (PyTorch's
 /// `StepLR`, stepped once per optimiser step).
@@ -176,9 +176,9 @@ impl Adam {
             });
             st.step += 1;
             let t = st.step;
-            let new_value = dispatch_dtype!(value.dtype(), T => {
-                adam_update::<T>(&value, &g.to_dtype(T::DTYPE), &mut st.m, &mut st.v, t, lr, b1, b2, eps)
-            });
+            let g = g.to_dtype(value.dtype());
+            let new_value =
+                tensor::adam_update(&value, &g, &mut st.m, &mut st.v, t, lr, b1, b2, eps);
             p.set_value(new_value);
         }
         self.steps += 1;
@@ -195,43 +195,4 @@ impl Adam {
         self.steps = steps;
         self.state = state;
     }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn adam_update<T: Element>(
-    p: &Tensor,
-    g: &Tensor,
-    m: &mut Tensor,
-    v: &mut Tensor,
-    t: u64,
-    lr: f64,
-    beta1: f64,
-    beta2: f64,
-    eps: f64,
-) -> Tensor {
-    let c = T::from_f64_lossy;
-    let (one_m_b1, b2, one_m_b2) = (c(1.0 - beta1), c(beta2), c(1.0 - beta2));
-    // Scalars as PyTorch computes them, in double precision.
-    let bias1 = 1.0 - beta1.powi(t as i32);
-    let bias2_sqrt = (1.0 - beta2.powi(t as i32)).sqrt();
-    let neg_step_size = c(-lr / bias1);
-    let (bias2_sqrt, eps) = (c(bias2_sqrt), c(eps));
-    let g = g.as_slice::<T>();
-    let mut out = p.as_slice::<T>().to_vec();
-    let ms = m.make_mut::<T>();
-    for (mi, &gi) in ms.iter_mut().zip(g) {
-        // lerp with weight < 0.5: m + w·(g − m)
-        *mi += one_m_b1 * (gi - *mi);
-    }
-    let vs = v.make_mut::<T>();
-    for (vi, &gi) in vs.iter_mut().zip(g) {
-        *vi = *vi * b2 + one_m_b2 * gi * gi;
-    }
-    let (ms, vs) = (m.as_slice::<T>(), v.as_slice::<T>());
-    for ((pi, &mi), &vi) in out.iter_mut().zip(ms).zip(vs) {
-        let denom = vi.sqrt() / bias2_sqrt + eps;
-        // addcdiv: p + value · m / denom, evaluated left to right
-        *pi += neg_step_size * mi / denom;
-    }
-    Tensor::from_vec(out, p.shape())
 }

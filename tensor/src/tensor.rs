@@ -209,6 +209,19 @@ impl Tensor {
         }
     }
 
+    /// The GPU buffer for writing in place (copied first if another tensor
+    /// shares it), when the tensor lives on a GPU.
+    #[cfg(feature = "cuda")]
+    pub(crate) fn cuda_storage_mut(&mut self) -> Option<&mut crate::cuda::CudaStorage> {
+        if !matches!(&*self.storage, Storage::Cuda(_)) {
+            return None;
+        }
+        match unique_storage(&mut self.storage) {
+            Storage::Cuda(s) => Some(s),
+            Storage::Cpu(_) => unreachable!("checked above"),
+        }
+    }
+
     #[cfg(feature = "cuda")]
     pub(crate) fn from_cuda(storage: crate::cuda::CudaStorage, shape: Vec<usize>) -> Tensor {
         debug_assert_eq!(storage.len(), shape.iter().product::<usize>());

@@ -98,6 +98,13 @@ impl Tensor {
             a.dtype(),
             b.dtype()
         );
+        assert_eq!(
+            a.device(),
+            b.device(),
+            "matmul: tensors on different devices ({} vs {})",
+            a.device(),
+            b.device()
+        );
         let (ar, ac) = (a.shape()[a.ndim() - 2], a.shape()[a.ndim() - 1]);
         let (br, bc) = (b.shape()[b.ndim() - 2], b.shape()[b.ndim() - 1]);
         let (m, k) = if ta { (ac, ar) } else { (ar, ac) };
@@ -132,6 +139,20 @@ impl Tensor {
         let b_full = b.numel() == nb * k * n && nb > 1;
         let mut out_shape = batch_shape.clone();
         out_shape.extend([m, n]);
+        #[cfg(feature = "cuda")]
+        if let (Some(sa), Some(sb)) = (a.cuda_storage(), b.cuda_storage()) {
+            let g = crate::cuda::matmul::Gemm {
+                m,
+                n,
+                k,
+                ta,
+                tb,
+                batch: nb,
+                a_batched: a_full,
+                b_batched: b_full,
+            };
+            return Tensor::from_cuda(crate::cuda::matmul::matmul(sa, sb, g), out_shape);
+        }
         let data = crate::dispatch_dtype!(a.dtype(), T => {
             let (xa, xb) = (a.as_slice::<T>(), b.as_slice::<T>());
             let mut out = vec![T::default(); nb * m * n];

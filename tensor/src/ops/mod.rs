@@ -7,6 +7,7 @@ pub mod conv;
 pub mod cost_volume;
 pub mod elementwise;
 pub mod matmul;
+pub mod optim;
 pub(crate) mod par;
 pub mod pool;
 pub mod reduce;

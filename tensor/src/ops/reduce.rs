@@ -161,6 +161,13 @@ impl Tensor {
         if self.ndim() == 0 {
             return self.clone();
         }
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            return Tensor::from_cuda(
+                crate::cuda::reduce::reduce(s, self.shape(), &d, op),
+                out_shape,
+            );
+        }
         let contiguous_block = d.windows(2).all(|w| w[1] == w[0] + 1);
         let (src, lo, hi) = if contiguous_block {
             (self.clone(), d[0], d[d.len() - 1] + 1)
@@ -203,6 +210,11 @@ impl Tensor {
         let d = normalize_dim(dim, self.ndim(), "argmax");
         let out_shape = reduced_shape(self.shape(), &[d], keepdim);
         let (outer, r, inner) = split3(self.shape(), d, d + 1);
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            assert!(r > 0, "argmax: cannot reduce over an empty dimension");
+            return Tensor::from_cuda(crate::cuda::reduce::argmax(s, outer, r, inner), out_shape);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T =>
             T::into_storage(argmax3(self.as_slice::<T>(), outer, r, inner)));
         Tensor::from_cpu(data, out_shape)

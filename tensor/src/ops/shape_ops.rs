@@ -168,6 +168,13 @@ impl Tensor {
             return self.clone();
         }
         let out_shape: Vec<usize> = perm.iter().map(|&p| self.shape()[p]).collect();
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            return Tensor::from_cuda(
+                crate::cuda::shape::permute(s, self.shape(), perm),
+                out_shape,
+            );
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T =>
             T::into_storage(permute_kernel(self.as_slice::<T>(), self.shape(), perm)));
         Tensor::from_cpu(data, out_shape)
@@ -219,6 +226,11 @@ impl Tensor {
         let (outer, _, inner) = split3(self.shape(), d, d + 1);
         let mut out_shape = self.shape().to_vec();
         out_shape[d] = len;
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            let y = crate::cuda::shape::narrow(s, self.shape(), d, start, len);
+            return Tensor::from_cuda(y, out_shape);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
             let mut out = Vec::with_capacity(outer * len * inner);
@@ -241,6 +253,11 @@ impl Tensor {
         let (outer, _, inner) = split3(self.shape(), d, d + 1);
         let mut out_shape = self.shape().to_vec();
         out_shape[d] = indices.len();
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            let y = crate::cuda::shape::index_select(s, outer, size, inner, indices);
+            return Tensor::from_cuda(y, out_shape);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
             let mut out = Vec::with_capacity(outer * indices.len() * inner);
@@ -269,6 +286,14 @@ impl Tensor {
         let (outer, _, inner) = split3(self.shape(), d, d + 1);
         let mut out_shape = self.shape().to_vec();
         out_shape[d] = size;
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            if let Some(bad) = indices.iter().find(|&&i| i >= size) {
+                panic!("index_add: index {bad} out of range for dim {d} of size {size}");
+            }
+            let y = crate::cuda::shape::index_add(s, outer, size, inner, indices);
+            return Tensor::from_cuda(y, out_shape);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => {
             let g = self.as_slice::<T>();
             let mut out = vec![T::default(); outer * size * inner];
@@ -304,11 +329,26 @@ impl Tensor {
                 first.dtype(),
                 t.dtype()
             );
+            assert_eq!(
+                t.device(),
+                first.device(),
+                "cat: tensors on different devices ({} vs {})",
+                first.device(),
+                t.device()
+            );
         }
         let total: usize = tensors.iter().map(|t| t.shape()[d]).sum();
         let mut out_shape = first.shape().to_vec();
         out_shape[d] = total;
         let (outer, _, inner) = split3(first.shape(), d, d + 1);
+        #[cfg(feature = "cuda")]
+        if first.cuda_storage().is_some() {
+            let parts: Vec<_> = tensors
+                .iter()
+                .map(|t| (t.cuda_storage().expect("same device"), t.shape()[d] * inner))
+                .collect();
+            return Tensor::from_cuda(crate::cuda::shape::cat(&parts, outer), out_shape);
+        }
         let data = crate::dispatch_dtype!(first.dtype(), T => {
             let mut out = Vec::with_capacity(outer * total * inner);
             for o in 0..outer {
@@ -353,6 +393,11 @@ impl Tensor {
             .zip(pads)
             .map(|(&s, &(a, b))| s + a + b)
             .collect();
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            let y = crate::cuda::shape::pad(s, self.shape(), pads, mode);
+            return Tensor::from_cuda(y, out_shape);
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T =>
             T::into_storage(pad_kernel(self.as_slice::<T>(), self.shape(), pads, mode)));
         Tensor::from_cpu(data, out_shape)
@@ -366,6 +411,11 @@ impl Tensor {
         pads: &[(usize, usize)],
         mode: PadMode,
     ) -> Tensor {
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            let y = crate::cuda::shape::pad_backward(s, input_shape, pads, mode);
+            return Tensor::from_cuda(y, input_shape.to_vec());
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T =>
             T::into_storage(pad_backward_kernel(self.as_slice::<T>(), input_shape, pads, mode)));
         Tensor::from_cpu(data, input_shape.to_vec())
@@ -385,6 +435,10 @@ impl Tensor {
             return self.clone();
         }
         let shape = self.shape().to_vec();
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            return Tensor::from_cuda(crate::cuda::shape::flip(s, &shape, &fl), shape);
+        }
         let st = strides(&shape);
         let n = self.numel();
         let data = crate::dispatch_dtype!(self.dtype(), T => {
@@ -413,6 +467,12 @@ impl Tensor {
     pub fn broadcast_to(&self, shape: &[usize]) -> Tensor {
         if self.shape() == shape {
             return self.clone();
+        }
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            let out = crate::shape::broadcast_shapes(shape, self.shape(), "broadcast_to");
+            let y = crate::cuda::shape::broadcast_to(s, self.shape(), &out);
+            return Tensor::from_cuda(y, out);
         }
         Tensor::zeros(shape, self.dtype())
             .to_device(self.device())

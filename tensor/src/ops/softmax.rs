@@ -115,6 +115,11 @@ impl Tensor {
     fn softmax_impl(&self, dim: isize, log: bool) -> Tensor {
         let d = normalize_dim(dim, self.ndim(), "softmax");
         let (outer, r, inner) = split3(self.shape(), d, d + 1);
+        #[cfg(feature = "cuda")]
+        if let Some(s) = self.cuda_storage() {
+            let y = crate::cuda::softmax::softmax(s, outer, r, inner, log);
+            return Tensor::from_cuda(y, self.shape().to_vec());
+        }
         let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(
             softmax_kernel(self.as_slice::<T>(), outer, r, inner, log)));
         Tensor::from_cpu(data, self.shape().to_vec())
@@ -131,6 +136,10 @@ impl Tensor {
     /// Gradient of softmax given its output `y = self` and upstream `g`:
     /// `y ⊙ (g − Σ g ⊙ y)`.
     pub fn softmax_backward(&self, g: &Tensor, dim: isize) -> Tensor {
+        #[cfg(feature = "cuda")]
+        if let Some(dx) = self.softmax_backward_cuda(g, dim, false) {
+            return dx;
+        }
         let gy = g.mul(self);
         let s = gy.sum(&[dim], true);
         gy.sub(&self.mul(&s))
@@ -139,7 +148,37 @@ impl Tensor {
     /// Gradient of log-softmax given its output `y = self` and upstream `g`:
     /// `g − exp(y) ⊙ Σ g`.
     pub fn log_softmax_backward(&self, g: &Tensor, dim: isize) -> Tensor {
+        #[cfg(feature = "cuda")]
+        if let Some(dx) = self.softmax_backward_cuda(g, dim, true) {
+            return dx;
+        }
         let s = g.sum(&[dim], true);
         g.sub(&self.exp().mul(&s))
+    }
+
+    /// The fused CUDA backward, when `self` is on a GPU.
+    #[cfg(feature = "cuda")]
+    fn softmax_backward_cuda(&self, g: &Tensor, dim: isize, log: bool) -> Option<Tensor> {
+        let y = self.cuda_storage()?;
+        let op = if log {
+            "log_softmax_backward"
+        } else {
+            "softmax_backward"
+        };
+        assert!(
+            g.shape() == self.shape() && g.dtype() == self.dtype() && g.device() == self.device(),
+            "{op}: gradient {:?} ({}, {}) does not match the output {:?} ({}, {})",
+            g.shape(),
+            g.dtype(),
+            g.device(),
+            self.shape(),
+            self.dtype(),
+            self.device()
+        );
+        let d = normalize_dim(dim, self.ndim(), op);
+        let (outer, r, inner) = split3(self.shape(), d, d + 1);
+        let gs = g.cuda_storage().expect("same device");
+        let dx = crate::cuda::softmax::softmax_backward(y, gs, outer, r, inner, log);
+        Some(Tensor::from_cuda(dx, self.shape().to_vec()))
     }
 }

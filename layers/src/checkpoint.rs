@@ -75,17 +75,28 @@ impl Mismatch {
     }
 }
 
+/// At most this many names of each kind in a message, then how many more.
+const NAMES_SHOWN: usize = 10;
+
+fn name_list(items: &[String]) -> String {
+    let mut s = items[..items.len().min(NAMES_SHOWN)].join(", ");
+    if items.len() > NAMES_SHOWN {
+        s.push_str(&format!(" and {} more", items.len() - NAMES_SHOWN));
+    }
+    s
+}
+
 impl fmt::Display for Mismatch {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}: tensors do not match", self.path.display())?;
         if !self.missing.is_empty() {
-            write!(f, "; missing from the file: {}", self.missing.join(", "))?;
+            write!(f, "; missing from the file: {}", name_list(&self.missing))?;
         }
         if !self.unexpected.is_empty() {
             write!(
                 f,
                 "; unexpected in the file: {}",
-                self.unexpected.join(", ")
+                name_list(&self.unexpected)
             )?;
         }
         if !self.wrong_shape.is_empty() {
@@ -99,7 +110,7 @@ impl fmt::Display for Mismatch {
                     )
                 })
                 .collect();
-            write!(f, "; wrong shape: {}", items.join(", "))?;
+            write!(f, "; wrong shape: {}", name_list(&items))?;
         }
         if !self.wrong_dtype.is_empty() {
             let items: Vec<String> = self
@@ -107,7 +118,7 @@ impl fmt::Display for Mismatch {
                 .iter()
                 .map(|(n, d)| format!("{n} ({d}; only F32 and F64 load)"))
                 .collect();
-            write!(f, "; wrong dtype: {}", items.join(", "))?;
+            write!(f, "; wrong dtype: {}", name_list(&items))?;
         }
         Ok(())
     }
@@ -115,10 +126,12 @@ impl fmt::Display for Mismatch {
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("{}: cannot read: {source}", path.display())]
+    // The I/O error is in the message, not a `source`, so that a chain
+    // printed with `{:#}` does not say it twice.
+    #[error("{}: cannot read: {error}", path.display())]
     Read {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{}: cannot write: {reason}", path.display())]
     Write { path: PathBuf, reason: String },
@@ -183,9 +196,9 @@ impl Checkpoint {
     /// Read and validate a safetensors file.
     pub fn read(path: impl AsRef<Path>) -> Result<Checkpoint, CheckpointError> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read {
+        let bytes = std::fs::read(path).map_err(|error| CheckpointError::Read {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
             path: path.to_path_buf(),

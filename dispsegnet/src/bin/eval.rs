@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Parser;
 use dispsegnet::data::{open_dataset, Split};
 use dispsegnet::evaluate::{evaluate, DisparityFigures, EvalReport};
@@ -78,15 +78,39 @@ fn print_report(r: &EvalReport) {
     }
 }
 
+/// The folder a file is to be written into must exist (checked before the
+/// work, not after it).
+fn check_parent(path: &std::path::Path, flag: &str) -> Result<()> {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() && !d.is_dir() => bail!(
+            "{flag} {}: the folder {} does not exist",
+            path.display(),
+            d.display()
+        ),
+        _ => Ok(()),
+    }
+}
+
 fn run(args: &Args) -> Result<()> {
     if args.out.is_dir() {
-        anyhow::bail!(
+        bail!(
             "--out {}: is a folder; give a file name for the JSON",
             args.out.display()
         );
     }
+    check_parent(&args.out, "--out")?;
+    if args.limit == Some(0) {
+        bail!("--limit 0: nothing to evaluate");
+    }
     let model = load_model(&args.checkpoint, args.preset)?;
     let ds = open_dataset(&args.data, args.split)?;
+    if ds.is_empty() {
+        bail!(
+            "{}: --split {} holds no pairs (try --split all)",
+            args.data.display(),
+            format!("{:?}", args.split).to_lowercase()
+        );
+    }
     let n = args.limit.map_or(ds.len(), |l| l.min(ds.len()));
     let bar = ProgressBar::new(n as u64);
     bar.set_style(

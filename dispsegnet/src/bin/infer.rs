@@ -38,10 +38,10 @@ struct Args {
     #[arg(long)]
     gt: Option<PathBuf>,
     /// Focal length in pixels, for the point cloud (KITTI: about 721).
-    #[arg(long, default_value_t = 721.5377)]
+    #[arg(long, default_value_t = 721.5377, value_parser = positive)]
     focal: f64,
     /// Baseline in metres (KITTI: 0.54).
-    #[arg(long, default_value_t = 0.54)]
+    #[arg(long, default_value_t = 0.54, value_parser = positive)]
     baseline: f64,
     /// Also write every output tensor to this safetensors file.
     #[arg(long)]
@@ -49,6 +49,14 @@ struct Args {
     /// Preset, for a state_dict without metadata (default: from the file).
     #[arg(long)]
     preset: Option<Preset>,
+}
+
+fn positive(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(_) => Err(format!("'{s}' must be a positive number")),
+        Err(_) => Err(format!("'{s}' is not a number")),
+    }
 }
 
 fn write_raw(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
@@ -83,6 +91,21 @@ fn write_raw(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
 fn run(args: &Args) -> Result<()> {
     if args.out.exists() && !args.out.is_dir() {
         bail!("--out {}: exists and is not a folder", args.out.display());
+    }
+    if let Some(raw) = &args.raw {
+        if raw.is_dir() {
+            bail!("--raw {}: is a folder; give a file name", raw.display());
+        }
+        if let Some(d) = raw
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty() && !d.is_dir())
+        {
+            bail!(
+                "--raw {}: the folder {} does not exist",
+                raw.display(),
+                d.display()
+            );
+        }
     }
     // Read and check every input before anything is written.
     let left = read_rgb8(&args.left)?;

@@ -4,6 +4,7 @@
 //! `synth --out DIR --count N --size HxW --seed S [--max-disp D] [--focal F] [--baseline B]`
 
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Context;
@@ -81,8 +82,19 @@ struct Args {
     threads: Option<usize>,
 }
 
-fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+fn main() -> ExitCode {
+    // One line naming what is wrong (anyhow's `Termination` would print the
+    // chain over several lines, and a backtrace when RUST_BACKTRACE is set).
+    match run(&Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(t) = args.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(t.max(1))
@@ -97,6 +109,18 @@ fn main() -> anyhow::Result<()> {
         baseline: args.baseline,
     };
     cfg.validate()?;
+    if args.count == 0 {
+        anyhow::bail!("--count 0: nothing to generate");
+    }
+    // Never write over a data set that is there (it may be a real one).
+    let left = args.out.join("training").join("image_2");
+    if std::fs::read_dir(&left).is_ok_and(|mut d| d.next().is_some()) {
+        anyhow::bail!(
+            "--out {}: already holds a data set ({} is not empty); choose another --out",
+            args.out.display(),
+            left.display()
+        );
+    }
     let bar = ProgressBar::new(args.count as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} pairs  {per_sec}  eta {eta}")

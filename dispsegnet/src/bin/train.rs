@@ -94,6 +94,10 @@ struct Args {
     /// Background data-loading threads.
     #[arg(long, default_value_t = TrainConfig::default().workers)]
     workers: usize,
+    /// Every N steps, log resident memory and open file descriptors to
+    /// log.jsonl (0: never).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    log_resources: u64,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -133,6 +137,7 @@ impl Args {
             no_refine: self.no_refine,
             skip_nonfinite: self.skip_nonfinite,
             workers: self.workers,
+            resources_every: self.log_resources,
         }
     }
 }

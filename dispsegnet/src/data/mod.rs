@@ -38,11 +38,12 @@ pub enum DataError {
     MissingPair { left: PathBuf, right: PathBuf },
     #[error("{path}: no images found")]
     Empty { path: PathBuf },
-    #[error("{path}: {source}")]
+    // The I/O error is in the message, not a `source`, so that a chain
+    // printed with `{:#}` does not say it twice.
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: not a PNG file")]
     NotPng { path: PathBuf },
@@ -86,7 +87,7 @@ impl DataError {
     pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
         DataError::Io {
             path: path.to_path_buf(),
-            source,
+            error: source,
         }
     }
 }

@@ -128,6 +128,29 @@ impl ModelConfig {
         self.maxdisp / 4
     }
 
+    /// Why an `h × w` crop cannot be trained on, if it cannot. The losses
+    /// need three pixels a side (3×3 SSIM windows, second differences), and
+    /// batch norm in training needs two values per channel at the cost
+    /// network's coarsest level, which runs one view at a time on 1/64 of
+    /// the crop padded to multiples of 64 and on the levels halved 4 times.
+    pub fn training_size_problem(&self, h: usize, w: usize) -> Option<String> {
+        if h < 3 || w < 3 {
+            return Some("the losses need at least 3 pixels a side".into());
+        }
+        let depth = (0..4).fold(self.levels(), |d, _| d.div_ceil(2));
+        let (hp, wp) = (h.div_ceil(SIZE_MULTIPLE), w.div_ceil(SIZE_MULTIPLE));
+        let values = depth * hp * wp;
+        (values < 2).then(|| {
+            format!(
+                "padded to {}x{}, it leaves {values} value per channel at the cost network's \
+                 coarsest level, where batch norm needs two; make a side longer than {SIZE_MULTIPLE} \
+                 (e.g. 64x128)",
+                hp * SIZE_MULTIPLE,
+                wp * SIZE_MULTIPLE
+            )
+        })
+    }
+
     /// Is every size usable? The message names the field that is not.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let positive = [

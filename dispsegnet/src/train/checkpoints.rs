@@ -42,7 +42,41 @@ pub fn list(out: &Path) -> Vec<(u64, PathBuf)> {
     found
 }
 
-/// Save after `step` steps; then delete all but the newest `keep`.
+/// A fresh run (no `--resume`) must not write over another run's
+/// checkpoints and log: refuse an output folder that holds checkpoints.
+pub fn refuse_existing_run(out: &Path) -> Result<()> {
+    if let Some((_, newest)) = list(out).last() {
+        bail!(
+            "--out {}: already holds a run ({}); continue it with --resume {}, or choose another --out",
+            out.display(),
+            newest.strip_prefix(out).unwrap_or(newest).display(),
+            newest.display()
+        );
+    }
+    Ok(())
+}
+
+/// Delete the temporary files of saves that a killed run left behind
+/// (`step-N.safetensors.tmp-PID`; see `layers::checkpoint::write_atomic`).
+fn remove_partial_saves(dir: &Path) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for p in entries.filter_map(|e| e.ok().map(|e| e.path())) {
+        let partial = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with("step-") && n.contains(".safetensors.tmp-"));
+        if partial {
+            std::fs::remove_file(&p)
+                .with_context(|| format!("{}: cannot delete a partial save", p.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Save after `step` steps; then delete all but the newest `keep` (and
+/// what killed saves left behind).
 pub fn save(
     out: &Path,
     model: &DispSegNet,
@@ -59,6 +93,7 @@ pub fn save(
     meta.insert(PRESET_KEY.to_string(), cfg.preset.to_string());
     meta.insert(CONFIG_KEY.to_string(), serde_json::to_string(cfg)?);
     checkpoint::save(&path, model, Some(adam), &meta)?;
+    remove_partial_saves(&dir)?;
     let all = list(out);
     for (_, old) in all
         .iter()

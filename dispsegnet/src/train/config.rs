@@ -58,6 +58,23 @@ pub struct WeightConfig {
     pub ref_smoothness: f64,
 }
 
+impl WeightConfig {
+    /// Each weight with the flag of `train` that sets it.
+    pub fn flags(&self) -> [(&'static str, f64); 9] {
+        [
+            ("w-init", self.init),
+            ("w-ref", self.refined),
+            ("w-seg", self.segmentation),
+            ("w-init-photometric", self.init_photometric),
+            ("w-init-consistency", self.init_consistency),
+            ("w-init-regularisation", self.init_regularisation),
+            ("w-ref-photometric", self.ref_photometric),
+            ("w-ref-consistency", self.ref_consistency),
+            ("w-ref-smoothness", self.ref_smoothness),
+        ]
+    }
+}
+
 impl Default for WeightConfig {
     fn default() -> Self {
         WeightConfig {
@@ -106,6 +123,10 @@ pub struct TrainConfig {
     pub skip_nonfinite: bool,
     /// Background loader threads.
     pub workers: usize,
+    /// Log resident memory and open file descriptors every this many steps
+    /// (0: never).
+    #[serde(default)]
+    pub resources_every: u64,
 }
 
 impl Default for TrainConfig {
@@ -134,6 +155,7 @@ impl Default for TrainConfig {
             no_refine: false,
             skip_nonfinite: false,
             workers: 1,
+            resources_every: 0,
         }
     }
 }
@@ -181,6 +203,17 @@ impl TrainConfig {
         let (ch, cw) = self.crop;
         if ch == 0 || cw == 0 {
             return Err(format!("--crop {ch}x{cw}: both sides must be positive"));
+        }
+        if let Some(why) = self.model_config().training_size_problem(ch, cw) {
+            return Err(format!("--crop {ch}x{cw}: too small to train on: {why}"));
+        }
+        if let Some((flag, w)) = self
+            .weights
+            .flags()
+            .into_iter()
+            .find(|(_, w)| !(w.is_finite() && *w >= 0.0))
+        {
+            return Err(format!("--{flag} {w}: a loss weight must be a number >= 0"));
         }
         if self.steps == 0 {
             return Err("--steps 0: nothing to train".into());

@@ -3,6 +3,7 @@
 pub mod checkpoints;
 pub mod config;
 pub mod log;
+pub mod resources;
 mod run;
 
 pub use config::{parse_size, DataSource, TrainConfig, WeightConfig};

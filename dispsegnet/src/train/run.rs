@@ -25,6 +25,7 @@ use crate::plot::{save_png, Panel, Series};
 use super::checkpoints;
 use super::config::{DataSource, TrainConfig};
 use super::log::{Log, Record, StepRecord, ValidationRecord};
+use super::resources::ResourceRecord;
 
 /// What `summary.json` holds.
 #[derive(Clone, Debug, Serialize)]
@@ -43,6 +44,10 @@ pub struct Summary {
 pub fn open_data(cfg: &TrainConfig, quiet: bool) -> Result<(Arc<dyn Dataset>, Arc<dyn Dataset>)> {
     let root = match &cfg.data {
         DataSource::Synthetic => synthetic_folder(cfg, quiet)?,
+        DataSource::Cityscapes(p) if !p.join("leftImg8bit").is_dir() => bail!(
+            "--data cityscapes:{}: not a Cityscapes root (no leftImg8bit folder)",
+            p.display()
+        ),
         DataSource::Kitti(p) | DataSource::Cityscapes(p) => p.clone(),
     };
     let train: Arc<dyn Dataset> = open_dataset(&root, Split::Train)?.into();
@@ -222,6 +227,9 @@ fn describe(r: &ValidationRecord) -> String {
 /// Train as `cfg` says; `resume` continues from a checkpoint of this run.
 pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Summary> {
     cfg.validate().map_err(anyhow::Error::msg)?;
+    if resume.is_none() {
+        checkpoints::refuse_existing_run(&cfg.out)?;
+    }
     let start_time = Instant::now();
     std::fs::create_dir_all(&cfg.out)
         .with_context(|| format!("{}: cannot create output folder", cfg.out.display()))?;
@@ -244,9 +252,11 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
         Some(p) => checkpoints::resume(p, &model, &mut adam, cfg)?,
         None => 0,
     };
-    if start >= cfg.steps {
+    // At `start == steps` only the final validation and summary are left
+    // (a run killed after its last checkpoint).
+    if start > cfg.steps {
         bail!(
-            "{}: checkpoint is already at step {start} of {} (--steps)",
+            "{}: checkpoint is already at step {start}, past --steps {}",
             resume.unwrap().display(),
             cfg.steps
         );
@@ -304,7 +314,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     }
 
     model.train();
-    let mut last_ckpt = None;
+    let mut last_ckpt = resume.map(Path::to_path_buf);
     for step in start + 1..=cfg.steps {
         let t0 = Instant::now();
         let sample = loader.next().context("the data loader stopped")??;
@@ -367,11 +377,17 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
             get("segmentation")
         ));
         bar.set_position(step);
-        if step % cfg.checkpoint_every == 0 || step == cfg.steps {
-            last_ckpt = Some(checkpoints::save(&cfg.out, &model, &adam, cfg, step)?);
+        if cfg.resources_every > 0 && step % cfg.resources_every == 0 {
+            log.push(Record::Resources(ResourceRecord::now(step)))?;
         }
+        // Validation before the checkpoint: a run killed between the two
+        // resumes from the previous checkpoint and validates again, so the
+        // log never lacks a validation.
         if step % cfg.validate_every == 0 && step != cfg.steps && !val_set.is_empty() {
             validate(step, cfg.val_pairs, false, &mut log)?;
+        }
+        if step % cfg.checkpoint_every == 0 || step == cfg.steps {
+            last_ckpt = Some(checkpoints::save(&cfg.out, &model, &adam, cfg, step)?);
         }
     }
     bar.finish_and_clear();

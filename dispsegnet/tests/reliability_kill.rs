@@ -1,0 +1,237 @@
+//! Killed runs: `train` is killed (SIGKILL) at moments drawn from a seeded
+//! generator, resumed each time from its newest checkpoint, and must end
+//! with the weights and Adam state of an uninterrupted run, bit for bit,
+//! and the same log. After every kill, every checkpoint present must load
+//! (the resume path of `train`), and the log must read (its last line may
+//! be cut short by the kill; the resume drops it).
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use dispsegnet::model::DispSegNet;
+use dispsegnet::train::checkpoints;
+use dispsegnet::train::log::Record;
+use dispsegnet::train::TrainConfig;
+use layers::checkpoint::Checkpoint;
+use layers::optim::Adam;
+use layers::Module;
+use support::{exe, stderr, temp_dir, tiny_kitti};
+
+const STEPS: u64 = 12;
+const KILLS: usize = 4;
+const SEED: u64 = 0x5eed_0009;
+
+/// splitmix64: the kill moments, reproducible from `SEED`.
+struct Moments(u64);
+
+impl Moments {
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn args(data: &Path, out: &Path, resume: Option<&Path>) -> Vec<String> {
+    let mut a: Vec<String> = [
+        "--data",
+        &format!("kitti:{}", data.display()),
+        "--crop",
+        "64x128",
+        "--steps",
+        &STEPS.to_string(),
+        "--checkpoint-every",
+        "1",
+        "--keep-checkpoints",
+        "3",
+        "--validate-every",
+        "4",
+        "--val-pairs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]
+    .map(String::from)
+    .to_vec();
+    if let Some(r) = resume {
+        a.extend(["--resume".into(), r.to_str().unwrap().into()]);
+    }
+    a
+}
+
+/// Every tensor of a checkpoint (model and Adam moments) by name, as bits.
+fn tensor_bits(path: &Path) -> Vec<(String, Vec<u64>)> {
+    let c = Checkpoint::read(path).unwrap();
+    let mut names: Vec<String> = c.names().map(String::from).collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let bits = c
+                .tensor(&n)
+                .unwrap()
+                .to_vec_f64()
+                .iter()
+                .map(|v| v.to_bits())
+                .collect();
+            (n, bits)
+        })
+        .collect()
+}
+
+/// Each checkpoint present loads the way `train --resume` loads it.
+fn assert_all_load(out: &Path) -> Vec<u64> {
+    let cfg = TrainConfig::default();
+    let mut steps = Vec::new();
+    for (step, path) in checkpoints::list(out) {
+        let model = DispSegNet::new(cfg.model_config(), 1).unwrap();
+        let mut adam = Adam::new(model.named_params(), cfg.lr);
+        let got = checkpoints::resume(&path, &model, &mut adam, &cfg)
+            .unwrap_or_else(|e| panic!("{} does not load after a kill: {e:#}", path.display()));
+        assert_eq!(got, step, "{}", path.display());
+        steps.push(step);
+    }
+    steps
+}
+
+/// The log's records; a last line without its newline may be cut short.
+fn read_log(out: &Path) -> Vec<Record> {
+    let Ok(text) = std::fs::read_to_string(out.join("log.jsonl")) else {
+        return Vec::new();
+    };
+    let lines: Vec<&str> = text.split_terminator('\n').collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        match serde_json::from_str::<Record>(line) {
+            Ok(r) => out.push(r),
+            Err(e) => assert!(
+                i + 1 == lines.len() && !text.ends_with('\n'),
+                "log line {} does not parse: {e}: {line}",
+                i + 1
+            ),
+        }
+    }
+    out
+}
+
+/// What must agree between the runs: each step's losses, each validation.
+fn comparable(records: &[Record]) -> Vec<String> {
+    records
+        .iter()
+        .map(|r| match r {
+            Record::Step(s) => format!("step {} {:?} {:?} {}", s.step, s.loss, s.terms, s.lr),
+            Record::Validation(v) => format!(
+                "validation {} {} {:?} {:?} {:?} {:?}",
+                v.validation_step, v.pairs, v.d1_all, v.d1_noc, v.epe, v.miou
+            ),
+            Record::Resources(r) => format!("resources {}", r.resources_step),
+        })
+        .collect()
+}
+
+fn partial_saves(out: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(out.join("checkpoints"))
+        .map(|d| {
+            d.filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.to_string_lossy().contains(".tmp-"))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// One kill: when, the checkpoint step it resumed from, the newest
+/// checkpoint it left, and how many temporary files of interrupted saves
+/// lay beside them.
+#[derive(Debug)]
+#[allow(dead_code)] // read through Debug, in the test's output
+struct Kill {
+    after_ms: u64,
+    from_step: u64,
+    newest_after: u64,
+    partial_saves: usize,
+}
+
+#[test]
+fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
+    let dir = temp_dir("kill");
+    let data = tiny_kitti(&dir.join("data"), 5, 64, 128);
+    let straight = dir.join("straight");
+    let t0 = Instant::now();
+    let o = Command::new(exe("train"))
+        .args(args(&data, &straight, None))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let full = t0.elapsed();
+    let last = format!("checkpoints/step-{STEPS:07}.safetensors");
+    let expected = tensor_bits(&straight.join(&last));
+    let expected_log = comparable(&read_log(&straight));
+
+    let killed = dir.join("killed");
+    let mut moments = Moments(SEED);
+    let mut kills = Vec::new();
+    let mut runs = 0;
+    loop {
+        runs += 1;
+        assert!(runs <= 20, "no end after {runs} runs");
+        let newest = checkpoints::list(&killed).last().map(|(_, p)| p.clone());
+        let mut child = Command::new(exe("train"))
+            .args(args(&data, &killed, newest.as_deref()))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        if kills.len() < KILLS {
+            // A moment within what is left of the run (plus start-up).
+            let done = newest.as_ref().map_or(0, |_| {
+                checkpoints::list(&killed).last().map_or(0, |(s, _)| *s)
+            });
+            let left = (STEPS - done) as f64 / STEPS as f64;
+            let ms =
+                (full.as_secs_f64() * 1e3 * (0.05 + 0.75 * moments.unit()) * left.max(0.1)) as u64;
+            std::thread::sleep(Duration::from_millis(ms));
+            if child.try_wait().unwrap().is_none() {
+                child.kill().unwrap(); // SIGKILL
+                child.wait().unwrap();
+                let present = assert_all_load(&killed);
+                read_log(&killed);
+                kills.push(Kill {
+                    after_ms: ms,
+                    from_step: done,
+                    newest_after: present.last().copied().unwrap_or(0),
+                    partial_saves: partial_saves(&killed).len(),
+                });
+                continue;
+            }
+        }
+        let o = child.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        break;
+    }
+    eprintln!(
+        "uninterrupted run {:.2} s; {} kills: {:#?}",
+        full.as_secs_f64(),
+        kills.len(),
+        kills
+    );
+    assert!(kills.len() >= 3, "only {} kills landed", kills.len());
+
+    assert!(
+        tensor_bits(&killed.join(&last)) == expected,
+        "weights or Adam state differ from the uninterrupted run's"
+    );
+    assert_eq!(comparable(&read_log(&killed)), expected_log);
+    assert!(killed.join("summary.json").is_file());
+    assert!(
+        partial_saves(&killed).is_empty(),
+        "{:?}",
+        partial_saves(&killed)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -200,17 +200,23 @@ impl Checkpoint {
             path: path.to_path_buf(),
             error,
         })?;
+        Checkpoint::from_bytes(path, &bytes)
+    }
+
+    /// Validate the bytes of a safetensors file; `path` names it in errors.
+    pub fn from_bytes(path: impl AsRef<Path>, bytes: &[u8]) -> Result<Checkpoint, CheckpointError> {
+        let path = path.as_ref();
         let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
             path: path.to_path_buf(),
             reason: e.to_string(),
         };
-        let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
         let metadata = header
             .metadata()
             .as_ref()
             .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
             .unwrap_or_default();
-        let st = SafeTensors::deserialize(&bytes).map_err(corrupt)?;
+        let st = SafeTensors::deserialize(bytes).map_err(corrupt)?;
         let tensors = st
             .iter()
             .map(|(name, view)| (name.to_string(), decode(&view)))

@@ -3,6 +3,8 @@
 //! and checkpoints. (Each test file uses a part of them.)
 #![allow(dead_code)]
 
+pub mod mutate;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

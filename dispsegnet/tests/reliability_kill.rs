@@ -180,7 +180,9 @@ fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
     loop {
         runs += 1;
         assert!(runs <= 20, "no end after {runs} runs");
-        let newest = checkpoints::list(&killed).last().map(|(_, p)| p.clone());
+        let (done, newest) = checkpoints::list(&killed)
+            .pop()
+            .map_or((0, None), |(s, p)| (s, Some(p)));
         let mut child = Command::new(exe("train"))
             .args(args(&data, &killed, newest.as_deref()))
             .stdout(Stdio::null())
@@ -189,9 +191,6 @@ fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
             .unwrap();
         if kills.len() < KILLS {
             // A moment within what is left of the run (plus start-up).
-            let done = newest.as_ref().map_or(0, |_| {
-                checkpoints::list(&killed).last().map_or(0, |(s, _)| *s)
-            });
             let left = (STEPS - done) as f64 / STEPS as f64;
             let ms =
                 (full.as_secs_f64() * 1e3 * (0.05 + 0.75 * moments.unit()) * left.max(0.1)) as u64;

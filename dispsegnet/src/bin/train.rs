@@ -138,18 +138,15 @@ impl Args {
             skip_nonfinite: self.skip_nonfinite,
             workers: self.workers,
             resources_every: self.log_resources,
+            device: self.device,
         }
     }
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if args.device != Device::Cpu {
-        eprintln!(
-            "error: --device {}: {}",
-            args.device,
-            tensor::device::cuda_unavailable_message()
-        );
+    if let Err(e) = tensor::device::check_available(args.device) {
+        eprintln!("error: --device {}: {e}", args.device);
         return ExitCode::FAILURE;
     }
     let cfg = args.config();

@@ -6,9 +6,11 @@
 //! saved tensors as soon as it has run. [`gradcheck`] audits any function
 //! against float64 central differences.
 
+pub mod comm;
 pub mod gradcheck;
 pub mod ops;
 mod var;
 
+pub use comm::{Communicator, Solo};
 pub use gradcheck::{gradcheck, GradcheckError, GradcheckOptions};
 pub use var::{grad, is_grad_enabled, no_grad, BackwardFn, NoGradGuard, Var};

@@ -200,14 +200,25 @@ impl Var {
 
     /// Back-propagate an upstream gradient of this value's shape.
     pub fn backward_with(&self, upstream: &Tensor) {
-        let grads = run_backward(self, upstream, &[]);
-        for (leaf, g) in grads.leaves {
-            let mut slot = leaf.0.grad.lock().expect("grad lock poisoned");
-            *slot = Some(match slot.take() {
-                Some(old) => old.add(&g),
-                None => g,
-            });
-        }
+        self.backward_with_hook(upstream, &mut |_| {});
+    }
+
+    /// As `backward_with`, calling `ready(leaf)` as soon as a leaf's
+    /// gradient is final (accumulated into its `grad`), while the rest of
+    /// the graph is still being differentiated: data-parallel training
+    /// starts averaging gradients there. Leaves that get no gradient are
+    /// not called.
+    pub fn backward_with_hook(&self, upstream: &Tensor, ready: &mut dyn FnMut(&Var)) {
+        run_backward(self, upstream, &[], &mut |leaf, g| {
+            {
+                let mut slot = leaf.0.grad.lock().expect("grad lock poisoned");
+                *slot = Some(match slot.take() {
+                    Some(old) => old.add(&g),
+                    None => g,
+                });
+            }
+            ready(leaf);
+        });
     }
 }
 
@@ -216,18 +227,16 @@ impl Var {
 /// touching any `grad` field — as `torch.autograd.grad`.
 pub fn grad(output: &Var, upstream: &Tensor, inputs: &[&Var]) -> Vec<Option<Tensor>> {
     let ids: Vec<u64> = inputs.iter().map(|v| v.id()).collect();
-    let mut r = run_backward(output, upstream, &ids);
-    ids.iter().map(|id| r.wanted.remove(id)).collect()
+    let mut wanted = run_backward(output, upstream, &ids, &mut |_, _| {});
+    ids.iter().map(|id| wanted.remove(id)).collect()
 }
 
-struct BackwardResult {
-    leaves: Vec<(Var, Tensor)>,
-    wanted: HashMap<u64, Tensor>,
-}
-
-fn topo_order(root: &Var) -> Vec<Var> {
+/// The nodes under `root` in DFS post-order, and how many times each leaf
+/// is an input of a recorded op among them.
+fn topo_order(root: &Var) -> (Vec<Var>, HashMap<u64, usize>) {
     // Iterative DFS post-order over nodes that have a recorded op.
     let mut order = Vec::new();
+    let mut uses = HashMap::new();
     let mut visited = std::collections::HashSet::new();
     let mut stack: Vec<(Var, bool)> = vec![(root.clone(), false)];
     while let Some((v, expanded)) = stack.pop() {
@@ -240,17 +249,30 @@ fn topo_order(root: &Var) -> Vec<Var> {
         }
         stack.push((v.clone(), true));
         if let Some(g) = v.0.grad_fn.lock().expect("grad_fn lock poisoned").as_ref() {
-            for p in &g.parents {
-                if p.requires_grad() && !visited.contains(&p.id()) {
+            for p in g.parents.iter().filter(|p| p.requires_grad()) {
+                if !p.0.is_op {
+                    *uses.entry(p.id()).or_insert(0) += 1;
+                }
+                if !visited.contains(&p.id()) {
                     stack.push((p.clone(), false));
                 }
             }
         }
     }
-    order
+    (order, uses)
 }
 
-fn run_backward(root: &Var, upstream: &Tensor, wanted_ids: &[u64]) -> BackwardResult {
+/// Differentiate the graph of `root`; each leaf's gradient goes to
+/// `on_leaf` the moment it is complete (every op that uses the leaf has
+/// run its backward, or, where some of them get no gradient, when the
+/// walk reaches the leaf) — only when no `wanted_ids` are asked for, whose
+/// gradients are returned instead.
+fn run_backward(
+    root: &Var,
+    upstream: &Tensor,
+    wanted_ids: &[u64],
+    on_leaf: &mut dyn FnMut(&Var, Tensor),
+) -> HashMap<u64, Tensor> {
     let rv = root.value();
     assert_eq!(
         rv.shape(),
@@ -259,14 +281,11 @@ fn run_backward(root: &Var, upstream: &Tensor, wanted_ids: &[u64]) -> BackwardRe
         upstream.shape(),
         rv.shape()
     );
-    let mut result = BackwardResult {
-        leaves: Vec::new(),
-        wanted: HashMap::new(),
-    };
+    let mut wanted = HashMap::new();
     if !root.requires_grad() {
-        return result;
+        return wanted;
     }
-    let order = topo_order(root);
+    let (order, mut uses) = topo_order(root);
     let mut pending: HashMap<u64, Tensor> = HashMap::new();
     pending.insert(root.id(), upstream.clone());
     for node in order.iter().rev() {
@@ -274,7 +293,7 @@ fn run_backward(root: &Var, upstream: &Tensor, wanted_ids: &[u64]) -> BackwardRe
             continue;
         };
         if wanted_ids.contains(&node.id()) {
-            result.wanted.insert(node.id(), g.clone());
+            wanted.insert(node.id(), g.clone());
         }
         let grad_fn = node.0.grad_fn.lock().expect("grad_fn lock poisoned").take();
         let Some(grad_fn) = grad_fn else {
@@ -283,7 +302,7 @@ fn run_backward(root: &Var, upstream: &Tensor, wanted_ids: &[u64]) -> BackwardRe
                 "backward: this graph was already differentiated once and its saved tensors freed; run the forward again"
             );
             if wanted_ids.is_empty() {
-                result.leaves.push((node.clone(), g));
+                on_leaf(node, g);
             }
             continue;
         };
@@ -301,24 +320,34 @@ fn run_backward(root: &Var, upstream: &Tensor, wanted_ids: &[u64]) -> BackwardRe
             parents.len()
         );
         for (p, pg) in parents.iter().zip(parent_grads) {
-            let Some(pg) = pg else { continue };
             if !p.requires_grad() {
                 continue;
             }
-            let ps = p.value();
-            assert_eq!(
-                pg.shape(),
-                ps.shape(),
-                "{name}: backward gave a gradient of shape {:?} for an input of shape {:?}",
-                pg.shape(),
-                ps.shape()
-            );
-            let acc = match pending.remove(&p.id()) {
-                Some(old) => old.add(&pg),
-                None => pg,
-            };
-            pending.insert(p.id(), acc);
+            if let Some(pg) = pg {
+                let ps = p.value();
+                assert_eq!(
+                    pg.shape(),
+                    ps.shape(),
+                    "{name}: backward gave a gradient of shape {:?} for an input of shape {:?}",
+                    pg.shape(),
+                    ps.shape()
+                );
+                let acc = match pending.remove(&p.id()) {
+                    Some(old) => old.add(&pg),
+                    None => pg,
+                };
+                pending.insert(p.id(), acc);
+            }
+            if wanted_ids.is_empty() && !p.0.is_op {
+                let left = uses.get_mut(&p.id()).expect("every use is counted");
+                *left -= 1;
+                if *left == 0 {
+                    if let Some(g) = pending.remove(&p.id()) {
+                        on_leaf(p, g);
+                    }
+                }
+            }
         }
     }
-    result
+    wanted
 }

@@ -9,6 +9,7 @@ pub mod init;
 pub mod module;
 pub mod norm;
 pub mod optim;
+pub mod parallel;
 pub mod pool;
 pub mod sequential;
 pub mod size;

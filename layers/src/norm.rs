@@ -9,6 +9,7 @@ use autograd::Var;
 use tensor::{DType, Tensor};
 
 use crate::module::{join, Buffer, Forward, Module};
+use crate::parallel::{sync_batch_norm, sync_group};
 
 /// Batch norm for inputs with `D` spatial dims.
 pub struct BatchNorm<const D: usize> {
@@ -44,7 +45,9 @@ impl<const D: usize> BatchNorm<D> {
     }
 
     /// Normalise `x` (`N×C×…` with `D` spatial dims). In training mode the
-    /// batch statistics are used and the running ones updated.
+    /// batch statistics are used and the running ones updated; the batch is
+    /// that of every replica when this thread runs under
+    /// [`with_sync_batch_norm`](crate::parallel::with_sync_batch_norm).
     pub fn forward(&self, x: &Var) -> Var {
         let shape = x.shape();
         assert_eq!(
@@ -53,6 +56,21 @@ impl<const D: usize> BatchNorm<D> {
             "BatchNorm{D}d: expected a {}-D input, got shape {shape:?}",
             D + 2
         );
+        if let Some(comm) = sync_group().filter(|_| self.is_training()) {
+            let (y, (mean, var)) = sync_batch_norm(
+                x,
+                &self.weight,
+                &self.bias,
+                &self.running_mean.get(),
+                &self.running_var.get(),
+                self.momentum,
+                self.eps,
+                &comm,
+            );
+            self.running_mean.set(mean);
+            self.running_var.set(var);
+            return y;
+        }
         let (y, running) = x.batch_norm(
             &self.weight,
             &self.bias,

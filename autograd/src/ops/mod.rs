@@ -2,6 +2,7 @@
 //! vector-Jacobian product side by side.
 
 pub mod batch_norm;
+pub mod collective;
 pub mod conv;
 pub mod cost_volume;
 pub mod elementwise;

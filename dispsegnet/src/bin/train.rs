@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use dispsegnet::model::Preset;
-use dispsegnet::train::{parse_size, train, DataSource, TrainConfig, WeightConfig};
+use dispsegnet::train::{parse_size, train, DataSource, ParallelConfig, TrainConfig, WeightConfig};
 use tensor::Device;
 
 /// Train DispSegNet (disparity without ground truth, guided by semantics).
@@ -35,6 +35,16 @@ struct Args {
     /// cpu, or cuda / cuda:N (needs a build with --features cuda).
     #[arg(long, default_value = "cpu")]
     device: Device,
+    /// Data parallelism over these CUDA devices, e.g. 0,1 (needs CUDA and NCCL).
+    #[arg(long, value_delimiter = ',')]
+    devices: Vec<usize>,
+    /// Data parallelism on CPU threads: this many replicas of the model, one
+    /// training pair each per step.
+    #[arg(long, default_value_t = ParallelConfig::default().replicas)]
+    replicas: usize,
+    /// With --replicas: batch-norm statistics over all replicas' pairs.
+    #[arg(long)]
+    sync_bn: bool,
     /// Output folder: checkpoints, log.jsonl, curves.png, samples/, summary.json.
     #[arg(long, default_value = "runs/train")]
     out: PathBuf,
@@ -133,6 +143,10 @@ impl Args {
             no_refine: self.no_refine,
             skip_nonfinite: self.skip_nonfinite,
             workers: self.workers,
+            parallel: ParallelConfig {
+                replicas: self.replicas,
+                sync_bn: self.sync_bn,
+            },
         }
     }
 }
@@ -145,6 +159,16 @@ fn main() -> ExitCode {
             args.device,
             tensor::device::cuda_unavailable_message()
         );
+        return ExitCode::FAILURE;
+    }
+    if !args.devices.is_empty() {
+        let list: Vec<String> = args.devices.iter().map(|d| d.to_string()).collect();
+        let why = if cfg!(feature = "cuda") {
+            "multi-GPU data parallelism needs a NCCL communicator, which this build does not have (--replicas N runs replicas on CPU threads)".to_string()
+        } else {
+            tensor::device::cuda_unavailable_message()
+        };
+        eprintln!("error: --devices {}: {why}", list.join(","));
         return ExitCode::FAILURE;
     }
     let cfg = args.config();

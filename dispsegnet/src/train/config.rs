@@ -10,6 +10,8 @@ use tensor::View;
 use crate::loss::{segmentation_name, term_name, LossWeights, Stage, Term};
 use crate::model::{ModelConfig, Preset};
 
+use super::replicas::ParallelConfig;
+
 /// Where training pairs come from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum DataSource {
@@ -106,6 +108,9 @@ pub struct TrainConfig {
     pub skip_nonfinite: bool,
     /// Background loader threads.
     pub workers: usize,
+    /// Data parallelism (absent from older checkpoints: one replica).
+    #[serde(default)]
+    pub parallel: ParallelConfig,
 }
 
 impl Default for TrainConfig {
@@ -134,6 +139,7 @@ impl Default for TrainConfig {
             no_refine: false,
             skip_nonfinite: false,
             workers: 1,
+            parallel: ParallelConfig::default(),
         }
     }
 }
@@ -190,6 +196,9 @@ impl TrainConfig {
         }
         if self.checkpoint_every == 0 || self.validate_every == 0 {
             return Err("--checkpoint-every and --validate-every must be at least 1".into());
+        }
+        if self.parallel.replicas == 0 {
+            return Err("--replicas 0: at least 1 replica".into());
         }
         if self.keep_checkpoints == 0 {
             return Err("--keep-checkpoints must be at least 1".into());

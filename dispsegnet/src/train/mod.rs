@@ -3,7 +3,11 @@
 pub mod checkpoints;
 pub mod config;
 pub mod log;
+pub mod replicas;
 mod run;
+pub mod step;
 
 pub use config::{parse_size, DataSource, TrainConfig, WeightConfig};
+pub use replicas::{ParallelConfig, Replicas};
 pub use run::{open_data, train, Summary};
+pub use step::StepOutcome;

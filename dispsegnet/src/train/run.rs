@@ -7,17 +7,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use autograd::Var;
 use indicatif::{ProgressBar, ProgressStyle};
-use layers::optim::{Adam, StepLr};
 use layers::Module;
 use serde::Serialize;
-use tensor::Tensor;
 
 use crate::data::synth::{write_dataset, SynthConfig};
 use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSample};
-use crate::evaluate::{evaluate, model_dtype, sample_images, EvalReport, Prediction};
-use crate::loss::{total_loss, LossInputs};
+use crate::evaluate::{evaluate, EvalReport, Prediction};
 use crate::model::DispSegNet;
 use crate::output::{write_disparity_color_png, write_error_map_png, write_segmentation_png};
 use crate::plot::{save_png, Panel, Series};
@@ -25,6 +21,8 @@ use crate::plot::{save_png, Panel, Series};
 use super::checkpoints;
 use super::config::{DataSource, TrainConfig};
 use super::log::{Log, Record, StepRecord, ValidationRecord};
+use super::replicas::{default_threads, optimizer, Replicas};
+use super::step::StepOutcome;
 
 /// What `summary.json` holds.
 #[derive(Clone, Debug, Serialize)]
@@ -82,27 +80,6 @@ fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
     bar.finish_and_clear();
     std::fs::write(&marker, b"").with_context(|| format!("{}: cannot write", marker.display()))?;
     Ok(training)
-}
-
-fn labels_tensor(s: &StereoSample, like: &Tensor) -> Option<Tensor> {
-    s.labels.as_ref().map(|l| {
-        let v: Vec<f32> = l.iter().map(|&x| x as f32).collect();
-        Tensor::from_vec(v, &[1, s.height, s.width]).to_dtype(like.dtype())
-    })
-}
-
-/// The first parameter whose gradient holds a NaN or an infinity.
-fn non_finite_grad(model: &DispSegNet) -> Option<String> {
-    let mut bad = None;
-    model.visit_params("", &mut |name, p| {
-        if bad.is_none()
-            && p.grad()
-                .is_some_and(|g| g.to_vec_f64().iter().any(|v| !v.is_finite()))
-        {
-            bad = Some(name.to_string());
-        }
-    });
-    bad
 }
 
 fn write_samples(
@@ -232,14 +209,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
 
     let model =
         DispSegNet::new(cfg.model_config(), cfg.seed).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let dtype = model_dtype(&model);
-    let mut adam = Adam::new(model.named_params(), cfg.lr);
-    if cfg.lr_halve_every > 0 {
-        adam = adam.with_schedule(StepLr {
-            every: cfg.lr_halve_every,
-            factor: 0.5,
-        });
-    }
+    let mut adam = optimizer(cfg, &model);
     let start = match resume {
         Some(p) => checkpoints::resume(p, &model, &mut adam, cfg)?,
         None => 0,
@@ -251,11 +221,17 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
             cfg.steps
         );
     }
+    let replicas = Replicas::start(
+        cfg,
+        &model,
+        &mut adam,
+        default_threads(cfg.parallel.replicas),
+    )?;
     let mut log = Log::open(&cfg.out, resume.map(|_| start))?;
-    let weights = cfg.loss_weights();
     let maxdisp = cfg.model_config().maxdisp as f32;
 
-    // Sample k of the run is the same whether or not the run was resumed.
+    // Sample k of the run is the same whether or not the run was resumed
+    // (with as many replicas: each step takes one sample per replica).
     let mut loader = Loader::new(
         Arc::clone(&train_set),
         LoaderConfig {
@@ -263,7 +239,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
             seed: cfg.seed,
             shuffle: true,
             workers: cfg.workers,
-            start: start as usize,
+            start: start as usize * replicas.count(),
             ..Default::default()
         },
     )?;
@@ -307,30 +283,16 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     let mut last_ckpt = None;
     for step in start + 1..=cfg.steps {
         let t0 = Instant::now();
-        let sample = loader.next().context("the data loader stopped")??;
-        let (left, right) = sample_images(&sample, dtype);
-        let inputs = LossInputs {
-            labels: labels_tensor(&sample, &left),
-            left: left.clone(),
-            right: right.clone(),
-        };
-        let out = model.forward(&Var::constant(left), &Var::constant(right));
-        let (total, terms) = total_loss(&out, &inputs, &weights);
-        let values = terms.values();
-        let loss = total.value().item();
-        let bad_term = values
-            .iter()
-            .find(|(_, v)| !v.is_finite())
-            .map(|(n, _)| n.clone());
-        let mut problem = match (&bad_term, loss.is_finite()) {
-            (Some(t), _) => Some(format!("loss term '{t}' is {}", values[t])),
-            (None, false) => Some(format!("total loss is {loss}")),
-            _ => None,
-        };
-        if problem.is_none() {
-            total.backward();
-            problem = non_finite_grad(&model).map(|p| format!("gradient of '{p}' is not finite"));
-        }
+        let samples = (0..replicas.count())
+            .map(|_| Ok(loader.next().context("the data loader stopped")??))
+            .collect::<Result<Vec<_>>>()?;
+        let StepOutcome {
+            loss,
+            terms: values,
+            problem,
+        } = replicas
+            .step(&model, samples)
+            .with_context(|| format!("step {step}"))?;
         let skipped = problem.is_some();
         if let Some(what) = problem {
             if !cfg.skip_nonfinite {
@@ -376,6 +338,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     }
     bar.finish_and_clear();
     drop(loader);
+    drop(replicas);
 
     let report = if val_set.is_empty() {
         EvalReport::default()

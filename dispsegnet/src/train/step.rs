@@ -1,0 +1,138 @@
+//! One replica's training step: the forward pass on its pair, the losses
+//! of SPEC §4, and backward with the gradients averaged over the replicas;
+//! whether the optimiser may step, decided alike on every replica.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use autograd::{Communicator, Var};
+use layers::parallel::{broadcast_buffers, with_sync_batch_norm, GradSync};
+use layers::Module;
+use tensor::{DType, Tensor};
+
+use crate::data::StereoSample;
+use crate::evaluate::sample_images;
+use crate::loss::{total_loss, LossInputs, LossWeights};
+use crate::model::DispSegNet;
+
+/// What a step gives every replica: the loss and its terms, means over
+/// the replicas' pairs, and a reason not to take the optimiser step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepOutcome {
+    pub loss: f64,
+    pub terms: BTreeMap<String, f64>,
+    pub problem: Option<String>,
+}
+
+/// Everything a replica steps with but its pair.
+pub(super) struct Replica<'a> {
+    pub model: &'a DispSegNet,
+    pub weights: &'a LossWeights,
+    pub dtype: DType,
+    pub comm: &'a Arc<dyn Communicator>,
+    pub grads: &'a GradSync,
+    pub sync_bn: bool,
+}
+
+pub(super) fn labels_tensor(s: &StereoSample, like: &Tensor) -> Option<Tensor> {
+    s.labels.as_ref().map(|l| {
+        let v: Vec<f32> = l.iter().map(|&x| x as f32).collect();
+        Tensor::from_vec(v, &[1, s.height, s.width]).to_dtype(like.dtype())
+    })
+}
+
+/// The first parameter whose gradient holds a NaN or an infinity.
+fn non_finite_grad(model: &DispSegNet) -> Option<String> {
+    let mut bad = None;
+    model.visit_params("", &mut |name, p| {
+        if bad.is_none()
+            && p.grad()
+                .is_some_and(|g| g.to_vec_f64().iter().any(|v| !v.is_finite()))
+        {
+            bad = Some(name.to_string());
+        }
+    });
+    bad
+}
+
+impl Replica<'_> {
+    /// Forward, loss and backward on `sample`, leaving on the model the
+    /// gradients averaged over all replicas. Every replica of `comm` calls
+    /// it at the same time. An error (the same on every replica) means the
+    /// step cannot be taken at all.
+    pub fn step(&self, sample: &StereoSample) -> Result<StepOutcome, String> {
+        let world = self.comm.world_size();
+        let (left, right) = sample_images(sample, self.dtype);
+        let labels = labels_tensor(sample, &left);
+        let synced = self.sync_bn && world > 1;
+        if synced {
+            // The segmentation head's batch norms run backward (and their
+            // all-reduces) only on replicas with labels.
+            let with = self
+                .comm
+                .all_reduce_sum(&Tensor::scalar(labels.is_some() as u8 as f64, DType::F64))
+                .item() as usize;
+            if with != 0 && with != world {
+                return Err(format!(
+                    "--sync-bn: {with} of the {world} pairs of this step have segmentation labels; synchronised batch norm needs all or none of them to"
+                ));
+            }
+        } else {
+            broadcast_buffers(self.model, self.comm.as_ref());
+        }
+        let inputs = LossInputs {
+            labels,
+            left: left.clone(),
+            right: right.clone(),
+        };
+        let forward = || {
+            let out = self
+                .model
+                .forward(&Var::constant(left), &Var::constant(right));
+            total_loss(&out, &inputs, self.weights)
+        };
+        let (total, terms) = if synced {
+            with_sync_batch_norm(Arc::clone(self.comm), forward)
+        } else {
+            forward()
+        };
+        let mut values = terms.values();
+        let mut loss = total.value().item();
+        if world > 1 {
+            // Means over the replicas; a term that is not finite on one
+            // replica is not finite on all, so all skip alike.
+            let mine: Vec<f64> = std::iter::once(loss)
+                .chain(values.values().copied())
+                .collect();
+            let n = mine.len();
+            let sum = self
+                .comm
+                .all_reduce_sum(&Tensor::from_vec(mine, &[n]))
+                .to_vec_f64();
+            loss = sum[0] / world as f64;
+            for (v, s) in values.values_mut().zip(&sum[1..]) {
+                *v = s / world as f64;
+            }
+        }
+        let bad_term = values
+            .iter()
+            .find(|(_, v)| !v.is_finite())
+            .map(|(n, _)| n.clone());
+        let mut problem = match (&bad_term, loss.is_finite()) {
+            (Some(t), _) => Some(format!("loss term '{t}' is {}", values[t])),
+            (None, false) => Some(format!("total loss is {loss}")),
+            _ => None,
+        };
+        if problem.is_none() {
+            self.grads.backward(&total);
+            // The averaged gradients are the same on every replica.
+            problem =
+                non_finite_grad(self.model).map(|p| format!("gradient of '{p}' is not finite"));
+        }
+        Ok(StepOutcome {
+            loss,
+            terms: values,
+            problem,
+        })
+    }
+}

@@ -1,0 +1,144 @@
+//! `train --replicas N`: data-parallel training on CPU threads as a user
+//! runs it. A run of 2 replicas resumed from its checkpoint ends with the
+//! weights of the uninterrupted one; its checkpoint resumes on 1 or 3
+//! replicas; bad parallel flags are one-line errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use layers::checkpoint::Checkpoint;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("dispsegnet-replicas-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn train(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_train"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).to_string()
+}
+
+/// A very small run (64×128 generated pairs) of `steps` steps.
+fn args<'a>(out: &'a Path, data: &'a Path, steps: &'a str, more: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "--out",
+        out.to_str().unwrap(),
+        "--synth-dir",
+        data.to_str().unwrap(),
+        "--synth-count",
+        "5",
+        "--synth-size",
+        "64x128",
+        "--crop",
+        "64x128",
+        "--steps",
+        steps,
+        "--checkpoint-every",
+        "2",
+        "--validate-every",
+        "100",
+        "--val-pairs",
+        "1",
+        "--quiet",
+    ];
+    v.extend(more);
+    v
+}
+
+fn tensors(path: &Path) -> Vec<(String, Vec<f64>)> {
+    let c = Checkpoint::read(path).unwrap();
+    let mut names: Vec<String> = c.names().map(String::from).collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let t = c.tensor(&n).unwrap().to_vec_f64();
+            (n, t)
+        })
+        .collect()
+}
+
+fn steps_logged(out: &Path) -> usize {
+    std::fs::read_to_string(out.join("log.jsonl"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains("\"loss\""))
+        .count()
+}
+
+#[test]
+fn two_replicas_resume_exactly_and_on_any_count() {
+    let dir = temp_dir("resume");
+    let data = dir.join("data");
+    let (straight, resumed) = (dir.join("straight"), dir.join("resumed"));
+    let two = ["--replicas", "2", "--sync-bn"];
+
+    let o = train(&args(&straight, &data, "4", &two));
+    assert!(o.status.success(), "train failed: {}", stderr(&o));
+    assert_eq!(steps_logged(&straight), 4);
+
+    let o = train(&args(&resumed, &data, "2", &two));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mid = resumed.join("checkpoints/step-0000002.safetensors");
+    let mut more = two.to_vec();
+    more.extend(["--resume", mid.to_str().unwrap()]);
+    let o = train(&args(&resumed, &data, "4", &more));
+    assert!(o.status.success(), "resume failed: {}", stderr(&o));
+    let last = "checkpoints/step-0000004.safetensors";
+    let (a, b) = (tensors(&straight.join(last)), tensors(&resumed.join(last)));
+    assert_eq!(a.len(), b.len());
+    for ((na, va), (nb, vb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert!(
+            va == vb,
+            "{na} differs between the resumed and the uninterrupted run"
+        );
+    }
+    // The weights moved.
+    let first = tensors(&mid);
+    assert!(first.iter().zip(&a).any(|((_, x), (_, y))| x != y));
+
+    // The checkpoint of 2 replicas goes on with 1 or 3.
+    for n in ["1", "3"] {
+        let out = dir.join(format!("on-{n}"));
+        let o = train(&args(
+            &out,
+            &data,
+            "3",
+            &["--replicas", n, "--resume", mid.to_str().unwrap()],
+        ));
+        assert!(
+            o.status.success(),
+            "resume on {n} replicas failed: {}",
+            stderr(&o)
+        );
+        assert!(out.join("checkpoints/step-0000003.safetensors").is_file());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_parallel_flags_are_one_line_errors() {
+    let dir = temp_dir("bad");
+    let data = dir.join("data");
+    for (flags, needle) in [
+        (&["--replicas", "0"][..], "--replicas 0"),
+        (&["--devices", "0,1"][..], "--devices 0,1"),
+    ] {
+        let o = train(&args(&dir.join("out"), &data, "1", flags));
+        let err = stderr(&o);
+        assert!(!o.status.success(), "{flags:?} succeeded");
+        assert!(!err.contains("panicked"), "{flags:?}: {err}");
+        assert!(err.contains(needle), "{flags:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{flags:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -7,7 +7,9 @@
 //! and pairs/s, and the end the scaling efficiency of 2 replicas over 1,
 //! pairs/s(2) / (2 · pairs/s(1)), each replica on a thread of its own as
 //! each would be on a GPU of its own. The machine may be shared: each case
-//! says how many CPUs it got.
+//! says how many CPUs it got and how many pairs it trained per CPU-second,
+//! and the end also compares those (what the replicas' communication and
+//! waiting cost, whatever the cores the process got).
 
 use std::time::Instant;
 
@@ -42,9 +44,10 @@ fn pairs(n: usize) -> Vec<StereoSample> {
         .collect()
 }
 
-/// Median seconds per step of `replicas` replicas with `threads` each,
-/// or None where the case is filtered out.
-fn measure(c: &mut Criterion, replicas: usize, threads: usize) -> Option<f64> {
+/// Pairs per second (from the median step) and pairs per CPU-second of
+/// `replicas` replicas with `threads` each, or None where the case is
+/// filtered out.
+fn measure(c: &mut Criterion, replicas: usize, threads: usize) -> Option<(f64, f64)> {
     let name = format!(
         "tiny_{}x{}/{replicas}_replicas_x_{threads}_threads",
         SIZE.0, SIZE.1
@@ -53,7 +56,7 @@ fn measure(c: &mut Criterion, replicas: usize, threads: usize) -> Option<f64> {
     group.throughput(Throughput::Elements(replicas as u64));
     group.sampling_mode(SamplingMode::Flat);
     let mut per_step = Vec::new();
-    let (mut wall, mut cpu) = (0.0, 0.0);
+    let (mut wall, mut cpu, mut steps) = (0.0, 0.0, 0);
     let mut state = None;
     group.bench_function(&name, |b| {
         let (model, adam, reps, samples) = state.get_or_insert_with(|| {
@@ -81,6 +84,7 @@ fn measure(c: &mut Criterion, replicas: usize, threads: usize) -> Option<f64> {
             let d = t.elapsed();
             per_step.push(d.as_secs_f64() / iters as f64);
             wall += d.as_secs_f64();
+            steps += iters;
             cpu += cpu_seconds().zip(c).map_or(0.0, |(b, a)| b - a);
             d
         })
@@ -90,24 +94,25 @@ fn measure(c: &mut Criterion, replicas: usize, threads: usize) -> Option<f64> {
         return None;
     }
     let s = median(per_step);
+    let per_cpu_second = (steps as usize * replicas) as f64 / cpu;
     println!(
-        "RESULT {name}: median step {:.0} ms, {:.2} pairs/s; used {:.2} CPUs on average",
+        "RESULT {name}: median step {:.0} ms, {:.2} pairs/s; used {:.2} CPUs on average, {per_cpu_second:.2} pairs per CPU-second",
         s * 1e3,
         replicas as f64 / s,
         cpu / wall
     );
-    Some(s)
+    Some((replicas as f64 / s, per_cpu_second))
 }
 
 fn benches(c: &mut Criterion) {
     let one = measure(c, 1, 1);
     let two = measure(c, 2, 1);
     measure(c, 1, 2);
-    if let (Some(one), Some(two)) = (one, two) {
-        let (ips1, ips2) = (1.0 / one, 2.0 / two);
+    if let (Some((ips1, cpu1)), Some((ips2, cpu2))) = (one, two) {
         println!(
-            "RESULT scaling: 1 replica {ips1:.2} pairs/s, 2 replicas {ips2:.2} pairs/s, efficiency {:.0}% (ideal 100%: each replica on cores of its own)",
-            100.0 * ips2 / (2.0 * ips1)
+            "RESULT scaling: 1 replica {ips1:.2} pairs/s, 2 replicas {ips2:.2} pairs/s, efficiency {:.0}% (ideal 100%: each replica on cores of its own); per CPU-second {:.0}% of 1 replica's",
+            100.0 * ips2 / (2.0 * ips1),
+            100.0 * cpu2 / cpu1
         );
     }
 }

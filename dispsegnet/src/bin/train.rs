@@ -147,18 +147,15 @@ impl Args {
                 replicas: self.replicas,
                 sync_bn: self.sync_bn,
             },
+            device: self.device,
         }
     }
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if args.device != Device::Cpu {
-        eprintln!(
-            "error: --device {}: {}",
-            args.device,
-            tensor::device::cuda_unavailable_message()
-        );
+    if let Err(e) = tensor::device::check_available(args.device) {
+        eprintln!("error: --device {}: {e}", args.device);
         return ExitCode::FAILURE;
     }
     if !args.devices.is_empty() {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
-use tensor::View;
+use tensor::{Device, View};
 
 use crate::loss::{segmentation_name, term_name, LossWeights, Stage, Term};
 use crate::model::{ModelConfig, Preset};
@@ -111,6 +111,9 @@ pub struct TrainConfig {
     /// Data parallelism (absent from older checkpoints: one replica).
     #[serde(default)]
     pub parallel: ParallelConfig,
+    /// Where the network trains; a run may resume on another device.
+    #[serde(default, with = "device_name")]
+    pub device: Device,
 }
 
 impl Default for TrainConfig {
@@ -140,6 +143,7 @@ impl Default for TrainConfig {
             skip_nonfinite: false,
             workers: 1,
             parallel: ParallelConfig::default(),
+            device: Device::Cpu,
         }
     }
 }
@@ -200,6 +204,12 @@ impl TrainConfig {
         if self.parallel.replicas == 0 {
             return Err("--replicas 0: at least 1 replica".into());
         }
+        if self.parallel.replicas > 1 && self.device != Device::Cpu {
+            return Err(format!(
+                "--replicas {}: replicas run on CPU threads, not with --device {} (--devices is for several GPUs)",
+                self.parallel.replicas, self.device
+            ));
+        }
         if self.keep_checkpoints == 0 {
             return Err("--keep-checkpoints must be at least 1".into());
         }
@@ -222,6 +232,21 @@ impl TrainConfig {
 }
 
 /// A preset in JSON as its name (`"tiny"`, `"paper"`).
+mod device_name {
+    use serde::{Deserialize, Deserializer, Serializer};
+    use tensor::Device;
+
+    pub fn serialize<S: Serializer>(d: &Device, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&d.to_string())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Device, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
+}
+
 mod preset_name {
     use super::Preset;
     use serde::{Deserialize, Deserializer, Serializer};

@@ -26,10 +26,10 @@ use layers::parallel::{
 };
 use layers::Module;
 use serde::{Deserialize, Serialize};
-use tensor::DType;
+use tensor::{DType, Device};
 
 use crate::data::StereoSample;
-use crate::evaluate::model_dtype;
+use crate::evaluate::{model_device, model_dtype};
 use crate::loss::LossWeights;
 use crate::model::DispSegNet;
 
@@ -85,6 +85,7 @@ pub struct Replicas {
     workers: Vec<JoinHandle<()>>,
     weights: LossWeights,
     dtype: DType,
+    device: Device,
     sync_bn: bool,
 }
 
@@ -111,6 +112,10 @@ impl Replicas {
             bail!("--replicas 0: at least 1 replica");
         }
         let dtype = model_dtype(model);
+        let device = model_device(model);
+        if n > 1 && device != Device::Cpu {
+            bail!("--replicas {n}: replicas run on CPU threads, the model is on {device}");
+        }
         let weights = cfg.loss_weights();
         let sync_bn = cfg.parallel.sync_bn;
         let (comm, grad_comm, others): (Arc<dyn Communicator>, Box<dyn Communicator>, Vec<_>) =
@@ -151,6 +156,7 @@ impl Replicas {
                             model: &model,
                             weights: &weights,
                             dtype,
+                            device: Device::Cpu,
                             comm: &comm,
                             grads: &grads,
                             sync_bn,
@@ -182,6 +188,7 @@ impl Replicas {
             workers,
             weights,
             dtype,
+            device,
             sync_bn,
         })
     }
@@ -211,6 +218,7 @@ impl Replicas {
             model,
             weights: &self.weights,
             dtype: self.dtype,
+            device: self.device,
             comm: self.comm.as_ref().expect("present until dropped"),
             grads: self.grads.as_ref().expect("present until dropped"),
             sync_bn: self.sync_bn,

@@ -209,6 +209,9 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
 
     let model =
         DispSegNet::new(cfg.model_config(), cfg.seed).map_err(|e| anyhow::anyhow!("{e}"))?;
+    tensor::device::check_available(cfg.device)
+        .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
+    model.to_device(cfg.device);
     let mut adam = optimizer(cfg, &model);
     let start = match resume {
         Some(p) => checkpoints::resume(p, &model, &mut adam, cfg)?,

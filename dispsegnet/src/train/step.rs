@@ -8,7 +8,7 @@ use std::sync::Arc;
 use autograd::{Communicator, Var};
 use layers::parallel::{broadcast_buffers, with_sync_batch_norm, GradSync};
 use layers::Module;
-use tensor::{DType, Tensor};
+use tensor::{DType, Device, Tensor};
 
 use crate::data::StereoSample;
 use crate::evaluate::sample_images;
@@ -29,6 +29,8 @@ pub(super) struct Replica<'a> {
     pub model: &'a DispSegNet,
     pub weights: &'a LossWeights,
     pub dtype: DType,
+    /// Where the model is (the pair goes there).
+    pub device: Device,
     pub comm: &'a Arc<dyn Communicator>,
     pub grads: &'a GradSync,
     pub sync_bn: bool,
@@ -41,8 +43,23 @@ pub(super) fn labels_tensor(s: &StereoSample, like: &Tensor) -> Option<Tensor> {
     })
 }
 
-/// The first parameter whose gradient holds a NaN or an infinity.
+/// The first parameter whose gradient holds a NaN or an infinity. One
+/// value comes back from the device: Σ 0·g over every gradient, which is
+/// NaN exactly when some value is not finite; only then are they searched.
 fn non_finite_grad(model: &DispSegNet) -> Option<String> {
+    let mut probe: Option<Tensor> = None;
+    model.visit_params("", &mut |_, p| {
+        if let Some(g) = p.grad() {
+            let s = g.mul_scalar(0.0).sum_all();
+            probe = Some(match probe.take() {
+                Some(t) => t.add(&s),
+                None => s,
+            });
+        }
+    });
+    if probe.is_none_or(|t| t.item().is_finite()) {
+        return None;
+    }
     let mut bad = None;
     model.visit_params("", &mut |name, p| {
         if bad.is_none()
@@ -63,7 +80,8 @@ impl Replica<'_> {
     pub fn step(&self, sample: &StereoSample) -> Result<StepOutcome, String> {
         let world = self.comm.world_size();
         let (left, right) = sample_images(sample, self.dtype);
-        let labels = labels_tensor(sample, &left);
+        let labels = labels_tensor(sample, &left).map(|l| l.to_device(self.device));
+        let (left, right) = (left.to_device(self.device), right.to_device(self.device));
         let synced = self.sync_bn && world > 1;
         if synced {
             // The segmentation head's batch norms run backward (and their

@@ -20,8 +20,9 @@ use autograd::{Communicator, Var};
 use tensor::{dispatch_dtype, Element, Tensor};
 
 /// PyTorch's DDP uses 25 MiB buckets on GPUs; CPU replicas get smaller
-/// ones so that reductions start early in backward.
-pub const DEFAULT_BUCKET_BYTES: usize = 1 << 20;
+/// ones (a bucket costs two thread rendezvous) so that reductions start
+/// early in backward: the tiny preset's 1.2 MB of f32 parameters make 5.
+pub const DEFAULT_BUCKET_BYTES: usize = 256 << 10;
 
 /// The replica's side of gradient averaging; one per replica, each with a
 /// communicator of its own group (used by nothing else: its collectives
@@ -101,6 +102,13 @@ impl GradSync {
             loss.backward();
             return;
         };
+        let value = loss.value();
+        assert_eq!(
+            value.numel(),
+            1,
+            "GradSync::backward: the loss must be one value, not of shape {:?}",
+            value.shape()
+        );
         let mut missing: Vec<usize> = self.buckets.iter().map(Vec::len).collect();
         let mut submitted = vec![false; self.buckets.len()];
         let submit = |b: usize, submitted: &mut [bool]| {
@@ -110,7 +118,7 @@ impl GradSync {
                 .send((b, self.flatten(&self.buckets[b])))
                 .expect("the gradient reducer thread is running");
         };
-        loss.backward_with_hook(&loss.value().ones_like(), &mut |leaf| {
+        loss.backward_with_hook(&value.ones_like(), &mut |leaf| {
             if let Some(&b) = self.bucket_of.get(&leaf.id()) {
                 missing[b] -= 1;
                 if missing[b] == 0 {

@@ -10,6 +10,8 @@ use tensor::{Device, View};
 use crate::loss::{segmentation_name, term_name, LossWeights, Stage, Term};
 use crate::model::{ModelConfig, Preset};
 
+use super::replicas::ParallelConfig;
+
 /// Where training pairs come from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum DataSource {
@@ -127,6 +129,9 @@ pub struct TrainConfig {
     /// (0: never).
     #[serde(default)]
     pub resources_every: u64,
+    /// Data parallelism (absent from older checkpoints: one replica).
+    #[serde(default)]
+    pub parallel: ParallelConfig,
     /// Where the network trains; a run may resume on another device.
     #[serde(default, with = "device_name")]
     pub device: Device,
@@ -159,6 +164,7 @@ impl Default for TrainConfig {
             skip_nonfinite: false,
             workers: 1,
             resources_every: 0,
+            parallel: ParallelConfig::default(),
             device: Device::Cpu,
         }
     }
@@ -227,6 +233,15 @@ impl TrainConfig {
         }
         if self.checkpoint_every == 0 || self.validate_every == 0 {
             return Err("--checkpoint-every and --validate-every must be at least 1".into());
+        }
+        if self.parallel.replicas == 0 {
+            return Err("--replicas 0: at least 1 replica".into());
+        }
+        if self.parallel.replicas > 1 && self.device != Device::Cpu {
+            return Err(format!(
+                "--replicas {}: replicas run on CPU threads, not with --device {} (--devices is for several GPUs)",
+                self.parallel.replicas, self.device
+            ));
         }
         if self.keep_checkpoints == 0 {
             return Err("--keep-checkpoints must be at least 1".into());

@@ -7,17 +7,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use autograd::Var;
 use indicatif::{ProgressBar, ProgressStyle};
-use layers::optim::{Adam, StepLr};
 use layers::Module;
 use serde::Serialize;
-use tensor::Tensor;
 
 use crate::data::synth::{write_dataset, SynthConfig};
 use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSample};
-use crate::evaluate::{evaluate, model_dtype, sample_images, EvalReport, Prediction};
-use crate::loss::{total_loss, LossInputs};
+use crate::evaluate::{evaluate, EvalReport, Prediction};
 use crate::model::DispSegNet;
 use crate::output::{write_disparity_color_png, write_error_map_png, write_segmentation_png};
 use crate::plot::{save_png, Panel, Series};
@@ -25,7 +21,9 @@ use crate::plot::{save_png, Panel, Series};
 use super::checkpoints;
 use super::config::{DataSource, TrainConfig};
 use super::log::{Log, Record, StepRecord, ValidationRecord};
+use super::replicas::{default_threads, optimizer, Replicas};
 use super::resources::ResourceRecord;
+use super::step::StepOutcome;
 
 /// What `summary.json` holds.
 #[derive(Clone, Debug, Serialize)]
@@ -87,42 +85,6 @@ fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
     bar.finish_and_clear();
     std::fs::write(&marker, b"").with_context(|| format!("{}: cannot write", marker.display()))?;
     Ok(training)
-}
-
-fn labels_tensor(s: &StereoSample, like: &Tensor) -> Option<Tensor> {
-    s.labels.as_ref().map(|l| {
-        let v: Vec<f32> = l.iter().map(|&x| x as f32).collect();
-        Tensor::from_vec(v, &[1, s.height, s.width]).to_dtype(like.dtype())
-    })
-}
-
-/// The first parameter whose gradient holds a NaN or an infinity. One
-/// value comes back from the device: Σ 0·g over every gradient, which is
-/// NaN exactly when some value is not finite; only then are they searched.
-fn non_finite_grad(model: &DispSegNet) -> Option<String> {
-    let mut probe: Option<Tensor> = None;
-    model.visit_params("", &mut |_, p| {
-        if let Some(g) = p.grad() {
-            let s = g.mul_scalar(0.0).sum_all();
-            probe = Some(match probe.take() {
-                Some(t) => t.add(&s),
-                None => s,
-            });
-        }
-    });
-    if probe.is_none_or(|t| t.item().is_finite()) {
-        return None;
-    }
-    let mut bad = None;
-    model.visit_params("", &mut |name, p| {
-        if bad.is_none()
-            && p.grad()
-                .is_some_and(|g| g.to_vec_f64().iter().any(|v| !v.is_finite()))
-        {
-            bad = Some(name.to_string());
-        }
-    });
-    bad
 }
 
 fn write_samples(
@@ -258,14 +220,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     tensor::device::check_available(cfg.device)
         .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
     model.to_device(cfg.device);
-    let dtype = model_dtype(&model);
-    let mut adam = Adam::new(model.named_params(), cfg.lr);
-    if cfg.lr_halve_every > 0 {
-        adam = adam.with_schedule(StepLr {
-            every: cfg.lr_halve_every,
-            factor: 0.5,
-        });
-    }
+    let mut adam = optimizer(cfg, &model);
     let start = match resume {
         Some(p) => checkpoints::resume(p, &model, &mut adam, cfg)?,
         None => 0,
@@ -279,11 +234,17 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
             cfg.steps
         );
     }
+    let replicas = Replicas::start(
+        cfg,
+        &model,
+        &mut adam,
+        default_threads(cfg.parallel.replicas),
+    )?;
     let mut log = Log::open(&cfg.out, resume.map(|_| start))?;
-    let weights = cfg.loss_weights();
     let maxdisp = cfg.model_config().maxdisp as f32;
 
-    // Sample k of the run is the same whether or not the run was resumed.
+    // Sample k of the run is the same whether or not the run was resumed
+    // (with as many replicas: each step takes one sample per replica).
     let mut loader = Loader::new(
         Arc::clone(&train_set),
         LoaderConfig {
@@ -291,7 +252,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
             seed: cfg.seed,
             shuffle: true,
             workers: cfg.workers,
-            start: start as usize,
+            start: start as usize * replicas.count(),
             ..Default::default()
         },
     )?;
@@ -335,31 +296,16 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     let mut last_ckpt = resume.map(Path::to_path_buf);
     for step in start + 1..=cfg.steps {
         let t0 = Instant::now();
-        let sample = loader.next().context("the data loader stopped")??;
-        let (left, right) = sample_images(&sample, dtype);
-        let (left, right) = (left.to_device(cfg.device), right.to_device(cfg.device));
-        let inputs = LossInputs {
-            labels: labels_tensor(&sample, &left).map(|l| l.to_device(cfg.device)),
-            left: left.clone(),
-            right: right.clone(),
-        };
-        let out = model.forward(&Var::constant(left), &Var::constant(right));
-        let (total, terms) = total_loss(&out, &inputs, &weights);
-        let values = terms.values();
-        let loss = total.value().item();
-        let bad_term = values
-            .iter()
-            .find(|(_, v)| !v.is_finite())
-            .map(|(n, _)| n.clone());
-        let mut problem = match (&bad_term, loss.is_finite()) {
-            (Some(t), _) => Some(format!("loss term '{t}' is {}", values[t])),
-            (None, false) => Some(format!("total loss is {loss}")),
-            _ => None,
-        };
-        if problem.is_none() {
-            total.backward();
-            problem = non_finite_grad(&model).map(|p| format!("gradient of '{p}' is not finite"));
-        }
+        let samples = (0..replicas.count())
+            .map(|_| Ok(loader.next().context("the data loader stopped")??))
+            .collect::<Result<Vec<_>>>()?;
+        let StepOutcome {
+            loss,
+            terms: values,
+            problem,
+        } = replicas
+            .step(&model, samples)
+            .with_context(|| format!("step {step}"))?;
         let skipped = problem.is_some();
         if let Some(what) = problem {
             if !cfg.skip_nonfinite {
@@ -411,6 +357,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     }
     bar.finish_and_clear();
     drop(loader);
+    drop(replicas);
 
     let report = if val_set.is_empty() {
         EvalReport::default()

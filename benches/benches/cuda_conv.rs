@@ -1,11 +1,12 @@
 //! Convolution benchmarks of issue 3's table (f32) on the GPU: forward and
 //! forward + backward (input and weight gradients, as autograd computes
 //! them, called on the tensors directly), through cuDNN in strict FP32,
-//! then the forwards with TF32 allowed and through the im2col + cuBLAS
-//! path. Every timed call waits for the device (`CudaDevice::synchronize`),
-//! so the times are the GPU's work plus launch overhead. Each case prints a
-//! `RESULT` line with its median time and GFLOP/s. Needs `--features cuda`
-//! and a GPU; run one case with a filter, e.g. `-- conv3d_64to32`.
+//! then the forward with TF32 allowed, and both through the im2col +
+//! cuBLAS path (which 1×1 convolutions always take). Every timed call
+//! waits for the device (`CudaDevice::synchronize`), so the times are the
+//! GPU's work plus launch overhead. Each case prints a `RESULT` line with
+//! its median time and GFLOP/s. Needs `--features cuda` and a GPU; run one
+//! case with a filter, e.g. `-- conv3d_64to32`.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -220,21 +221,29 @@ fn benches(c: &mut Criterion) {
             std::hint::black_box(case.forward(&x, &w));
         };
         measure(c, &dev, &format!("{}/fwd", case.name), flops, fwd);
+        let fwd_bwd = || {
+            std::hint::black_box(case.forward(&x, &w));
+            std::hint::black_box(case.backward(&x, &w, &gy));
+        };
         measure(
             c,
             &dev,
             &format!("{}/fwd+bwd", case.name),
             3.0 * flops,
-            || {
-                std::hint::black_box(case.forward(&x, &w));
-                std::hint::black_box(case.backward(&x, &w, &gy));
-            },
+            fwd_bwd,
         );
         tensor::cuda::set_allow_tf32(true);
         measure(c, &dev, &format!("{}/fwd_tf32", case.name), flops, fwd);
         tensor::cuda::set_allow_tf32(false);
         tensor::cuda::force_conv_fallback(true);
         measure(c, &dev, &format!("{}/fwd_im2col", case.name), flops, fwd);
+        measure(
+            c,
+            &dev,
+            &format!("{}/fwd+bwd_im2col", case.name),
+            3.0 * flops,
+            fwd_bwd,
+        );
         tensor::cuda::force_conv_fallback(false);
     }
 }

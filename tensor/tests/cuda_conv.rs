@@ -373,10 +373,13 @@ fn empty_batches_give_empty_outputs_and_zero_weight_gradients() {
     });
 }
 
+/// With deterministic algorithms asked for (cuDNN's fastest may use
+/// atomics), repeated gradients are the same bits.
 #[test]
-fn gradients_are_the_same_from_run_to_run() {
+fn deterministic_gradients_are_the_same_from_run_to_run() {
     let Some(dev) = gpu() else { return };
     for_each_path(|path| {
+        tensor::cuda::set_conv_deterministic(true);
         let p = ConvParams::new(&[1, 1, 1], &[1, 1, 1], &[1, 1, 1]);
         let x = rand(&[2, 16, 6, 8, 10], DType::F32, 7).to_device(dev);
         let w = rand(&[16, 16, 3, 3, 3], DType::F32, 8).to_device(dev);
@@ -396,6 +399,7 @@ fn gradients_are_the_same_from_run_to_run() {
                 "{name} gradient differs between runs ({path})"
             );
         }
+        tensor::cuda::set_conv_deterministic(false);
     });
 }
 

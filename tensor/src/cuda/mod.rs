@@ -16,7 +16,10 @@ pub(crate) mod elementwise;
 mod launch;
 mod storage;
 
-pub use conv::{allow_tf32, cudnn_available, force_conv_fallback, set_allow_tf32};
+pub use conv::{
+    allow_tf32, conv_deterministic, cudnn_available, force_conv_fallback, set_allow_tf32,
+    set_conv_deterministic,
+};
 pub use device::{available, device_count, CudaDevice, MemoryStats};
 pub(crate) use launch::{grid_1d, KernelSource, Launch};
 pub use storage::{CudaBuf, CudaStorage};

@@ -5,8 +5,13 @@
 //! (shapes, parameters, element type, TF32 switch) keeps its descriptors
 //! and, per direction, the algorithm that `cudnnFind*AlgorithmEx` measured
 //! fastest on its first call (like PyTorch's `cudnn.benchmark = True`),
-//! preferring deterministic algorithms, with at most `WORKSPACE_LIMIT`
-//! bytes of workspace, taken from the stream-ordered pool at each call.
+//! with at most `WORKSPACE_LIMIT` bytes of workspace, taken from the
+//! stream-ordered pool at each call. The fastest may sum with atomics, so
+//! that f32 results vary in their last bits from run to run; under
+//! `set_conv_deterministic(true)` only deterministic algorithms are taken
+//! (on an H100 the fastest of those was up to 30 times slower for some
+//! gradients: 17.9 ms against 0.56 ms for the input gradient of a 3×3×3
+//! stride-2 convolution 32 → 64 channels at 48×64×128).
 //!
 //! f32 is strict by default: the descriptor's math type is
 //! `CUDNN_FMA_MATH`, which keeps cuDNN off TF32 tensor cores (its default
@@ -94,16 +99,18 @@ struct Choice {
 struct Key {
     dtype: DType,
     tf32: bool,
+    deterministic: bool,
     spatial: usize,
     sizes: [usize; 3],
     axes: [[usize; 3]; 5],
 }
 
 impl Key {
-    fn new(g: &Geometry, spatial: usize, dtype: DType, tf32: bool) -> Key {
+    fn new(g: &Geometry, spatial: usize, dtype: DType, tf32: bool, deterministic: bool) -> Key {
         Key {
             dtype,
             tf32,
+            deterministic,
             spatial,
             sizes: [g.batch, g.c_in, g.c_out],
             axes: [g.input, g.kernel, g.stride, g.padding, g.dilation],
@@ -328,7 +335,8 @@ pub(super) fn run(
     let handle = state.handle;
     let dtype = x.dtype();
     let tf32 = dtype == DType::F32 && super::allow_tf32();
-    let key = Key::new(g, spatial, dtype, tf32);
+    let deterministic = super::conv_deterministic();
+    let key = Key::new(g, spatial, dtype, tf32, deterministic);
     let problem = match state.problems.entry(key) {
         std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
         std::collections::hash_map::Entry::Vacant(e) => match Problem::new(g, spatial, dtype) {
@@ -340,7 +348,14 @@ pub(super) fn run(
     let choice = match problem.choices[op as usize] {
         Some(c) => c,
         None => {
-            let c = search(handle, problem, op, dev, dtype, tf32, [x, w, y]);
+            let c = search(
+                handle,
+                problem,
+                op,
+                dev,
+                (dtype, tf32, deterministic),
+                [x, w, y],
+            );
             problem.choices[op as usize] = Some(c);
             c
         }
@@ -354,15 +369,14 @@ pub(super) fn run(
 }
 
 /// Measure every algorithm of direction `op` on the real buffers and take
-/// the fastest deterministic one that fits (the fastest of any kind if no
-/// deterministic one does); `None` where none runs.
+/// the fastest that fits (and is deterministic, if asked); `None` where
+/// none runs.
 fn search(
     handle: sys::cudnnHandle_t,
     p: &Problem,
     op: Op,
     dev: &Arc<CudaDevice>,
-    dtype: DType,
-    tf32: bool,
+    (dtype, tf32, deterministic): (DType, bool, bool),
     [x, w, y]: [&CudaStorage; 3],
 ) -> Option<Choice> {
     let strict = dtype == DType::F32 && !tf32;
@@ -473,14 +487,11 @@ fn search(
                 && r.memory <= WORKSPACE_LIMIT
                 && r.math <= FMA_MATH
                 && (!strict || r.math == FMA_MATH)
+                && (!deterministic || r.determinism == DETERMINISTIC)
         })
         .collect();
     // The records come fastest first.
-    let Some(best) = usable
-        .iter()
-        .find(|r| r.determinism == DETERMINISTIC)
-        .or_else(|| usable.first())
-    else {
+    let Some(best) = usable.first() else {
         if log_searches() {
             eprintln!(
                 "cuDNN {op:?} {dtype} {}: none of {found} algorithms usable; im2col path",

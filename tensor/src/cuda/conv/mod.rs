@@ -4,7 +4,8 @@
 //! - `cudnn.rs`: cuDNN where its library loads, algorithms measured once
 //!   per problem;
 //! - `fallback.rs`: im2col + cuBLAS otherwise, or for a problem cuDNN
-//!   cannot take, or when `force_conv_fallback(true)` asks for it;
+//!   cannot take, or when `force_conv_fallback(true)` asks for it, and
+//!   for every 1×1 convolution at stride 1 without padding (a plain GEMM);
 //! - `kernels/conv.cu`: the column kernels of the fallback and the bias
 //!   kernels both paths use.
 //!
@@ -59,6 +60,22 @@ pub fn allow_tf32() -> bool {
     }
 }
 
+static DETERMINISTIC: AtomicBool = AtomicBool::new(false);
+
+/// Take only deterministic cuDNN algorithms, so that repeated convolutions
+/// give the same bits (the im2col path and the bias kernels always do).
+/// Off by default: cuDNN's fastest algorithm may sum with atomics, and the
+/// fastest deterministic one can be many times slower (see `cudnn.rs`).
+/// Process-wide; takes effect at the next convolution.
+pub fn set_conv_deterministic(on: bool) {
+    DETERMINISTIC.store(on, Ordering::Relaxed);
+}
+
+/// Whether convolutions take deterministic algorithms only.
+pub fn conv_deterministic() -> bool {
+    DETERMINISTIC.load(Ordering::Relaxed)
+}
+
 static FALLBACK: AtomicBool = AtomicBool::new(false);
 
 /// Route every convolution through the im2col + cuBLAS path even where
@@ -73,8 +90,12 @@ pub fn cudnn_available() -> bool {
     cudnn::present()
 }
 
-fn use_cudnn() -> bool {
-    !FALLBACK.load(Ordering::Relaxed) && cudnn::present()
+/// Whether the convolution `g` goes to cuDNN. A 1×1 convolution at stride
+/// 1 without padding is a plain GEMM, which cuBLAS does faster (on an H100,
+/// 256 → 64 channels at 2×64×128: 0.035 ms against cuDNN's 0.056 ms
+/// forward) and without atomics.
+fn use_cudnn(g: &Geometry) -> bool {
+    !g.pointwise() && !FALLBACK.load(Ordering::Relaxed) && cudnn::present()
 }
 
 /// Convolution of `x` by `w` (+ `bias`) with `spatial` (2 or 3) axes.
@@ -91,7 +112,7 @@ pub(crate) fn forward(
         CudaStorage::zeros(dev, dt, len)
     } else {
         let y = CudaStorage::alloc(dev, dt, len);
-        if !(use_cudnn() && cudnn::run(cudnn::Op::Forward, g, spatial, x, w, &y)) {
+        if !(use_cudnn(g) && cudnn::run(cudnn::Op::Forward, g, spatial, x, w, &y)) {
             fallback::forward(x, w, &y, g);
         }
         y
@@ -116,7 +137,7 @@ pub(crate) fn input_grad(
         return CudaStorage::zeros(dev, dt, len);
     }
     let dx = CudaStorage::alloc(dev, dt, len);
-    if !(use_cudnn() && cudnn::run(cudnn::Op::Data, g, spatial, &dx, w, gy)) {
+    if !(use_cudnn(g) && cudnn::run(cudnn::Op::Data, g, spatial, &dx, w, gy)) {
         fallback::input_grad(gy, w, &dx, g);
     }
     dx
@@ -136,7 +157,7 @@ pub(crate) fn weight_grad(
         return CudaStorage::zeros(dev, dt, len);
     }
     let dw = CudaStorage::alloc(dev, dt, len);
-    if !(use_cudnn() && cudnn::run(cudnn::Op::Filter, g, spatial, x, &dw, gy)) {
+    if !(use_cudnn(g) && cudnn::run(cudnn::Op::Filter, g, spatial, x, &dw, gy)) {
         fallback::weight_grad(x, gy, &dw, g);
     }
     dw

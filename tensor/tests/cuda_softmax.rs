@@ -76,6 +76,25 @@ fn softmax_backward_matches_cpu() {
     }
 }
 
+/// Like `assert_close`, where equal infinities also match (log-softmax
+/// of a -inf entry is -inf).
+fn assert_close_or_equal(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64) {
+    assert_eq!(cpu.shape(), gpu.shape(), "{what}: shapes differ");
+    let (a, b) = (cpu.to_vec_f64(), gpu.to_vec_f64());
+    let scale = a
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold(0f64, |m, x| m.max(x.abs()))
+        .max(1e-30);
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        let same = x == y || (x.is_nan() && y.is_nan());
+        assert!(
+            same || (x - y).abs() <= rtol * scale,
+            "{what}: element {i}: cpu {x}, cuda {y} (rtol {rtol}, scale {scale})"
+        );
+    }
+}
+
 /// -inf entries, whole rows of -inf and +inf: the CPU's conventions.
 #[test]
 fn non_finite_inputs_follow_the_cpu() {
@@ -92,13 +111,13 @@ fn non_finite_inputs_follow_the_cpu() {
         let x = Tensor::from_vec(rows.concat(), &[5, 4]).to_dtype(dt);
         let g = x.to_device(dev);
         for dim in [0, 1] {
-            assert_close(
+            assert_close_or_equal(
                 &format!("softmax non-finite dim {dim} {dt}"),
                 &x.softmax(dim),
                 &g.softmax(dim),
                 tolerance(dt),
             );
-            assert_close(
+            assert_close_or_equal(
                 &format!("log_softmax non-finite dim {dim} {dt}"),
                 &x.log_softmax(dim),
                 &g.log_softmax(dim),
@@ -111,7 +130,7 @@ fn non_finite_inputs_follow_the_cpu() {
         v[2999] = -inf;
         let long = Tensor::from_vec(v, &[1, 3000]).to_dtype(dt);
         for (t, dim) in [(long.clone(), 1), (long.reshape(&[3000, 1]), 0)] {
-            assert_close(
+            assert_close_or_equal(
                 &format!("softmax long with -inf dim {dim} {dt}"),
                 &t.softmax(dim),
                 &t.to_device(dev).softmax(dim),

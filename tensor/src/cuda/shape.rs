@@ -112,34 +112,21 @@ pub(crate) fn strided_copy(
     let dims = simplify(shape, stride);
     check_ndim("strided copy", dims.len());
     let nd = dims.len();
-    if nd > 0 && dims[nd - 1].0 >= ROW_MIN {
-        let (cols, col_stride) = dims[nd - 1];
-        let rows = n / cols;
-        Launch::new(dev, &SOURCE, x.dtype(), "copy_rows")
-            .buf(x)
-            .buf(&y)
-            .int(rows as i64)
-            .int(cols as i64)
-            .int(col_stride)
-            .int(base)
-            .pod(&Strided::new(&dims[..nd - 1]))
-            .run(LaunchConfig {
-                grid_dim: (
-                    cols.div_ceil(256).min(1 << 16) as u32,
-                    rows.min(65535) as u32,
-                    1,
-                ),
-                block_dim: (256, 1, 1),
-                shared_mem_bytes: 0,
-            });
-        return y;
-    }
-    if let Some(a) = dims[..nd.saturating_sub(1)].iter().position(|d| d.1 == 1) {
-        let (na, nb) = (dims[a].0, dims[nd - 1].0);
-        if na >= TILE_MIN && nb >= TILE_MIN {
+    let last = dims.last().copied().unwrap_or((1, 1));
+    // The input's contiguous dim elsewhere than last: tiles, so that both
+    // sides are read and written along rows.
+    if last.1 != 1 && last.0 >= TILE_MIN {
+        if let Some(a) = dims[..nd - 1]
+            .iter()
+            .position(|d| d.1 == 1 && d.0 >= TILE_MIN)
+        {
             transpose_tiled(x, &y, &dims, a, base);
             return y;
         }
+    }
+    if last.0 >= ROW_MIN {
+        copy_rows(x, &y, &dims, base);
+        return y;
     }
     Launch::new(dev, &SOURCE, x.dtype(), "copy_flat")
         .buf(x)
@@ -149,6 +136,31 @@ pub(crate) fn strided_copy(
         .pod(&Strided::new(&dims))
         .run(grid_1d(n));
     y
+}
+
+/// Rows of the last simplified dim, each row's source offset computed
+/// once per block row.
+fn copy_rows(x: &CudaStorage, y: &CudaStorage, dims: &[(usize, i64)], base: i64) {
+    let nd = dims.len();
+    let (cols, col_stride) = dims[nd - 1];
+    let rows = y.len() / cols;
+    Launch::new(x.device(), &SOURCE, x.dtype(), "copy_rows")
+        .buf(x)
+        .buf(y)
+        .int(rows as i64)
+        .int(cols as i64)
+        .int(col_stride)
+        .int(base)
+        .pod(&Strided::new(&dims[..nd - 1]))
+        .run(LaunchConfig {
+            grid_dim: (
+                cols.div_ceil(256).min(1 << 16) as u32,
+                rows.min(65535) as u32,
+                1,
+            ),
+            block_dim: (256, 1, 1),
+            shared_mem_bytes: 0,
+        });
 }
 
 /// The tiled copy of simplified `dims` where dim `a` has source stride 1.

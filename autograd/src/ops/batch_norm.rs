@@ -1,6 +1,6 @@
 //! Batch normalisation over `N×C×…` inputs (statistics per channel).
 
-use tensor::Tensor;
+use tensor::{DType, Tensor};
 
 use crate::Var;
 
@@ -26,8 +26,7 @@ impl Var {
         let (y, mean, invstd, running) = if training {
             let (y, stats) = x.batch_norm_train(&w, &bias.value(), eps);
             let running = stats.update_running(running_mean, running_var, momentum);
-            let invstd = stats.invstd(eps);
-            (y, stats.mean, invstd, Some(running))
+            (y, stats.mean, stats.invstd, Some(running))
         } else {
             let c = x.shape().get(1).copied().unwrap_or(0);
             for (name, t) in [("running_mean", running_mean), ("running_var", running_var)] {
@@ -38,12 +37,9 @@ impl Var {
                     x.shape()
                 );
             }
-            let mean = running_mean.to_vec_f64();
-            let invstd: Vec<f64> = running_var
-                .to_vec_f64()
-                .iter()
-                .map(|v| 1.0 / (v + eps).sqrt())
-                .collect();
+            // f64 statistics on the running statistics' device.
+            let mean = running_mean.to_dtype(DType::F64);
+            let invstd = running_var.batch_norm_invstd(eps);
             let y = x.batch_norm_apply(&mean, &invstd, &w, &bias.value());
             (y, mean, invstd, None)
         };

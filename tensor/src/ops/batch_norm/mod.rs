@@ -2,23 +2,29 @@
 //! over the batch and every spatial position): the per-channel statistics,
 //! the normalising affine map, the backward pass and the running-statistics
 //! update. Every sum accumulates in f64; the loops run in parallel over
-//! channels, each channel's maps done right after its sums.
+//! channels, each channel's maps done right after its sums. The
+//! per-channel statistics are f64 tensors `[C]` on the input's device (on
+//! a GPU they never travel to the host), in f64 whatever the input's type:
+//! the CPU kernels take them in f64, and the sums behind them are f64.
 
 mod sums;
 
 use sums::F64Sums;
 
-use crate::dtype::Element;
+use crate::dtype::{DType, Element};
 use crate::ops::avx2::avx2_dispatch;
 use crate::ops::par::build_channels;
 use crate::tensor::Tensor;
 
-/// Per-channel statistics of a batch: mean and biased variance over the
-/// `count` values each channel holds.
+/// Per-channel statistics of a batch over the `count` values each channel
+/// holds: f64 tensors `[C]` on the input's device.
 #[derive(Clone, Debug)]
 pub struct ChannelStats {
-    pub mean: Vec<f64>,
-    pub var: Vec<f64>,
+    pub mean: Tensor,
+    /// The biased variance.
+    pub var: Tensor,
+    /// `1 / sqrt(var + eps)`, with the eps the statistics were taken for.
+    pub invstd: Tensor,
     pub count: usize,
 }
 
@@ -190,29 +196,49 @@ impl Tensor {
             });
             (Tensor::from_vec(y, self.shape()), stats)
         });
+        let var: Vec<f64> = stats.iter().map(|p| p.1).collect();
         let stats = ChannelStats {
-            mean: stats.iter().map(|p| p.0).collect(),
-            var: stats.iter().map(|p| p.1).collect(),
+            mean: Tensor::from_vec(stats.iter().map(|p| p.0).collect::<Vec<f64>>(), &[c]),
+            invstd: Tensor::from_vec(
+                var.iter().map(|&v| invstd(v, eps)).collect::<Vec<f64>>(),
+                &[c],
+            ),
+            var: Tensor::from_vec(var, &[c]),
             count: n * s,
         };
         (y, stats)
     }
 
+    /// `1 / sqrt(self + eps)` of a variance vector `[C]` (any element
+    /// type): the f64 `invstd` that `batch_norm_apply` takes, on the same
+    /// device (evaluation with the running variance).
+    pub fn batch_norm_invstd(&self, eps: f64) -> Tensor {
+        assert!(
+            self.ndim() == 1,
+            "batch_norm: variance of shape {:?} is not a vector [C]",
+            self.shape()
+        );
+        let v: Vec<f64> = self.to_vec_f64().iter().map(|&v| invstd(v, eps)).collect();
+        Tensor::from_vec(v, self.shape())
+    }
+
     /// `y = (x − mean)·invstd·weight + bias`, per channel, with given
-    /// statistics (evaluation; `mean`, `invstd` of length C, `weight`,
-    /// `bias` of shape `[C]`).
+    /// statistics (evaluation; `mean`, `invstd` f64 `[C]`, `weight`,
+    /// `bias` of shape `[C]` and the input's type, all on its device).
     pub fn batch_norm_apply(
         &self,
-        mean: &[f64],
-        invstd: &[f64],
+        mean: &Tensor,
+        invstd: &Tensor,
         weight: &Tensor,
         bias: &Tensor,
     ) -> Tensor {
         let (n, c, s) = layout(self.shape(), "batch_norm");
         check_param("weight", weight, c, self);
         check_param("bias", bias, c, self);
-        assert!(mean.len() == c && invstd.len() == c);
+        check_stat("mean", mean, c);
+        check_stat("invstd", invstd, c);
         let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
+        let (mean, invstd) = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
         crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
             let (y, _) = build_channels(n, c, s, x.len(), |ch, planes| {
@@ -224,29 +250,32 @@ impl Tensor {
 
     /// Backward of batch normalisation at input `self`, upstream `g`:
     /// returns the gradients to x, weight and bias. With `batch_stats` the
-    /// mean and invstd are the batch's own (training), so the gradient to x
-    /// also flows through them; otherwise they are constants (evaluation).
-    /// Each channel's sums and its gradient are computed together, while
-    /// its values are still in cache.
+    /// mean and invstd (f64 `[C]`) are the batch's own (training), so the
+    /// gradient to x also flows through them; otherwise they are constants
+    /// (evaluation). Each channel's sums and its gradient are computed
+    /// together, while its values are still in cache.
     pub fn batch_norm_backward(
         &self,
         g: &Tensor,
-        mean: &[f64],
-        invstd: &[f64],
+        mean: &Tensor,
+        invstd: &Tensor,
         weight: &Tensor,
         batch_stats: bool,
     ) -> (Tensor, Tensor, Tensor) {
         let (n, c, s) = layout(self.shape(), "batch_norm_backward");
-        assert_eq!(
+        assert!(
+            g.shape() == self.shape() && g.dtype() == self.dtype(),
+            "batch_norm_backward: gradient of shape {:?} ({}) for input {:?} ({})",
             g.shape(),
+            g.dtype(),
             self.shape(),
-            "batch_norm_backward: gradient of shape {:?} for input {:?}",
-            g.shape(),
-            self.shape()
+            self.dtype()
         );
         check_param("weight", weight, c, self);
-        assert!(mean.len() == c && invstd.len() == c);
+        check_stat("mean", mean, c);
+        check_stat("invstd", invstd, c);
         let w = weight.to_vec_f64();
+        let (mean, invstd) = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
         crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
             let gs = g.as_slice::<T>();
@@ -266,6 +295,10 @@ impl Tensor {
     }
 }
 
+fn invstd(var: f64, eps: f64) -> f64 {
+    1.0 / (var + eps).sqrt()
+}
+
 fn check_param(name: &str, p: &Tensor, c: usize, x: &Tensor) {
     assert!(
         p.shape() == [c] && p.dtype() == x.dtype(),
@@ -277,21 +310,27 @@ fn check_param(name: &str, p: &Tensor, c: usize, x: &Tensor) {
     );
 }
 
-impl ChannelStats {
-    /// `1 / sqrt(var + eps)` per channel.
-    pub fn invstd(&self, eps: f64) -> Vec<f64> {
-        self.var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect()
-    }
+fn check_stat(name: &str, t: &Tensor, c: usize) {
+    assert!(
+        t.shape() == [c] && t.dtype() == DType::F64,
+        "batch_norm: {name} of shape {:?} ({}); need f64 [{c}]",
+        t.shape(),
+        t.dtype()
+    );
+}
 
+impl ChannelStats {
     /// The running statistics after this batch: `(1 − m)·old + m·batch`,
-    /// with the batch variance made unbiased (as PyTorch keeps it).
+    /// with the batch variance made unbiased (as PyTorch keeps it), in the
+    /// running statistics' element type and on their device (which must be
+    /// the statistics' own).
     pub fn update_running(
         &self,
         running_mean: &Tensor,
         running_var: &Tensor,
         momentum: f64,
     ) -> (Tensor, Tensor) {
-        let c = self.mean.len();
+        let c = self.mean.numel();
         for (name, t) in [("running_mean", running_mean), ("running_var", running_var)] {
             assert!(
                 t.shape() == [c],
@@ -299,17 +338,22 @@ impl ChannelStats {
                 t.shape()
             );
         }
+        assert_eq!(
+            running_mean.dtype(),
+            running_var.dtype(),
+            "batch_norm: running_mean and running_var element types differ"
+        );
         assert!(
             self.count > 1,
             "batch_norm: training needs more than one value per channel (got {})",
             self.count
         );
         let unbias = self.count as f64 / (self.count - 1) as f64;
-        let blend = |old: &Tensor, new: &[f64], scale: f64| {
+        let blend = |old: &Tensor, new: &Tensor, scale: f64| {
             let v: Vec<f64> = old
                 .to_vec_f64()
                 .iter()
-                .zip(new)
+                .zip(new.as_slice::<f64>())
                 .map(|(o, b)| (1.0 - momentum) * o + momentum * b * scale)
                 .collect();
             Tensor::from_vec(v, &[c]).to_dtype(old.dtype())

@@ -20,6 +20,7 @@ pub use ops::conv::ConvParams;
 pub use ops::cost_volume::View;
 pub use ops::elementwise::{BinaryOp, UnaryOp};
 pub use ops::matmul::gemm;
+pub use ops::pool::MaxPoolIndices;
 pub use ops::reduce::ReduceOp;
 pub use ops::shape_ops::PadMode;
 pub use rng::Rng;

@@ -130,6 +130,25 @@ impl Pool2d {
         [self.n, self.c, self.h.input, self.w.input]
     }
 
+    /// The geometry as the GPU kernels take it.
+    #[cfg(feature = "cuda")]
+    fn geom(&self) -> crate::cuda::pool::PoolGeom {
+        let i = |v: usize| v as i64;
+        crate::cuda::pool::PoolGeom {
+            planes: i(self.n * self.c),
+            ih: i(self.h.input),
+            iw: i(self.w.input),
+            oh: i(self.h.output),
+            ow: i(self.w.output),
+            kh: i(self.h.kernel),
+            kw: i(self.w.kernel),
+            sh: i(self.h.stride),
+            sw: i(self.w.stride),
+            ph: i(self.h.pad),
+            pw: i(self.w.pad),
+        }
+    }
+
     fn check_grad(&self, op: &str, g: &Tensor) {
         assert!(
             g.shape() == self.out_shape(),
@@ -272,6 +291,47 @@ fn avg_plane_backward<T: Element>(p: &Pool2d, g: &[T], gx: &mut [T]) {
     }
 }
 
+/// Where each output of `max_pool2d` found its maximum: the index within
+/// its input plane, kept on the device of the input for the backward pass.
+pub struct MaxPoolIndices(Indices);
+
+enum Indices {
+    Host(Vec<u32>),
+    #[cfg(feature = "cuda")]
+    Cuda(crate::cuda::pool::DeviceIndices),
+}
+
+impl MaxPoolIndices {
+    pub fn len(&self) -> usize {
+        match &self.0 {
+            Indices::Host(v) => v.len(),
+            #[cfg(feature = "cuda")]
+            Indices::Cuda(d) => d.len(),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The indices on the host (copied from the device if they live there).
+    pub fn to_vec(&self) -> Vec<u32> {
+        match &self.0 {
+            Indices::Host(v) => v.clone(),
+            #[cfg(feature = "cuda")]
+            Indices::Cuda(d) => d.download(),
+        }
+    }
+
+    fn device(&self) -> crate::Device {
+        match &self.0 {
+            Indices::Host(_) => crate::Device::Cpu,
+            #[cfg(feature = "cuda")]
+            Indices::Cuda(d) => crate::Device::Cuda(d.device().ordinal()),
+        }
+    }
+}
+
 impl Tensor {
     /// Max pooling of an `N×C×H×W` tensor (padding acts as −∞). Returns the
     /// output and, per output element, the index of its maximum within the
@@ -281,13 +341,19 @@ impl Tensor {
         kernel: [usize; 2],
         stride: [usize; 2],
         padding: [usize; 2],
-    ) -> (Tensor, Vec<u32>) {
+    ) -> (Tensor, MaxPoolIndices) {
         let p = Pool2d::new("max_pool2d", self.shape(), kernel, stride, padding, false);
         assert!(
             p.in_plane() <= u32::MAX as usize,
             "max_pool2d: plane of {} values too large",
             p.in_plane()
         );
+        #[cfg(feature = "cuda")]
+        if let Some(x) = self.cuda_storage() {
+            let (y, idx) = crate::cuda::pool::max_pool2d(x, &p.geom());
+            let y = Tensor::from_cuda(y, p.out_shape().to_vec());
+            return (y, MaxPoolIndices(Indices::Cuda(idx)));
+        }
         let (ip, op) = (p.in_plane(), p.out_plane());
         let mut idx = vec![0u32; p.n * p.c * op];
         let y = crate::dispatch_dtype!(self.dtype(), T => {
@@ -299,7 +365,7 @@ impl Tensor {
             });
             Tensor::from_vec(y, &p.out_shape())
         });
-        (y, idx)
+        (y, MaxPoolIndices(Indices::Host(idx)))
     }
 
     /// Gradient of `max_pool2d` for an input of shape `input_shape`:
@@ -307,7 +373,7 @@ impl Tensor {
     #[allow(clippy::too_many_arguments)]
     pub fn max_pool2d_backward(
         &self,
-        indices: &[u32],
+        indices: &MaxPoolIndices,
         input_shape: &[usize],
         kernel: [usize; 2],
         stride: [usize; 2],
@@ -323,6 +389,21 @@ impl Tensor {
         );
         p.check_grad("max_pool2d_backward", self);
         assert_eq!(indices.len(), self.numel(), "max_pool2d_backward: indices");
+        assert!(
+            indices.device() == self.device(),
+            "max_pool2d_backward: gradient on {} and indices on {}",
+            self.device(),
+            indices.device()
+        );
+        let indices = match &indices.0 {
+            Indices::Host(v) => v,
+            #[cfg(feature = "cuda")]
+            Indices::Cuda(idx) => {
+                let g = self.cuda_storage().expect("checked: same device");
+                let gx = crate::cuda::pool::max_pool2d_backward(g, idx, &p.geom());
+                return Tensor::from_cuda(gx, p.in_shape().to_vec());
+            }
+        };
         let (ip, op) = (p.in_plane(), p.out_plane());
         crate::dispatch_dtype!(self.dtype(), T => {
             let g = self.as_slice::<T>();
@@ -353,6 +434,11 @@ impl Tensor {
             padding,
             ceil_mode,
         );
+        #[cfg(feature = "cuda")]
+        if let Some(x) = self.cuda_storage() {
+            let y = crate::cuda::pool::avg_pool2d(x, &p.geom());
+            return Tensor::from_cuda(y, p.out_shape().to_vec());
+        }
         let (ip, op) = (p.in_plane(), p.out_plane());
         crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
@@ -382,6 +468,11 @@ impl Tensor {
             ceil_mode,
         );
         p.check_grad("avg_pool2d_backward", self);
+        #[cfg(feature = "cuda")]
+        if let Some(g) = self.cuda_storage() {
+            let gx = crate::cuda::pool::avg_pool2d_backward(g, &p.geom());
+            return Tensor::from_cuda(gx, p.in_shape().to_vec());
+        }
         let (ip, op) = (p.in_plane(), p.out_plane());
         crate::dispatch_dtype!(self.dtype(), T => {
             let g = self.as_slice::<T>();

@@ -14,6 +14,7 @@ mod device;
 pub(crate) mod elementwise;
 mod launch;
 pub(crate) mod pool;
+pub(crate) mod resize;
 mod storage;
 
 pub use device::{available, device_count, CudaDevice, MemoryStats};
@@ -22,7 +23,7 @@ pub use storage::{CudaBuf, CudaStorage};
 
 /// Every kernel source of the backend (register new ones here), so that
 /// `check_kernel_sources` can compile them all without a GPU.
-const SOURCES: &[&KernelSource] = &[&elementwise::SOURCE, &pool::SOURCE];
+const SOURCES: &[&KernelSource] = &[&elementwise::SOURCE, &pool::SOURCE, &resize::SOURCE];
 
 /// Compile every kernel source for both element types with NVRTC alone (no
 /// driver or GPU needed) for the given virtual architecture, e.g.

@@ -165,14 +165,7 @@ fn run_passes(t: &Tensor, passes: &[(usize, AxisMap)]) -> Tensor {
     cur
 }
 
-/// The forward maps of the axes that change size, with each axis's
-/// output/input ratio.
-fn forward_maps(
-    op: &str,
-    input: &[usize],
-    size: &[usize],
-    align_corners: bool,
-) -> Vec<(f64, usize, AxisMap)> {
+fn check_sizes(op: &str, input: &[usize], size: &[usize]) {
     assert!(
         input.len() == size.len() + 2,
         "{op}: input of shape {input:?} does not have {} spatial dimensions",
@@ -182,6 +175,17 @@ fn forward_maps(
         input[2..].iter().chain(size).all(|&s| s > 0),
         "{op}: cannot resize {input:?} to {size:?} (empty spatial dimension)"
     );
+}
+
+/// The forward maps of the axes that change size, with each axis's
+/// output/input ratio.
+fn forward_maps(
+    op: &str,
+    input: &[usize],
+    size: &[usize],
+    align_corners: bool,
+) -> Vec<(f64, usize, AxisMap)> {
+    check_sizes(op, input, size);
     (0..size.len())
         .filter(|&a| input[a + 2] != size[a])
         .map(|a| {
@@ -201,6 +205,14 @@ impl Tensor {
     /// false: half-pixel centres (source coordinates clamped at 0);
     /// true: corner samples aligned.
     pub fn resize_linear(&self, size: &[usize], align_corners: bool) -> Tensor {
+        #[cfg(feature = "cuda")]
+        if let Some(x) = self.cuda_storage() {
+            check_sizes("resize", self.shape(), size);
+            let y = crate::cuda::resize::resize(x, self.shape(), size, align_corners);
+            let mut shape = self.shape()[..2].to_vec();
+            shape.extend_from_slice(size);
+            return Tensor::from_cuda(y, shape);
+        }
         let mut maps = forward_maps("resize", self.shape(), size, align_corners);
         // Shrinking axes first keeps the intermediate tensors small.
         maps.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -219,6 +231,17 @@ impl Tensor {
             self.shape(),
             input_shape
         );
+        #[cfg(feature = "cuda")]
+        if let Some(g) = self.cuda_storage() {
+            check_sizes("resize_backward", input_shape, &self.shape()[2..]);
+            let gx = crate::cuda::resize::resize_backward(
+                g,
+                input_shape,
+                &self.shape()[2..],
+                align_corners,
+            );
+            return Tensor::from_cuda(gx, input_shape.to_vec());
+        }
         let mut maps = forward_maps(
             "resize_backward",
             input_shape,

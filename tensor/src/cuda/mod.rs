@@ -13,17 +13,25 @@
 mod device;
 pub(crate) mod elementwise;
 mod launch;
+mod operands;
 pub(crate) mod pool;
 pub(crate) mod resize;
 mod storage;
+pub(crate) mod warp;
 
 pub use device::{available, device_count, CudaDevice, MemoryStats};
 pub(crate) use launch::{grid_1d, KernelSource, Launch};
+pub(crate) use operands::on_gpu;
 pub use storage::{CudaBuf, CudaStorage};
 
 /// Every kernel source of the backend (register new ones here), so that
 /// `check_kernel_sources` can compile them all without a GPU.
-const SOURCES: &[&KernelSource] = &[&elementwise::SOURCE, &pool::SOURCE, &resize::SOURCE];
+const SOURCES: &[&KernelSource] = &[
+    &elementwise::SOURCE,
+    &pool::SOURCE,
+    &resize::SOURCE,
+    &warp::SOURCE,
+];
 
 /// Compile every kernel source for both element types with NVRTC alone (no
 /// driver or GPU needed) for the given virtual architecture, e.g.

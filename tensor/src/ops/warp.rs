@@ -46,6 +46,12 @@ impl Tensor {
     /// Warp the image `self` by the disparity `disp` (`N×1×H×W`).
     pub fn warp(&self, disp: &Tensor, sign: f64) -> Tensor {
         let (_, c, h, w) = layout("warp", self, disp);
+        #[cfg(feature = "cuda")]
+        if let Some([img, d]) = crate::cuda::on_gpu("warp", [self, disp]) {
+            let dims = [self.shape()[0], c, h, w];
+            let out = crate::cuda::warp::warp(img, d, dims, sign);
+            return Tensor::from_cuda(out, self.shape().to_vec());
+        }
         crate::dispatch_dtype!(self.dtype(), T => {
             let img = self.as_slice::<T>();
             let d = disp.as_slice::<T>();
@@ -69,6 +75,12 @@ impl Tensor {
     /// source pixels.
     pub fn warp_backward_image(&self, disp: &Tensor, sign: f64) -> Tensor {
         let (_, c, h, w) = layout("warp_backward_image", self, disp);
+        #[cfg(feature = "cuda")]
+        if let Some([g, d]) = crate::cuda::on_gpu("warp_backward_image", [self, disp]) {
+            let dims = [self.shape()[0], c, h, w];
+            let gi = crate::cuda::warp::warp_backward_image(g, d, dims, sign);
+            return Tensor::from_cuda(gi, self.shape().to_vec());
+        }
         crate::dispatch_dtype!(self.dtype(), T => {
             let g = self.as_slice::<T>();
             let d = disp.as_slice::<T>();
@@ -101,6 +113,17 @@ impl Tensor {
             g.shape(),
             self.shape()
         );
+        assert_eq!(
+            g.dtype(),
+            self.dtype(),
+            "warp_backward_disp: gradient and image element types differ"
+        );
+        #[cfg(feature = "cuda")]
+        if let Some([img, d, gs]) = crate::cuda::on_gpu("warp_backward_disp", [self, disp, g]) {
+            let dims = [self.shape()[0], c, h, w];
+            let gd = crate::cuda::warp::warp_backward_disp(img, d, gs, dims, sign);
+            return Tensor::from_cuda(gd, disp.shape().to_vec());
+        }
         crate::dispatch_dtype!(self.dtype(), T => {
             let img = self.as_slice::<T>();
             let gs = g.as_slice::<T>();

@@ -10,6 +10,7 @@
 //!
 //! Work is queued on the device's stream; only copies to the host wait.
 
+pub(crate) mod cost_volume;
 mod device;
 pub(crate) mod elementwise;
 mod launch;
@@ -31,6 +32,7 @@ const SOURCES: &[&KernelSource] = &[
     &pool::SOURCE,
     &resize::SOURCE,
     &warp::SOURCE,
+    &cost_volume::SOURCE,
 ];
 
 /// Compile every kernel source for both element types with NVRTC alone (no

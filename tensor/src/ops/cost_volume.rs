@@ -53,6 +53,12 @@ impl Tensor {
         };
         let plane = h * w;
         let shape = [n, 2 * f, levels, h, w];
+        #[cfg(feature = "cuda")]
+        if let Some([a, b]) = crate::cuda::on_gpu("cost_volume", [own, other]) {
+            let right_view = view == View::Right;
+            let out = crate::cuda::cost_volume::cost_volume(a, b, [n, f, h, w], levels, right_view);
+            return Tensor::from_cuda(out, shape.to_vec());
+        }
         crate::dispatch_dtype!(self.dtype(), T => {
             let (a, b) = (own.as_slice::<T>(), other.as_slice::<T>());
             let len = n * 2 * f * levels * plane;
@@ -84,6 +90,24 @@ impl Tensor {
             "cost_volume_backward: gradient of shape {s:?} is not N×2F×L×H×W"
         );
         let (n, f, levels, h, w) = (s[0], s[1] / 2, s[2], s[3], s[4]);
+        #[cfg(feature = "cuda")]
+        if let Some(g) = self.cuda_storage() {
+            let dims = [n, f, h, w];
+            let (own, other) = crate::cuda::cost_volume::cost_volume_backward(
+                g,
+                dims,
+                levels,
+                view == View::Right,
+            );
+            let (own, other) = (
+                Tensor::from_cuda(own, dims.to_vec()),
+                Tensor::from_cuda(other, dims.to_vec()),
+            );
+            return match view {
+                View::Left => (own, other),
+                View::Right => (other, own),
+            };
+        }
         let plane = h * w;
         crate::dispatch_dtype!(self.dtype(), T => {
             let g = self.as_slice::<T>();

@@ -10,6 +10,7 @@
 //!
 //! Work is queued on the device's stream; only copies to the host wait.
 
+pub(crate) mod batch_norm;
 pub(crate) mod cost_volume;
 mod device;
 pub(crate) mod elementwise;
@@ -33,6 +34,7 @@ const SOURCES: &[&KernelSource] = &[
     &resize::SOURCE,
     &warp::SOURCE,
     &cost_volume::SOURCE,
+    &batch_norm::SOURCE,
 ];
 
 /// Compile every kernel source for both element types with NVRTC alone (no

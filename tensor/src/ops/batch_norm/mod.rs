@@ -188,6 +188,19 @@ impl Tensor {
             "batch_norm: input of shape {:?} has no values per channel",
             self.shape()
         );
+        #[cfg(feature = "cuda")]
+        if let Some([x, w, b]) = crate::cuda::on_gpu("batch_norm", [self, weight, bias]) {
+            let [mean, var, invstd] = crate::cuda::batch_norm::stats(x, (n, c, s), eps);
+            let y = crate::cuda::batch_norm::apply(x, &mean, &invstd, w, b, (n, c, s));
+            let vector = |v| Tensor::from_cuda(v, vec![c]);
+            let stats = ChannelStats {
+                mean: vector(mean),
+                var: vector(var),
+                invstd: vector(invstd),
+                count: n * s,
+            };
+            return (Tensor::from_cuda(y, self.shape().to_vec()), stats);
+        }
         let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
         let (y, stats) = crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
@@ -218,6 +231,11 @@ impl Tensor {
             "batch_norm: variance of shape {:?} is not a vector [C]",
             self.shape()
         );
+        #[cfg(feature = "cuda")]
+        if let Some(v) = self.cuda_storage() {
+            let out = crate::cuda::batch_norm::invstd(v, eps);
+            return Tensor::from_cuda(out, self.shape().to_vec());
+        }
         let v: Vec<f64> = self.to_vec_f64().iter().map(|&v| invstd(v, eps)).collect();
         Tensor::from_vec(v, self.shape())
     }
@@ -237,6 +255,13 @@ impl Tensor {
         check_param("bias", bias, c, self);
         check_stat("mean", mean, c);
         check_stat("invstd", invstd, c);
+        #[cfg(feature = "cuda")]
+        if let Some([x, m, is, w, b]) =
+            crate::cuda::on_gpu("batch_norm", [self, mean, invstd, weight, bias])
+        {
+            let y = crate::cuda::batch_norm::apply(x, m, is, w, b, (n, c, s));
+            return Tensor::from_cuda(y, self.shape().to_vec());
+        }
         let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
         let (mean, invstd) = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
         crate::dispatch_dtype!(self.dtype(), T => {
@@ -274,6 +299,18 @@ impl Tensor {
         check_param("weight", weight, c, self);
         check_stat("mean", mean, c);
         check_stat("invstd", invstd, c);
+        #[cfg(feature = "cuda")]
+        if let Some([x, gs, m, is, w]) =
+            crate::cuda::on_gpu("batch_norm_backward", [self, g, mean, invstd, weight])
+        {
+            let [gx, gw, gb] =
+                crate::cuda::batch_norm::backward(x, gs, m, is, w, (n, c, s), batch_stats);
+            return (
+                Tensor::from_cuda(gx, self.shape().to_vec()),
+                Tensor::from_cuda(gw, vec![c]),
+                Tensor::from_cuda(gb, vec![c]),
+            );
+        }
         let w = weight.to_vec_f64();
         let (mean, invstd) = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
         crate::dispatch_dtype!(self.dtype(), T => {
@@ -349,6 +386,17 @@ impl ChannelStats {
             self.count
         );
         let unbias = self.count as f64 / (self.count - 1) as f64;
+        #[cfg(feature = "cuda")]
+        if let Some([om, ov, m, v]) = crate::cuda::on_gpu(
+            "batch_norm: running statistics",
+            [running_mean, running_var, &self.mean, &self.var],
+        ) {
+            let (nm, nv) = crate::cuda::batch_norm::update_running(om, ov, m, v, momentum, unbias);
+            return (
+                Tensor::from_cuda(nm, vec![c]),
+                Tensor::from_cuda(nv, vec![c]),
+            );
+        }
         let blend = |old: &Tensor, new: &Tensor, scale: f64| {
             let v: Vec<f64> = old
                 .to_vec_f64()

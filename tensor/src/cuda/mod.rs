@@ -10,17 +10,23 @@
 //!
 //! Work is queued on the device's stream; only copies to the host wait.
 
+pub(crate) mod batch_norm;
 pub(crate) mod conv;
+pub(crate) mod cost_volume;
 mod device;
 pub(crate) mod elementwise;
 mod launch;
 pub(crate) mod matmul;
+mod operands;
 pub(crate) mod optim;
+pub(crate) mod pool;
 pub(crate) mod reduce;
+pub(crate) mod resize;
 pub(crate) mod shape;
 pub(crate) mod soft_argmin;
 pub(crate) mod softmax;
 mod storage;
+pub(crate) mod warp;
 
 pub use conv::{
     allow_tf32, conv_deterministic, cudnn_available, force_conv_fallback, set_allow_tf32,
@@ -28,6 +34,7 @@ pub use conv::{
 };
 pub use device::{available, device_count, CudaDevice};
 pub(crate) use launch::{grid_1d, KernelSource, Launch};
+pub(crate) use operands::on_gpu;
 pub use storage::{CudaBuf, CudaStorage};
 
 /// Every kernel source of the backend (register new ones here), so that
@@ -40,6 +47,11 @@ const SOURCES: &[&KernelSource] = &[
     &softmax::SOURCE,
     &soft_argmin::SOURCE,
     &optim::SOURCE,
+    &pool::SOURCE,
+    &resize::SOURCE,
+    &warp::SOURCE,
+    &cost_volume::SOURCE,
+    &batch_norm::SOURCE,
 ];
 
 /// Compile every kernel source for both element types with NVRTC alone (no

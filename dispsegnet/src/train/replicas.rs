@@ -1,14 +1,17 @@
 //! Data-parallel training on CPU threads (issue 10). `--replicas N` runs N
-//! copies of the model: rank 0 on the caller's thread (it also validates,
-//! logs and writes the checkpoints), ranks 1..N on threads of their own.
-//! Each step takes N consecutive pairs of the loader's sequence, pair r to
-//! replica r, so the global batch is N pairs (the model trains on one pair
-//! per replica). The replicas start from rank 0's weights, buffers and
-//! Adam state (which may come from a checkpoint of any replica count),
-//! average their gradients (layers' `GradSync`) and each take the same
-//! Adam step, so they stay identical and a checkpoint is a single-replica
-//! one. Batch norm uses each replica's own statistics, rank 0's running
-//! statistics given to all before each step, unless `--sync-bn`.
+//! copies of the model: rank 0 driven by the caller (which also validates,
+//! logs and writes the checkpoints, once), ranks 1..N on threads of their
+//! own. Each step takes N consecutive pairs of the loader's sequence, pair
+//! r to replica r, so the global batch is N pairs (the model trains on one
+//! pair per replica; there is no batch that N could fail to divide). The
+//! replicas start from rank 0's weights, buffers and Adam state (which may
+//! come from a checkpoint of any replica count), average their gradients
+//! (layers' `GradSync`) and each take the same Adam step, so they stay
+//! identical and a checkpoint is a single-replica one. A run resumed with
+//! N replicas goes on at pair step·N of the sequence: with the count it
+//! was saved with, it sees what the uninterrupted run saw. Batch norm uses
+//! each replica's own statistics, rank 0's running statistics given to all
+//! before each step (as DDP's `broadcast_buffers`), unless `--sync-bn`.
 //!
 //! Each replica computes inside a rayon pool of its own share of the cores
 //! (the global pool's size over N, at least 1), so N replicas with
@@ -79,7 +82,7 @@ pub fn default_threads(replicas: usize) -> usize {
 pub struct Replicas {
     comm: Option<Arc<dyn Communicator>>,
     grads: Option<GradSync>,
-    /// None with one replica: it uses the global pool.
+    /// None where the global pool has the threads asked for.
     pool: Option<rayon::ThreadPool>,
     jobs: Vec<Sender<StereoSample>>,
     workers: Vec<JoinHandle<()>>,
@@ -183,7 +186,9 @@ impl Replicas {
         Ok(Replicas {
             comm: Some(comm),
             grads: Some(grads),
-            pool: (n > 1).then(|| pool(threads)).transpose()?,
+            pool: (threads != rayon::current_num_threads())
+                .then(|| pool(threads))
+                .transpose()?,
             jobs,
             workers,
             weights,

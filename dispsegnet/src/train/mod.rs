@@ -4,6 +4,7 @@ pub mod checkpoints;
 pub mod config;
 pub mod log;
 pub mod replicas;
+pub mod resources;
 mod run;
 pub mod step;
 

@@ -10,18 +10,37 @@
 //!
 //! Work is queued on the device's stream; only copies to the host wait.
 
+pub(crate) mod conv;
 mod device;
 pub(crate) mod elementwise;
 mod launch;
+pub(crate) mod matmul;
+pub(crate) mod optim;
+pub(crate) mod reduce;
+pub(crate) mod shape;
+pub(crate) mod soft_argmin;
+pub(crate) mod softmax;
 mod storage;
 
+pub use conv::{
+    allow_tf32, conv_deterministic, cudnn_available, force_conv_fallback, set_allow_tf32,
+    set_conv_deterministic,
+};
 pub use device::{available, device_count, CudaDevice};
 pub(crate) use launch::{grid_1d, KernelSource, Launch};
 pub use storage::{CudaBuf, CudaStorage};
 
 /// Every kernel source of the backend (register new ones here), so that
 /// `check_kernel_sources` can compile them all without a GPU.
-const SOURCES: &[&KernelSource] = &[&elementwise::SOURCE];
+const SOURCES: &[&KernelSource] = &[
+    &elementwise::SOURCE,
+    &conv::SOURCE,
+    &reduce::SOURCE,
+    &shape::SOURCE,
+    &softmax::SOURCE,
+    &soft_argmin::SOURCE,
+    &optim::SOURCE,
+];
 
 /// Compile every kernel source for both element types with NVRTC alone (no
 /// driver or GPU needed) for the given virtual architecture, e.g.

@@ -395,6 +395,8 @@ impl Tensor {
             self.device(),
             indices.device()
         );
+        // Without the `cuda` feature this match has one arm.
+        #[allow(clippy::infallible_destructuring_match)]
         let indices = match &indices.0 {
             Indices::Host(v) => v,
             #[cfg(feature = "cuda")]

@@ -332,6 +332,20 @@ impl MaxPoolIndices {
     }
 }
 
+/// Each output's gradient `g` added to its maximum.
+fn max_backward_cpu(p: &Pool2d, g: &Tensor, indices: &[u32]) -> Tensor {
+    let (ip, op) = (p.in_plane(), p.out_plane());
+    crate::dispatch_dtype!(g.dtype(), T => {
+        let g = g.as_slice::<T>();
+        let gx = build_chunks(p.n * p.c * ip, ip, ip + g.len(), |i, out: &mut [T]| {
+            for (&gv, &at) in g[i * op..(i + 1) * op].iter().zip(&indices[i * op..(i + 1) * op]) {
+                out[at as usize] += gv;
+            }
+        });
+        Tensor::from_vec(gx, &p.in_shape())
+    })
+}
+
 impl Tensor {
     /// Max pooling of an `N×C×H×W` tensor (padding acts as −∞). Returns the
     /// output and, per output element, the index of its maximum within the
@@ -395,25 +409,15 @@ impl Tensor {
             self.device(),
             indices.device()
         );
-        let indices = match &indices.0 {
-            Indices::Host(v) => v,
+        match &indices.0 {
+            Indices::Host(v) => max_backward_cpu(&p, self, v),
             #[cfg(feature = "cuda")]
             Indices::Cuda(idx) => {
                 let g = self.cuda_storage().expect("checked: same device");
                 let gx = crate::cuda::pool::max_pool2d_backward(g, idx, &p.geom());
-                return Tensor::from_cuda(gx, p.in_shape().to_vec());
+                Tensor::from_cuda(gx, p.in_shape().to_vec())
             }
-        };
-        let (ip, op) = (p.in_plane(), p.out_plane());
-        crate::dispatch_dtype!(self.dtype(), T => {
-            let g = self.as_slice::<T>();
-            let gx = build_chunks(p.n * p.c * ip, ip, ip + g.len(), |i, out: &mut [T]| {
-                for (&gv, &at) in g[i * op..(i + 1) * op].iter().zip(&indices[i * op..(i + 1) * op]) {
-                    out[at as usize] += gv;
-                }
-            });
-            Tensor::from_vec(gx, &p.in_shape())
-        })
+        }
     }
 
     /// Average pooling of an `N×C×H×W` tensor. Padded zeros count in the

@@ -14,8 +14,9 @@ out=.device-carry/bin
 rm -rf "$out"
 mkdir -p "$out"
 filter=${1:-cuda_}
+# Test targets only (their profile says "test":true), not examples.
 cargo test --workspace --features cuda --no-run --message-format=json 2>/dev/null |
-    grep -o '"executable":"[^"]*"' | sed 's/"executable":"//; s/"$//' |
+    grep '"test":true' | grep -o '"executable":"[^"]*"' | sed 's/"executable":"//; s/"$//' |
     while read -r exe; do
         name=$(basename "$exe")
         case "$name" in
@@ -23,7 +24,8 @@ cargo test --workspace --features cuda --no-run --message-format=json 2>/dev/nul
         esac
     done
 cargo build --release --features cuda -p dispsegnet --bins 2>/dev/null
-for b in train eval infer bench-model; do
+# What travels must stay small (a device call carries at most 64 MiB).
+for b in train bench-model; do
     [ -f "target/release/$b" ] && cp "target/release/$b" "$out/"
 done
 strip "$out"/* 2>/dev/null || true

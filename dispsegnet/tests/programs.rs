@@ -2,35 +2,12 @@
 //! eval and infer on its checkpoint, and bad input of every kind, each a
 //! one-line error naming what is wrong, a non-zero exit, no panic.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod support;
+
+use std::process::Output;
 
 use layers::checkpoint::Checkpoint;
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dispsegnet-programs-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(bin: &str, args: &[&str]) -> Output {
-    let exe = match bin {
-        "train" => env!("CARGO_BIN_EXE_train"),
-        "eval" => env!("CARGO_BIN_EXE_eval"),
-        "infer" => env!("CARGO_BIN_EXE_infer"),
-        "synth" => env!("CARGO_BIN_EXE_synth"),
-        other => panic!("no binary {other}"),
-    };
-    Command::new(exe)
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).to_string()
-}
+use support::{checkpoint_tensors as tensors, run, stderr, temp_dir};
 
 /// A failed run: non-zero exit, no panic, a message containing `needle`.
 #[track_caller]
@@ -73,16 +50,6 @@ fn train_args<'a>(out: &'a str, data: &'a str, steps: &'a str) -> Vec<&'a str> {
         "1",
         "--quiet",
     ]
-}
-
-fn tensors(path: &Path) -> Vec<(String, Vec<f64>)> {
-    let c = Checkpoint::read(path).unwrap();
-    let mut names: Vec<String> = c.names().map(String::from).collect();
-    names.sort();
-    names
-        .into_iter()
-        .map(|n| (n.clone(), c.tensor(&n).unwrap().to_vec_f64()))
-        .collect()
 }
 
 #[test]

@@ -3,27 +3,15 @@
 //! weights of the uninterrupted one; its checkpoint resumes on 1 or 3
 //! replicas; bad parallel flags are one-line errors.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod support;
 
-use layers::checkpoint::Checkpoint;
+use std::path::Path;
+use std::process::Output;
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("dispsegnet-replicas-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use support::{checkpoint_tensors as tensors, stderr, temp_dir};
 
 fn train(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_train"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).to_string()
+    support::run("train", args)
 }
 
 /// A very small run (64×128 generated pairs) of `steps` steps.
@@ -51,19 +39,6 @@ fn args<'a>(out: &'a Path, data: &'a Path, steps: &'a str, more: &[&'a str]) -> 
     ];
     v.extend(more);
     v
-}
-
-fn tensors(path: &Path) -> Vec<(String, Vec<f64>)> {
-    let c = Checkpoint::read(path).unwrap();
-    let mut names: Vec<String> = c.names().map(String::from).collect();
-    names.sort();
-    names
-        .into_iter()
-        .map(|n| {
-            let t = c.tensor(&n).unwrap().to_vec_f64();
-            (n, t)
-        })
-        .collect()
 }
 
 fn steps_logged(out: &Path) -> usize {

@@ -1,4 +1,4 @@
-//! Helpers of the reliability tests: scratch folders, running the programs,
+//! Helpers of the program tests: scratch folders, running the programs,
 //! the shape of a refusal, snapshots of the user's files, tiny data sets
 //! and checkpoints. (Each test file uses a part of them.)
 #![allow(dead_code)]
@@ -11,13 +11,11 @@ use std::process::{Command, Output};
 
 use dispsegnet::data::synth::{write_dataset, SynthConfig};
 use dispsegnet::model::{DispSegNet, Preset};
+use layers::checkpoint::Checkpoint;
 
 /// An empty scratch folder for this test process.
 pub fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "dispsegnet-reliability-{}-{name}",
-        std::process::id()
-    ));
+    let d = std::env::temp_dir().join(format!("dispsegnet-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -122,4 +120,18 @@ pub fn tiny_checkpoint(path: &Path) {
     let mut meta = BTreeMap::new();
     meta.insert("preset".to_string(), "tiny".to_string());
     layers::checkpoint::save(path, &model, None, &meta).unwrap();
+}
+
+/// Every tensor of a checkpoint by name, in name order.
+pub fn checkpoint_tensors(path: &Path) -> Vec<(String, Vec<f64>)> {
+    let c = Checkpoint::read(path).unwrap();
+    let mut names: Vec<String> = c.names().map(String::from).collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let t = c.tensor(&n).unwrap().to_vec_f64();
+            (n, t)
+        })
+        .collect()
 }

@@ -109,8 +109,8 @@ fn backward_kernel<T: Element>(
     let (n, levels, h, w) = shape;
     let taps = typed_taps::<T>(levels, d);
     let plane = h * w;
-    // One chunk per (image, level): the gradient of each row is computed
-    // for all levels at once, so chunks are whole images here.
+    // One chunk per image: each row's gradient touches all L levels of
+    // that row, so an image's L planes are written together.
     build_chunks(
         n * levels * plane,
         levels * plane,

@@ -44,13 +44,14 @@ pub(super) fn labels_tensor(s: &StereoSample, like: &Tensor) -> Option<Tensor> {
 }
 
 /// The first parameter whose gradient holds a NaN or an infinity. One
-/// value comes back from the device: Σ 0·g over every gradient, which is
-/// NaN exactly when some value is not finite; only then are they searched.
+/// value comes back from the device: the sum of every gradient, which is
+/// not finite whenever some value is not (and, rarely, when finite values
+/// overflow); only then are the gradients searched one by one.
 fn non_finite_grad(model: &DispSegNet) -> Option<String> {
     let mut probe: Option<Tensor> = None;
     model.visit_params("", &mut |_, p| {
         if let Some(g) = p.grad() {
-            let s = g.mul_scalar(0.0).sum_all();
+            let s = g.sum_all();
             probe = Some(match probe.take() {
                 Some(t) => t.add(&s),
                 None => s,
@@ -103,6 +104,16 @@ impl Replica<'_> {
             left: left.clone(),
             right: right.clone(),
         };
+        // The running statistics before this batch (buffers are replaced,
+        // never written in place, so these are copy-free snapshots): a
+        // batch with a non-finite loss or gradient puts them back, so its
+        // NaNs never reach a checkpoint.
+        let buffers_before: Vec<Tensor> = self
+            .model
+            .named_buffers()
+            .iter()
+            .map(|(_, b)| b.get())
+            .collect();
         let forward = || {
             let out = self
                 .model
@@ -146,6 +157,11 @@ impl Replica<'_> {
             // The averaged gradients are the same on every replica.
             problem =
                 non_finite_grad(self.model).map(|p| format!("gradient of '{p}' is not finite"));
+        }
+        if problem.is_some() {
+            for ((_, b), before) in self.model.named_buffers().iter().zip(buffers_before) {
+                b.set(before);
+            }
         }
         Ok(StepOutcome {
             loss,

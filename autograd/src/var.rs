@@ -2,6 +2,12 @@
 //! produced by an op remembers its parents and a backward closure (its
 //! vector-Jacobian product); `backward` walks them in reverse topological
 //! order, as micrograd does.
+//!
+//! The graph links graph nodes, not values: an op's result is kept alive
+//! by the `Var` handles the program holds and by the backward closures
+//! that saved it, not by the ops that consumed it. So, as in PyTorch, a
+//! value no backward needs is freed as soon as the program drops it, and a
+//! saved one as soon as the last closure that saved it has run.
 
 use std::cell::Cell;
 use std::collections::HashMap;
@@ -10,6 +16,8 @@ use std::sync::{Arc, Mutex, RwLock};
 
 use tensor::Tensor;
 
+use crate::profile::{self, Phase};
+
 /// A backward closure: given the gradient of the op's output, the gradient
 /// of each parent (None where a parent gets none). Called at most once, so
 /// the tensors it saved are freed as soon as it has run.
@@ -17,23 +25,57 @@ pub type BackwardFn = Box<dyn FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sy
 
 struct GradFn {
     name: &'static str,
-    parents: Vec<Var>,
+    parents: Vec<Parent>,
     backward: BackwardFn,
+}
+
+/// What an op keeps of one of its inputs.
+#[derive(Clone)]
+enum Parent {
+    /// Needs no gradient: nothing.
+    Constant,
+    /// A leaf that collects a gradient: the whole handle (its value is
+    /// owned by a module or the caller anyway; the leaf hook is given it).
+    Leaf(Var),
+    /// Another op's result: its graph node only, not its value.
+    Op(Arc<Node>),
+}
+
+impl Parent {
+    fn of(v: &Var) -> Parent {
+        match (v.requires_grad(), v.node.is_op) {
+            (false, _) => Parent::Constant,
+            (true, false) => Parent::Leaf(v.clone()),
+            (true, true) => Parent::Op(v.node.clone()),
+        }
+    }
+
+    fn node(&self) -> Option<&Arc<Node>> {
+        match self {
+            Parent::Constant => None,
+            Parent::Leaf(v) => Some(&v.node),
+            Parent::Op(n) => Some(n),
+        }
+    }
 }
 
 struct Node {
     id: u64,
-    value: RwLock<Tensor>,
     requires_grad: bool,
     /// Produced by a recorded op (its closure may since have run).
     is_op: bool,
+    /// The value's shape, to check the gradients backward gives it.
+    shape: Box<[usize]>,
     grad: Mutex<Option<Tensor>>,
     grad_fn: Mutex<Option<GradFn>>,
 }
 
-/// A node of the computation graph. Clones share the node.
+/// A node of the computation graph with its value. Clones share both.
 #[derive(Clone)]
-pub struct Var(Arc<Node>);
+pub struct Var {
+    node: Arc<Node>,
+    value: Arc<RwLock<Tensor>>,
+}
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(0);
 
@@ -79,14 +121,17 @@ impl Drop for NoGradGuard {
 
 impl Var {
     fn new_node(value: Tensor, requires_grad: bool, grad_fn: Option<GradFn>) -> Var {
-        Var(Arc::new(Node {
-            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
-            value: RwLock::new(value),
-            requires_grad,
-            is_op: grad_fn.is_some(),
-            grad: Mutex::new(None),
-            grad_fn: Mutex::new(grad_fn),
-        }))
+        Var {
+            node: Arc::new(Node {
+                id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
+                requires_grad,
+                is_op: grad_fn.is_some(),
+                shape: value.shape().into(),
+                grad: Mutex::new(None),
+                grad_fn: Mutex::new(grad_fn),
+            }),
+            value: Arc::new(RwLock::new(value)),
+        }
     }
 
     /// A leaf: an input or a parameter.
@@ -113,10 +158,13 @@ impl Var {
         parents: &[&Var],
         backward: impl FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync + 'static,
     ) -> Var {
+        if profile::active() {
+            profile::mark(Phase::Forward, name, value.device());
+        }
         if is_grad_enabled() && parents.iter().any(|p| p.requires_grad()) {
             let grad_fn = GradFn {
                 name,
-                parents: parents.iter().map(|p| (*p).clone()).collect(),
+                parents: parents.iter().copied().map(Parent::of).collect(),
                 backward: Box::new(backward),
             };
             Var::new_node(value, true, Some(grad_fn))
@@ -127,17 +175,17 @@ impl Var {
 
     /// Would an op on this value be recorded? (Saves work in op code.)
     pub fn requires_grad(&self) -> bool {
-        self.0.requires_grad
+        self.node.requires_grad
     }
 
     /// The current value (a cheap clone of the tensor handle).
     pub fn value(&self) -> Tensor {
-        self.0.value.read().expect("value lock poisoned").clone()
+        self.value.read().expect("value lock poisoned").clone()
     }
 
     /// Replace a leaf's value (an optimiser step). The shape must not change.
     pub fn set_value(&self, value: Tensor) {
-        let mut v = self.0.value.write().expect("value lock poisoned");
+        let mut v = self.value.write().expect("value lock poisoned");
         assert_eq!(
             v.shape(),
             value.shape(),
@@ -154,11 +202,11 @@ impl Var {
 
     /// The accumulated gradient of a leaf.
     pub fn grad(&self) -> Option<Tensor> {
-        self.0.grad.lock().expect("grad lock poisoned").clone()
+        self.node.grad.lock().expect("grad lock poisoned").clone()
     }
 
     pub fn set_grad(&self, grad: Option<Tensor>) {
-        *self.0.grad.lock().expect("grad lock poisoned") = grad;
+        *self.node.grad.lock().expect("grad lock poisoned") = grad;
     }
 
     pub fn zero_grad(&self) {
@@ -172,12 +220,12 @@ impl Var {
 
     /// Stable identity of the node (shared by clones).
     pub fn id(&self) -> u64 {
-        self.0.id
+        self.node.id
     }
 
     /// The name of the op that produced this value, if it was recorded.
     pub fn op_name(&self) -> Option<&'static str> {
-        self.0
+        self.node
             .grad_fn
             .lock()
             .expect("grad_fn lock poisoned")
@@ -211,7 +259,7 @@ impl Var {
     pub fn backward_with_hook(&self, upstream: &Tensor, ready: &mut dyn FnMut(&Var)) {
         run_backward(self, upstream, &[], &mut |leaf, g| {
             {
-                let mut slot = leaf.0.grad.lock().expect("grad lock poisoned");
+                let mut slot = leaf.node.grad.lock().expect("grad lock poisoned");
                 *slot = Some(match slot.take() {
                     Some(old) => old.add(&g),
                     None => g,
@@ -231,30 +279,37 @@ pub fn grad(output: &Var, upstream: &Tensor, inputs: &[&Var]) -> Vec<Option<Tens
     ids.iter().map(|id| wanted.remove(id)).collect()
 }
 
-/// The nodes under `root` in DFS post-order, and how many times each leaf
-/// is an input of a recorded op among them.
-fn topo_order(root: &Var) -> (Vec<Var>, HashMap<u64, usize>) {
+/// The nodes under `root` (the root first as a parent handle) in DFS
+/// post-order, and how many times each leaf is an input of a recorded op
+/// among them.
+fn topo_order(root: Parent) -> (Vec<Parent>, HashMap<u64, usize>) {
     // Iterative DFS post-order over nodes that have a recorded op.
     let mut order = Vec::new();
     let mut uses = HashMap::new();
     let mut visited = std::collections::HashSet::new();
-    let mut stack: Vec<(Var, bool)> = vec![(root.clone(), false)];
-    while let Some((v, expanded)) = stack.pop() {
+    let mut stack: Vec<(Parent, bool)> = vec![(root, false)];
+    while let Some((p, expanded)) = stack.pop() {
+        let node = p
+            .node()
+            .expect("only parents that need a gradient are walked")
+            .clone();
         if expanded {
-            order.push(v);
+            order.push(p);
             continue;
         }
-        if !visited.insert(v.id()) {
+        if !visited.insert(node.id) {
             continue;
         }
-        stack.push((v.clone(), true));
-        if let Some(g) = v.0.grad_fn.lock().expect("grad_fn lock poisoned").as_ref() {
-            for p in g.parents.iter().filter(|p| p.requires_grad()) {
-                if !p.0.is_op {
-                    *uses.entry(p.id()).or_insert(0) += 1;
+        stack.push((p, true));
+        let grad_fn = node.grad_fn.lock().expect("grad_fn lock poisoned");
+        if let Some(g) = grad_fn.as_ref() {
+            for parent in &g.parents {
+                let Some(pn) = parent.node() else { continue };
+                if !pn.is_op {
+                    *uses.entry(pn.id).or_insert(0) += 1;
                 }
-                if !visited.contains(&p.id()) {
-                    stack.push((p.clone(), false));
+                if !visited.contains(&pn.id) {
+                    stack.push((parent.clone(), false));
                 }
             }
         }
@@ -285,24 +340,29 @@ fn run_backward(
     if !root.requires_grad() {
         return wanted;
     }
-    let (order, mut uses) = topo_order(root);
+    let (order, mut uses) = topo_order(Parent::of(root));
+    let profiling = profile::active();
+    if profiling {
+        profile::reset_clock(upstream.device());
+    }
     let mut pending: HashMap<u64, Tensor> = HashMap::new();
     pending.insert(root.id(), upstream.clone());
-    for node in order.iter().rev() {
-        let Some(g) = pending.remove(&node.id()) else {
+    for handle in order.iter().rev() {
+        let node = handle.node().expect("walked nodes need a gradient");
+        let Some(g) = pending.remove(&node.id) else {
             continue;
         };
-        if wanted_ids.contains(&node.id()) {
-            wanted.insert(node.id(), g.clone());
+        if wanted_ids.contains(&node.id) {
+            wanted.insert(node.id, g.clone());
         }
-        let grad_fn = node.0.grad_fn.lock().expect("grad_fn lock poisoned").take();
+        let grad_fn = node.grad_fn.lock().expect("grad_fn lock poisoned").take();
         let Some(grad_fn) = grad_fn else {
             assert!(
-                !node.0.is_op,
+                !node.is_op,
                 "backward: this graph was already differentiated once and its saved tensors freed; run the forward again"
             );
-            if wanted_ids.is_empty() {
-                on_leaf(node, g);
+            if let (true, Parent::Leaf(leaf)) = (wanted_ids.is_empty(), handle) {
+                on_leaf(leaf, g);
             }
             continue;
         };
@@ -320,33 +380,34 @@ fn run_backward(
             parents.len()
         );
         for (p, pg) in parents.iter().zip(parent_grads) {
-            if !p.requires_grad() {
-                continue;
-            }
+            let Some(pn) = p.node() else { continue };
             if let Some(pg) = pg {
-                let ps = p.value();
                 assert_eq!(
                     pg.shape(),
-                    ps.shape(),
+                    &pn.shape[..],
                     "{name}: backward gave a gradient of shape {:?} for an input of shape {:?}",
                     pg.shape(),
-                    ps.shape()
+                    pn.shape
                 );
-                let acc = match pending.remove(&p.id()) {
+                let acc = match pending.remove(&pn.id) {
                     Some(old) => old.add(&pg),
                     None => pg,
                 };
-                pending.insert(p.id(), acc);
+                pending.insert(pn.id, acc);
             }
-            if wanted_ids.is_empty() && !p.0.is_op {
-                let left = uses.get_mut(&p.id()).expect("every use is counted");
+            if let (true, Parent::Leaf(leaf)) = (wanted_ids.is_empty(), p) {
+                let left = uses.get_mut(&pn.id).expect("every use is counted");
                 *left -= 1;
                 if *left == 0 {
-                    if let Some(g) = pending.remove(&p.id()) {
-                        on_leaf(p, g);
+                    if let Some(g) = pending.remove(&pn.id) {
+                        on_leaf(leaf, g);
                     }
                 }
             }
+        }
+        if profiling {
+            // The closure's kernels and the accumulation of what it gave.
+            profile::mark(Phase::Backward, name, g.device());
         }
     }
     wanted

@@ -59,3 +59,36 @@ fn saved_tensors_are_released_after_backward() {
     y.backward();
     y.backward();
 }
+
+/// Whether `t` is the only handle on its buffer: `make_mut` copies a shared
+/// buffer, and writes in place into an unshared one.
+fn sole_owner(mut t: Tensor) -> bool {
+    let before = t.as_slice::<f64>().as_ptr();
+    before == t.make_mut::<f64>().as_ptr()
+}
+
+#[test]
+fn the_graph_keeps_only_what_backward_needs() {
+    let x = Var::param(Tensor::from_vec(vec![1.0f64, 2.0], &[2]));
+    // `affine` saves nothing: once the program drops `y`, the graph of `z`
+    // must not keep y's value alive (PyTorch frees it too).
+    let y = x.add_scalar(1.0);
+    let z = y.mul_scalar(2.0).sum_all();
+    let value = y.value();
+    drop(y);
+    assert!(sole_owner(value), "the graph still holds an unsaved value");
+    // `mul` saves both operands: that value is shared until backward runs.
+    let a = x.add_scalar(1.0);
+    let b = a.mul(&x).sum_all();
+    let saved = a.value();
+    drop(a);
+    assert!(
+        !sole_owner(saved.clone()),
+        "mul's backward needs its operand"
+    );
+    b.backward();
+    assert!(sole_owner(saved), "backward has run: nothing needs it");
+    z.backward();
+    // d/dx of sum(2(x + 1)) + sum((x + 1)·x) = 2 + 2x + 1.
+    assert_eq!(vec_of(&x), vec![5.0, 7.0]);
+}

@@ -67,6 +67,38 @@ fn unary_ops_match_cpu() {
 }
 
 #[test]
+fn mul_unary_matches_cpu_and_the_composed_ops() {
+    let Some(dev) = gpu() else { return };
+    for dt in DTYPES {
+        let (g, x) = (rand(&[3, 700], dt, 5), rand(&[3, 700], dt, 6));
+        let (gc, xc) = (g.to_device(dev), x.to_device(dev));
+        for op in [
+            UnaryOp::LeakyReluGrad(0.2),
+            UnaryOp::Sign,
+            UnaryOp::InRange(-0.3, 0.4),
+        ] {
+            let cpu = g.mul_unary(&x, op);
+            assert_eq!(cpu.to_vec_f64(), g.mul(&x.unary(op)).to_vec_f64(), "{op:?}");
+            assert_close(
+                &format!("mul_unary {op:?} {dt}"),
+                &cpu,
+                &gc.mul_unary(&xc, op),
+                0.0,
+            );
+        }
+        // Shapes that broadcast take the composed path.
+        let row = rand(&[1, 700], dt, 7);
+        let op = UnaryOp::Sign;
+        assert_close(
+            "mul_unary broadcast",
+            &g.mul_unary(&row, op),
+            &gc.mul_unary(&row.to_device(dev), op),
+            tolerance(dt),
+        );
+    }
+}
+
+#[test]
 fn binary_ops_broadcast_like_cpu() {
     let Some(dev) = gpu() else { return };
     let ops = [

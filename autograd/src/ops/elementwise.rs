@@ -101,16 +101,29 @@ impl Var {
         })
     }
 
-    fn unary_op(
+    /// An element-wise op whose backward needs its input: `vjp(g, x)`.
+    fn unary_op_x(
         &self,
         name: &'static str,
         op: UnaryOp,
-        vjp: impl FnOnce(&Tensor, &Tensor, &Tensor) -> Tensor + Send + Sync + 'static,
+        vjp: impl FnOnce(&Tensor, &Tensor) -> Tensor + Send + Sync + 'static,
     ) -> Var {
         let x = self.value();
-        let y = x.unary(op);
+        Var::from_op(name, x.unary(op), &[self], move |g| vec![Some(vjp(g, &x))])
+    }
+
+    /// An element-wise op whose backward needs its output: `vjp(g, y)`.
+    /// Saving the output, not the input, lets the input go once its own
+    /// users are done with it.
+    fn unary_op_y(
+        &self,
+        name: &'static str,
+        op: UnaryOp,
+        vjp: impl FnOnce(&Tensor, &Tensor) -> Tensor + Send + Sync + 'static,
+    ) -> Var {
+        let y = self.value().unary(op);
         let ys = y.clone();
-        Var::from_op(name, y, &[self], move |g| vec![Some(vjp(g, &x, &ys))])
+        Var::from_op(name, y, &[self], move |g| vec![Some(vjp(g, &ys))])
     }
 
     pub fn neg(&self) -> Var {
@@ -118,38 +131,36 @@ impl Var {
     }
 
     pub fn exp(&self) -> Var {
-        self.unary_op("exp", UnaryOp::Exp, |g, _, y| g.mul(y))
+        self.unary_op_y("exp", UnaryOp::Exp, |g, y| g.mul(y))
     }
 
     pub fn log(&self) -> Var {
-        self.unary_op("log", UnaryOp::Log, |g, x, _| g.div(x))
+        self.unary_op_x("log", UnaryOp::Log, |g, x| g.div(x))
     }
 
     /// |x|; the gradient at 0 is 0 (as PyTorch).
     pub fn abs(&self) -> Var {
-        self.unary_op("abs", UnaryOp::Abs, |g, x, _| g.mul(&x.sign()))
+        self.unary_op_x("abs", UnaryOp::Abs, |g, x| g.mul_unary(x, UnaryOp::Sign))
     }
 
     pub fn sqrt(&self) -> Var {
-        self.unary_op("sqrt", UnaryOp::Sqrt, |g, _, y| g.div(y).mul_scalar(0.5))
+        self.unary_op_y("sqrt", UnaryOp::Sqrt, |g, y| g.div(y).mul_scalar(0.5))
     }
 
     pub fn square(&self) -> Var {
-        self.unary_op("square", UnaryOp::Square, |g, x, _| {
-            g.mul(x).mul_scalar(2.0)
-        })
+        self.unary_op_x("square", UnaryOp::Square, |g, x| g.mul(x).mul_scalar(2.0))
     }
 
     pub fn powf(&self, p: f64) -> Var {
-        self.unary_op("powf", UnaryOp::Powf(p), move |g, x, _| {
+        self.unary_op_x("powf", UnaryOp::Powf(p), move |g, x| {
             g.mul(&x.powf(p - 1.0)).mul_scalar(p)
         })
     }
 
     /// Clamp into `[lo, hi]`; the gradient passes where `lo <= x <= hi`.
     pub fn clamp(&self, lo: f64, hi: f64) -> Var {
-        self.unary_op("clamp", UnaryOp::Clamp(lo, hi), move |g, x, _| {
-            g.mul(&x.unary(UnaryOp::InRange(lo, hi)))
+        self.unary_op_x("clamp", UnaryOp::Clamp(lo, hi), move |g, x| {
+            g.mul_unary(x, UnaryOp::InRange(lo, hi))
         })
     }
 
@@ -171,10 +182,17 @@ impl Var {
         self.affine(v, 0.0)
     }
 
+    /// `x` where positive, `slope·x` elsewhere. For `slope >= 0` the
+    /// output's sign is the input's, so backward keeps the output (which
+    /// the next op usually keeps too) and the input is freed early, as
+    /// PyTorch's in-place activation allows.
     pub fn leaky_relu(&self, slope: f64) -> Var {
-        self.unary_op("leaky_relu", UnaryOp::LeakyRelu(slope), move |g, x, _| {
-            g.mul(&x.unary(UnaryOp::LeakyReluGrad(slope)))
-        })
+        let grad = move |g: &Tensor, v: &Tensor| g.mul_unary(v, UnaryOp::LeakyReluGrad(slope));
+        if slope >= 0.0 {
+            self.unary_op_y("leaky_relu", UnaryOp::LeakyRelu(slope), grad)
+        } else {
+            self.unary_op_x("leaky_relu", UnaryOp::LeakyRelu(slope), grad)
+        }
     }
 }
 

@@ -100,6 +100,24 @@ pub(crate) fn unary(x: &CudaStorage, op: UnaryOp) -> CudaStorage {
     y
 }
 
+/// `g · op(x)` for buffers of one length.
+pub(crate) fn mul_unary(g: &CudaStorage, x: &CudaStorage, op: UnaryOp) -> CudaStorage {
+    let dev = g.device();
+    let n = g.len();
+    let y = CudaStorage::alloc(dev, g.dtype(), n);
+    let (code, a, b) = unary_code(op);
+    Launch::new(dev, &SOURCE, g.dtype(), "mul_unary")
+        .buf(g)
+        .buf(x)
+        .buf(&y)
+        .int(n as i64)
+        .i32(code)
+        .scalar(a)
+        .scalar(b)
+        .run(grid_1d(n));
+    y
+}
+
 pub(crate) fn binary(
     a: &CudaStorage,
     ashape: &[usize],

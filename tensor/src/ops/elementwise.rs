@@ -169,6 +169,25 @@ fn unary_kernel<T: Element>(op: UnaryOp, x: &[T]) -> Vec<T> {
     )
 }
 
+/// `g · op(x)` element by element, one monomorphised loop per op.
+fn mul_unary_kernel<T: Element>(g: &[T], x: &[T], op: UnaryOp) -> Vec<T> {
+    let f = unary_fn::<T>(op);
+    let mut out = vec![T::zero(); g.len()];
+    let run = |o: &mut [T], g: &[T], x: &[T]| {
+        for ((o, &g), &x) in o.iter_mut().zip(g).zip(x) {
+            *o = g * f(x);
+        }
+    };
+    if g.len() >= PAR_THRESHOLD {
+        out.par_chunks_mut(PAR_CHUNK)
+            .zip(g.par_chunks(PAR_CHUNK).zip(x.par_chunks(PAR_CHUNK)))
+            .for_each(|(o, (g, x))| run(o, g, x));
+    } else {
+        run(&mut out, g, x);
+    }
+    out
+}
+
 fn same_shape_kernel<T: Element + SimdElement>(op: BinaryOp, a: &[T], b: &[T]) -> Vec<T> {
     let mut out = vec![T::zero(); a.len()];
     let run = |o: &mut [T], a: &[T], b: &[T]| {
@@ -316,6 +335,27 @@ impl Tensor {
             T::into_storage(v)
         });
         Tensor::from_cpu(data, out_shape)
+    }
+
+    /// `self · op(x)` in one pass (the backward of an element-wise op:
+    /// `g · f'(x)`), without the intermediate `op(x)` where the shapes
+    /// match; broadcast as `mul` otherwise.
+    pub fn mul_unary(&self, x: &Tensor, op: UnaryOp) -> Tensor {
+        check_same_dtype("mul_unary", self, x);
+        if self.shape() != x.shape() {
+            return self.mul(&x.unary(op));
+        }
+        #[cfg(feature = "cuda")]
+        if let (Some(g), Some(xs)) = (self.cuda_storage(), x.cuda_storage()) {
+            return Tensor::from_cuda(
+                crate::cuda::elementwise::mul_unary(g, xs, op),
+                self.shape().to_vec(),
+            );
+        }
+        let data = crate::dispatch_dtype!(self.dtype(), T => T::into_storage(
+            mul_unary_kernel(self.as_slice::<T>(), x.as_slice::<T>(), op)
+        ));
+        Tensor::from_cpu(data, self.shape().to_vec())
     }
 
     /// `cond != 0 ? self : other`, broadcasting all three.

@@ -45,6 +45,10 @@ extern "C" __global__ void unary(const T* x, T* y, i64 n, int op, T a, T b) {
     FOR_EACH(i, n) y[i] = unary_op(op, x[i], a, b);
 }
 
+extern "C" __global__ void mul_unary(const T* g, const T* x, T* y, i64 n, int op, T a, T b) {
+    FOR_EACH(i, n) y[i] = g[i] * unary_op(op, x[i], a, b);
+}
+
 // Op codes match BinaryOp's order in elementwise.rs. NaN propagates
 // through maximum and minimum, as in PyTorch.
 __device__ __forceinline__ T binary_op(int op, T x, T y) {

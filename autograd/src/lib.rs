@@ -9,6 +9,7 @@
 pub mod comm;
 pub mod gradcheck;
 pub mod ops;
+pub mod profile;
 mod var;
 
 pub use comm::{Communicator, Solo};

@@ -42,24 +42,55 @@ struct Args {
     no_infer: bool,
     #[arg(long)]
     no_train: bool,
+    /// After the timed runs, profile one more of each: time and memory per
+    /// op, on stderr (every op waits for the device, so it runs slower).
+    #[arg(long)]
+    profile: bool,
+}
+
+/// What one measurement saw: the median time, and the peak device memory
+/// of the timed runs and of the warm-up ones (where cuDNN searches).
+struct Measured {
+    median_s: f64,
+    peak_mib: Option<f64>,
+    warmup_peak_mib: Option<f64>,
 }
 
 /// Median wall time of `reps` runs of `f` after `warm` untimed ones, each
-/// waited for on the device.
-fn median_seconds(dev: Device, warm: usize, reps: usize, mut f: impl FnMut()) -> Result<f64> {
+/// waited for on the device, with the peak memory of each part; then, if
+/// asked, one profiled run.
+fn measure(args: &Args, warm: usize, what: &str, mut f: impl FnMut()) -> Result<Measured> {
+    let dev = args.device;
+    let sync = || device::synchronize(dev).map_err(|e| anyhow!(e));
+    device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
     for _ in 0..warm {
         f();
     }
-    device::synchronize(dev).map_err(|e| anyhow!(e))?;
-    let mut times = Vec::with_capacity(reps);
-    for _ in 0..reps.max(1) {
+    sync()?;
+    let warmup_peak_mib = peak_mib(dev)?;
+    device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
+    let mut times = Vec::with_capacity(args.reps);
+    for _ in 0..args.reps.max(1) {
         let t = Instant::now();
         f();
-        device::synchronize(dev).map_err(|e| anyhow!(e))?;
+        sync()?;
         times.push(t.elapsed().as_secs_f64());
     }
+    let peak_mib = peak_mib(dev)?;
     times.sort_by(|a, b| a.total_cmp(b));
-    Ok(times[times.len() / 2])
+    if args.profile {
+        autograd::profile::start();
+        f();
+        sync()?;
+        if let Some(report) = autograd::profile::finish() {
+            eprintln!("profile of one {what} on {dev}:\n{report}\n");
+        }
+    }
+    Ok(Measured {
+        median_s: times[times.len() / 2],
+        peak_mib,
+        warmup_peak_mib,
+    })
 }
 
 fn peak_mib(dev: Device) -> Result<Option<f64>> {
@@ -96,14 +127,13 @@ fn run(args: &Args) -> Result<()> {
         let (h, w) = args.infer;
         model.eval();
         let (l, r) = (image(h, w, &mut rng, dev), image(h, w, &mut rng, dev));
-        device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
-        let t = median_seconds(dev, args.warmup, args.reps, || {
+        let m = measure(args, args.warmup, "inference", || {
             no_grad(|| drop(model.forward(&Var::constant(l.clone()), &Var::constant(r.clone()))));
         })?;
         println!(
             "{}",
             json!({"what": "infer", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
-                   "median_s": t, "peak_mib": peak_mib(dev)?})
+                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib})
         );
     }
 
@@ -117,8 +147,7 @@ fn run(args: &Args) -> Result<()> {
             labels: Some(labels(h, w, &mut rng).to_device(dev)),
         };
         let weights = LossWeights::default();
-        device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
-        let t = median_seconds(dev, args.warmup.min(2), args.reps, || {
+        let m = measure(args, args.warmup.min(2), "training step", || {
             adam.zero_grad();
             let out = model.forward(
                 &Var::constant(inputs.left.clone()),
@@ -132,7 +161,7 @@ fn run(args: &Args) -> Result<()> {
         println!(
             "{}",
             json!({"what": "train_step", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
-                   "median_s": t, "peak_mib": peak_mib(dev)?})
+                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib})
         );
     }
     Ok(())

@@ -7,6 +7,19 @@ use tensor::Rng;
 
 use super::config::LEAKY_SLOPE;
 
+// Values are dropped as soon as the next layer has consumed them: Rust
+// keeps a statement's temporaries (and a shadowed `let`) alive to the end
+// of the statement (scope), which without a graph would hold a block's
+// intermediate maps beside its output.
+
+/// `lrelu(x + y)`, with the operands and the sum freed as soon as they are
+/// used (a caller's own handle on `x` keeps it, as it should).
+fn residual(x: Var, y: Var) -> Var {
+    let sum = x.add(&y);
+    drop((x, y));
+    sum.leaky_relu(LEAKY_SLOPE)
+}
+
 /// CBA (with `act`) or CB (without): conv k×k, stride s, dilation d,
 /// padding d·⌊k/2⌋, no bias → batch-norm (→ leaky ReLU 0.2).
 pub struct Cba2d {
@@ -94,12 +107,13 @@ impl Bottleneck {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = self.c.forward(&self.b.forward(&self.a.forward(x)));
-        let shortcut = match &self.down {
-            Some(down) => down.forward(x),
-            None => x.clone(),
-        };
-        y.add(&shortcut).leaky_relu(LEAKY_SLOPE)
+        let b = self.b.forward(&self.a.forward(x));
+        let y = self.c.forward(&b);
+        drop(b);
+        match &self.down {
+            Some(down) => residual(down.forward(x), y),
+            None => residual(x.clone(), y),
+        }
     }
 }
 
@@ -119,8 +133,8 @@ impl Res3d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        x.add(&self.b.forward(&self.a.forward(x)))
-            .leaky_relu(LEAKY_SLOPE)
+        let y = self.b.forward(&self.a.forward(x));
+        residual(x.clone(), y)
     }
 }
 
@@ -143,8 +157,10 @@ impl Res2d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = self.c.forward(&self.b.forward(&self.a.forward(x)));
-        x.add(&y).leaky_relu(LEAKY_SLOPE)
+        let b = self.b.forward(&self.a.forward(x));
+        let y = self.c.forward(&b);
+        drop(b);
+        residual(x.clone(), y)
     }
 }
 
@@ -165,8 +181,7 @@ impl Deconv3d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        self.bn
-            .forward(&self.conv.forward(x))
-            .leaky_relu(LEAKY_SLOPE)
+        let y = self.bn.forward(&self.conv.forward(x));
+        y.leaky_relu(LEAKY_SLOPE)
     }
 }

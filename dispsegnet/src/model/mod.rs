@@ -117,9 +117,13 @@ impl DispSegNet {
         let logits = logits.resize_bilinear([hp, wp], false);
         let (fl, fr) = (features.narrow(0, 0, n), features.narrow(0, n, n));
         let view = |i: usize, view: View| {
-            let volume = fl.cost_volume(&fr, self.config.levels(), view);
-            let cost = self.cost.forward(&volume);
-            let disp_init = disparity_from_cost(&cost, self.config.maxdisp, [hp, wp]);
+            // The volume and the cost are freed before the refinement runs.
+            let disp_init = {
+                let cost = self
+                    .cost
+                    .forward(&fl.cost_volume(&fr, self.config.levels(), view));
+                disparity_from_cost(&cost, self.config.maxdisp, [hp, wp])
+            };
             let emb = embedding.narrow(0, i * n, n);
             let disp = match &self.refine {
                 Some(r) => r.forward(&disp_init, &emb),

@@ -36,8 +36,20 @@ impl Refine {
 
     /// D = D_init + out(res2(res1(inp(concat(D_init / maxdisp, embedding))))).
     pub fn forward(&self, disp_init: &Var, embedding: &Var) -> Var {
-        let x = Var::cat(&[&(disp_init / self.maxdisp), embedding], 1);
-        let h = self.res2.forward(&self.res1.forward(&self.inp.forward(&x)));
-        disp_init.add(&self.out.forward(&h))
+        // Each map is freed once the next layer has consumed it.
+        let h = {
+            let x = Var::cat(&[&(disp_init / self.maxdisp), embedding], 1);
+            let i = self.inp.forward(&x);
+            drop(x);
+            self.res1.forward(&i)
+        };
+        let h = {
+            let h2 = self.res2.forward(&h);
+            drop(h);
+            h2
+        };
+        let out = self.out.forward(&h);
+        drop(h);
+        disp_init.add(&out)
     }
 }

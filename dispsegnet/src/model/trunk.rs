@@ -63,9 +63,13 @@ impl Trunk {
 
     /// layer1's output (4·width channels at 1/4) and layer4's (32·width at 1/8).
     pub fn forward(&self, x: &Var) -> (Var, Var) {
-        let x = self.stem.forward(x).max_pool2d([3, 3], [2, 2], [1, 1]);
-        let l1 = run(&self.layer1, &x);
-        let l4 = run(&self.layer4, &run(&self.layer3, &run(&self.layer2, &l1)));
+        // Each map is freed once the next stage has consumed it.
+        let l1 = {
+            let x = self.stem.forward(x).max_pool2d([3, 3], [2, 2], [1, 1]);
+            run(&self.layer1, &x)
+        };
+        let l3 = run(&self.layer3, &run(&self.layer2, &l1));
+        let l4 = run(&self.layer4, &l3);
         (l1, l4)
     }
 }

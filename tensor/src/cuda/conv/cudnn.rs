@@ -92,6 +92,8 @@ struct Choice {
     algo: u32,
     math: sys::cudnnMathType_t,
     workspace: usize,
+    /// What the search measured, in milliseconds.
+    time_ms: f32,
 }
 
 /// What identifies a problem.
@@ -317,15 +319,15 @@ fn state(dev: &CudaDevice) -> Option<Shared> {
 /// Run direction `op` of the convolution `g` on the buffers (x, w, y) (see
 /// `Op`), overwriting the one it writes. Returns false, having queued
 /// nothing, where cuDNN cannot take the problem (sizes beyond its 32-bit
-/// limits, no algorithm, no usable library): the caller then takes the
-/// im2col path.
+/// limits, no algorithm, no usable library) or where `im2col`, the same
+/// direction by the im2col path, was timed faster on the first call: the
+/// caller then takes the im2col path.
 pub(super) fn run(
     op: Op,
     g: &Geometry,
     spatial: usize,
-    x: &CudaStorage,
-    w: &CudaStorage,
-    y: &CudaStorage,
+    [x, w, y]: [&CudaStorage; 3],
+    im2col: Option<&dyn Fn()>,
 ) -> bool {
     let dev = x.device();
     let Some(shared) = state(dev) else {
@@ -355,7 +357,8 @@ pub(super) fn run(
                 dev,
                 (dtype, tf32, deterministic),
                 [x, w, y],
-            );
+            )
+            .filter(|best| !im2col.is_some_and(|f| im2col_is_faster(problem, op, best, dev, f)));
             problem.choices[op as usize] = Some(c);
             c
         }
@@ -518,7 +521,37 @@ fn search(
         algo: best.algo,
         math,
         workspace: best.memory,
+        time_ms: best.time,
     })
+}
+
+/// Whether the im2col path (`im2col`, run on the problem's own buffers)
+/// beats cuDNN's `best`: timed on the host around a second run (the first
+/// warms cuBLAS and the pool), launches included.
+fn im2col_is_faster(
+    p: &Problem,
+    op: Op,
+    best: &Choice,
+    dev: &CudaDevice,
+    im2col: &dyn Fn(),
+) -> bool {
+    im2col();
+    dev.synchronize();
+    let t = std::time::Instant::now();
+    im2col();
+    dev.synchronize();
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    let faster = ms < f64::from(best.time_ms);
+    if log_searches() {
+        eprintln!(
+            "cuDNN {op:?} {}: im2col path {ms:.3} ms against algorithm {}'s {:.3} ms: {}",
+            p.label,
+            best.algo,
+            best.time_ms,
+            if faster { "im2col taken" } else { "cuDNN kept" }
+        );
+    }
+    faster
 }
 
 /// Whether `DISPSEGNET_CUDNN_LOG=1` asks for each search's outcome on stderr.

@@ -112,7 +112,7 @@ pub(crate) fn forward(
         CudaStorage::zeros(dev, dt, len)
     } else {
         let y = CudaStorage::alloc(dev, dt, len);
-        if !(use_cudnn(g) && cudnn::run(cudnn::Op::Forward, g, spatial, x, w, &y)) {
+        if !(use_cudnn(g) && cudnn::run(cudnn::Op::Forward, g, spatial, [x, w, &y], None)) {
             fallback::forward(x, w, &y, g);
         }
         y
@@ -137,7 +137,7 @@ pub(crate) fn input_grad(
         return CudaStorage::zeros(dev, dt, len);
     }
     let dx = CudaStorage::alloc(dev, dt, len);
-    if !(use_cudnn(g) && cudnn::run(cudnn::Op::Data, g, spatial, &dx, w, gy)) {
+    if !(use_cudnn(g) && cudnn::run(cudnn::Op::Data, g, spatial, [&dx, w, gy], None)) {
         fallback::input_grad(gy, w, &dx, g);
     }
     dx
@@ -157,8 +157,11 @@ pub(crate) fn weight_grad(
         return CudaStorage::zeros(dev, dt, len);
     }
     let dw = CudaStorage::alloc(dev, dt, len);
-    if !(use_cudnn(g) && cudnn::run(cudnn::Op::Filter, g, spatial, x, &dw, gy)) {
-        fallback::weight_grad(x, gy, &dw, g);
+    // cuDNN's FP32 3-D weight gradients can be slow (11 ms for 32 → 32
+    // channels at 48×64×128 on an H100): the im2col path competes.
+    let im2col = || fallback::weight_grad(x, gy, &dw, g);
+    if !(use_cudnn(g) && cudnn::run(cudnn::Op::Filter, g, spatial, [x, &dw, gy], Some(&im2col))) {
+        im2col();
     }
     dw
 }

@@ -3,6 +3,11 @@
 //! after one training forward. Skips without a GPU. (Adam's kernel has its
 //! own test: one step turns near-zero gradients into ±lr, so its result is
 //! compared element-wise there, not here.)
+//!
+//! A gradient that is zero in exact arithmetic holds only rounding in f32,
+//! different on each side: `cost.out.bias` is one, since the softmax over
+//! disparity levels ignores a shift of all levels. A float64 run on the CPU
+//! finds them; for those, each f32 side is only asked to be rounding-sized.
 #![cfg(feature = "cuda")]
 
 use autograd::{no_grad, Var};
@@ -11,9 +16,18 @@ use dispsegnet::model::{DispSegNet, Outputs, Preset};
 use layers::Module;
 use tensor::{DType, Device, Rng, Tensor};
 
-/// Agreement asked of the f32 model: relative to each tensor's largest
-/// magnitude (the sums of the CPU and the GPU run in different orders).
+/// Agreement asked of the f32 model: the relative error of the golden
+/// README, ‖cuda − cpu‖ / ‖cpu‖ over each tensor, "1e-3 through the whole
+/// model" (the sums of the CPU and the GPU run in different orders).
 const RTOL: f64 = 1e-3;
+
+/// A gradient is zero in exact arithmetic where its float64 value is below
+/// this fraction of the network's largest gradient (cost.out.bias: 4e-16;
+/// the smallest true gradient: 3e-3) ...
+const EXACT_ZERO: f64 = 1e-9;
+/// ... and is then rounding-sized in f32 below this fraction (the CPU's
+/// cost.out.bias: 4e-7).
+const ROUNDING: f64 = 1e-5;
 
 fn gpu() -> Option<Device> {
     if tensor::cuda::available() {
@@ -24,18 +38,26 @@ fn gpu() -> Option<Device> {
     }
 }
 
-fn max_rel_diff(cpu: &Tensor, gpu: &Tensor) -> f64 {
+fn max_abs(t: &Tensor) -> f64 {
+    t.to_vec_f64().iter().fold(0f64, |m, x| m.max(x.abs()))
+}
+
+/// ‖gpu − cpu‖ / ‖cpu‖ (the absolute ‖gpu‖ where ‖cpu‖ = 0).
+fn rel_error(cpu: &Tensor, gpu: &Tensor) -> f64 {
     assert_eq!(cpu.shape(), gpu.shape());
     let (a, b) = (cpu.to_vec_f64(), gpu.to_vec_f64());
-    let scale = a.iter().fold(0f64, |m, x| m.max(x.abs())).max(1e-12);
-    a.iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs() / scale)
-        .fold(0.0, f64::max)
+    let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|x| x * x).sum::<f64>().sqrt();
+    let diff = norm(&mut a.iter().zip(&b).map(|(x, y)| x - y));
+    let scale = norm(&mut a.iter().copied());
+    if scale == 0.0 {
+        diff
+    } else {
+        diff / scale
+    }
 }
 
 fn check(what: &str, cpu: &Tensor, gpu: &Tensor, worst: &mut f64) {
-    let d = max_rel_diff(cpu, gpu);
+    let d = rel_error(cpu, gpu);
     assert!(
         d <= RTOL,
         "{what}: CUDA differs from CPU by {d:.3e} (relative), more than {RTOL:e}"
@@ -72,6 +94,14 @@ fn on(inputs: &LossInputs, dev: Device) -> LossInputs {
         left: inputs.left.to_device(dev),
         right: inputs.right.to_device(dev),
         labels: inputs.labels.as_ref().map(|l| l.to_device(dev)),
+    }
+}
+
+fn in_f64(inputs: &LossInputs) -> LossInputs {
+    LossInputs {
+        left: inputs.left.to_dtype(DType::F64),
+        right: inputs.right.to_dtype(DType::F64),
+        labels: inputs.labels.as_ref().map(|l| l.to_dtype(DType::F64)),
     }
 }
 
@@ -125,14 +155,42 @@ fn tiny_model_matches_cpu() {
         &step(&cuda, &inputs),
         &mut worst,
     );
-    let (gc, gg) = (cpu.named_params(), cuda.named_params());
-    for ((name, a), (_, b)) in gc.iter().zip(&gg) {
-        let (ga, gb) = (a.grad().expect("cpu grad"), b.grad().expect("cuda grad"));
+    let exact = DispSegNet::preset(Preset::Tiny, 7);
+    exact.to_dtype(DType::F64);
+    exact.train();
+    step(&exact, &in_f64(&host));
+    let (gc, gg, ge) = (
+        cpu.named_params(),
+        cuda.named_params(),
+        exact.named_params(),
+    );
+    let grad = |p: &Var| p.grad().expect("every parameter gets a gradient");
+    let largest = ge
+        .iter()
+        .map(|(_, p)| max_abs(&grad(p)))
+        .fold(0.0, f64::max);
+    let mut exact_zeros = Vec::new();
+    for (((name, a), (_, b)), (_, e)) in gc.iter().zip(&gg).zip(&ge) {
+        let (ga, gb) = (grad(a), grad(b));
+        if max_abs(&grad(e)) <= EXACT_ZERO * largest {
+            for (side, g) in [("CPU", &ga), ("CUDA", &gb)] {
+                let r = max_abs(g) / largest;
+                assert!(
+                    r <= ROUNDING,
+                    "gradient of {name} is zero in exact arithmetic, but on the {side} {r:.3e} of the largest gradient, more than rounding ({ROUNDING:e})"
+                );
+            }
+            exact_zeros.push(name.clone());
+            continue;
+        }
         check(&format!("gradient of {name}"), &ga, &gb, &mut worst);
     }
     for ((name, a), (_, b)) in cpu.named_buffers().iter().zip(cuda.named_buffers()) {
         check(&format!("buffer {name}"), &a.get(), &b.get(), &mut worst);
     }
 
-    eprintln!("tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, {} gradients, and buffers", gc.len());
+    eprintln!(
+        "tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, {} gradients, and buffers; zero in exact arithmetic, rounding-sized on both sides: {exact_zeros:?}",
+        gc.len() - exact_zeros.len()
+    );
 }

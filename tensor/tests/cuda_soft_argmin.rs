@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{assert_close, gpu, rand, tolerance};
+use common::{assert_close, assert_close_scaled, gpu, rand, tolerance};
 use tensor::DType;
 
 #[test]
@@ -21,11 +21,17 @@ fn soft_argmin_forward_and_backward_match_cpu() {
                 &xc.depth_soft_argmin(levels),
                 tolerance(dt) * 10.0,
             );
-            assert_close(
+            // With one input level the softmax over levels is uniform
+            // whatever the cost, so the gradient is zero in exact arithmetic
+            // and both sides hold rounding of terms of |g| size: compare at
+            // that scale.
+            let g_scale = g.to_vec_f64().iter().fold(0f64, |m, v| m.max(v.abs()));
+            assert_close_scaled(
                 &format!("backward {what}"),
                 &x.depth_soft_argmin_backward(&g, levels),
                 &xc.depth_soft_argmin_backward(&gc, levels),
                 tolerance(dt) * 10.0,
+                if shape[1] == 1 { g_scale } else { 1e-30 },
             );
         }
     }

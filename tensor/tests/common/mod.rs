@@ -30,10 +30,17 @@ pub fn tolerance(dtype: DType) -> f64 {
 /// Assert `gpu` (any device) equals `cpu` within `rtol` relative to the
 /// largest magnitude of `cpu`, naming `what` on failure.
 pub fn assert_close(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64) {
+    assert_close_scaled(what, cpu, gpu, rtol, 1e-30);
+}
+
+/// As `assert_close`, relative to at least `min_scale`: for results that
+/// are zero in exact arithmetic, where both sides hold only rounding of
+/// terms of that size.
+pub fn assert_close_scaled(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64, min_scale: f64) {
     assert_eq!(cpu.shape(), gpu.shape(), "{what}: shapes differ");
     assert_eq!(cpu.dtype(), gpu.dtype(), "{what}: dtypes differ");
     let (a, b) = (cpu.to_vec_f64(), gpu.to_vec_f64());
-    let scale = a.iter().fold(0f64, |m, x| m.max(x.abs())).max(1e-30);
+    let scale = a.iter().fold(0f64, |m, x| m.max(x.abs())).max(min_scale);
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
         let same_nan = x.is_nan() && y.is_nan();
         assert!(

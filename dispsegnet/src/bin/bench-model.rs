@@ -1,10 +1,13 @@
 //! `bench-model`: times the network as `../shared/peers/bench_ref.py` times
 //! PyTorch's: inference on one pair at 384×1280 and one Adam training step
 //! (forward, the total loss, backward, update) on a 256×512 pair, batch 1.
-//! Prints one JSON line per measurement: median seconds and, on a GPU, the
-//! peak memory taken from the device's pool.
+//! Prints one JSON line per measurement: median seconds and the peak
+//! memory: on a GPU, taken from the device's pool; on the CPU, the heap's
+//! high-water mark, counted by this program's allocator.
 
+use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{anyhow, Result};
@@ -16,6 +19,60 @@ use dispsegnet::train::parse_size;
 use layers::{Adam, Module};
 use serde_json::json;
 use tensor::{device, DType, Device, Rng, Tensor};
+
+/// The system allocator, counting the bytes live on the heap and their
+/// high-water mark (the CPU's "peak memory").
+struct CountingAlloc;
+
+static HEAP_NOW: AtomicUsize = AtomicUsize::new(0);
+static HEAP_PEAK: AtomicUsize = AtomicUsize::new(0);
+
+fn heap_grew(bytes: usize) {
+    let now = HEAP_NOW.fetch_add(bytes, Ordering::Relaxed) + bytes;
+    HEAP_PEAK.fetch_max(now, Ordering::Relaxed);
+}
+
+// SAFETY: every call is forwarded to `System` unchanged; only counters move.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            heap_grew(layout.size());
+        }
+        p
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc_zeroed(layout) };
+        if !p.is_null() {
+            heap_grew(layout.size());
+        }
+        p
+    }
+
+    unsafe fn dealloc(&self, p: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(p, layout) };
+        HEAP_NOW.fetch_sub(layout.size(), Ordering::Relaxed);
+    }
+
+    unsafe fn realloc(&self, p: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let q = unsafe { System.realloc(p, layout, new_size) };
+        if !q.is_null() {
+            HEAP_NOW.fetch_sub(layout.size(), Ordering::Relaxed);
+            heap_grew(new_size);
+        }
+        q
+    }
+}
+
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+/// Start a new peak-memory measurement (the device's, or the heap's).
+fn reset_peak(dev: Device) -> Result<()> {
+    HEAP_PEAK.store(HEAP_NOW.load(Ordering::Relaxed), Ordering::Relaxed);
+    device::reset_peak_memory(dev).map_err(|e| anyhow!(e))
+}
 
 /// Time DispSegNet's inference and training step.
 #[derive(Parser, Debug)]
@@ -52,8 +109,8 @@ struct Args {
 /// of the timed runs and of the warm-up ones (where cuDNN searches).
 struct Measured {
     median_s: f64,
-    peak_mib: Option<f64>,
-    warmup_peak_mib: Option<f64>,
+    peak_mib: f64,
+    warmup_peak_mib: f64,
 }
 
 /// Median wall time of `reps` runs of `f` after `warm` untimed ones, each
@@ -62,13 +119,13 @@ struct Measured {
 fn measure(args: &Args, warm: usize, what: &str, mut f: impl FnMut()) -> Result<Measured> {
     let dev = args.device;
     let sync = || device::synchronize(dev).map_err(|e| anyhow!(e));
-    device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
+    reset_peak(dev)?;
     for _ in 0..warm {
         f();
     }
     sync()?;
     let warmup_peak_mib = peak_mib(dev)?;
-    device::reset_peak_memory(dev).map_err(|e| anyhow!(e))?;
+    reset_peak(dev)?;
     let mut times = Vec::with_capacity(args.reps);
     for _ in 0..args.reps.max(1) {
         let t = Instant::now();
@@ -93,9 +150,15 @@ fn measure(args: &Args, warm: usize, what: &str, mut f: impl FnMut()) -> Result<
     })
 }
 
-fn peak_mib(dev: Device) -> Result<Option<f64>> {
+/// The peak since the last `reset_peak`: the device pool's on a GPU, the
+/// heap's on the CPU.
+fn peak_mib(dev: Device) -> Result<f64> {
     let stats = device::memory_stats(dev).map_err(|e| anyhow!(e))?;
-    Ok(stats.map(|s| s.peak_used_bytes as f64 / (1u64 << 20) as f64))
+    let bytes = match stats {
+        Some(s) => s.peak_used_bytes,
+        None => HEAP_PEAK.load(Ordering::Relaxed) as u64,
+    };
+    Ok(bytes as f64 / (1u64 << 20) as f64)
 }
 
 /// A 1×3×H×W image in [−1, 1) on `dev`.

@@ -4,10 +4,18 @@
 //! own test: one step turns near-zero gradients into ±lr, so its result is
 //! compared element-wise there, not here.)
 //!
-//! A gradient that is zero in exact arithmetic holds only rounding in f32,
-//! different on each side: `cost.out.bias` is one, since the softmax over
-//! disparity levels ignores a shift of all levels. A float64 run on the CPU
-//! finds them; for those, each f32 side is only asked to be rounding-sized.
+//! A float64 run on the CPU gives each gradient's exact value, for two
+//! kinds of gradient where two f32 runs cannot agree to 1e-3:
+//! - zero in exact arithmetic, where f32 holds only rounding, different on
+//!   each side: `cost.out.bias`, since the softmax over disparity levels
+//!   ignores a shift of all levels. Each f32 side is asked to be
+//!   rounding-sized.
+//! - ill-conditioned in f32: in training mode the batch statistics'
+//!   backward cancels, and the CPU's own f32 gradients are up to 4.7e-3
+//!   from float64 here (the stem's weight 1.6e-3; 4.4e-4 at worst in
+//!   evaluation mode). Two runs each ε from the exact value may differ by
+//!   2ε, so a gradient is asked to agree within 1e-3 or, where larger,
+//!   twice the CPU's own error.
 #![cfg(feature = "cuda")]
 
 use autograd::{no_grad, Var};
@@ -63,6 +71,12 @@ fn check(what: &str, cpu: &Tensor, gpu: &Tensor, worst: &mut f64) {
         "{what}: CUDA differs from CPU by {d:.3e} (relative), more than {RTOL:e}"
     );
     *worst = worst.max(d);
+}
+
+/// The tolerance of a gradient whose float64 value is `exact`: 1e-3, or
+/// twice the CPU's own f32 error where that is larger.
+fn gradient_tolerance(exact: &Tensor, cpu: &Tensor) -> f64 {
+    RTOL.max(2.0 * rel_error(exact, cpu))
 }
 
 fn outputs_of(o: &Outputs) -> Vec<(String, Tensor)> {
@@ -169,10 +183,10 @@ fn tiny_model_matches_cpu() {
         .iter()
         .map(|(_, p)| max_abs(&grad(p)))
         .fold(0.0, f64::max);
-    let mut exact_zeros = Vec::new();
+    let (mut exact_zeros, mut widened) = (Vec::new(), Vec::new());
     for (((name, a), (_, b)), (_, e)) in gc.iter().zip(&gg).zip(&ge) {
-        let (ga, gb) = (grad(a), grad(b));
-        if max_abs(&grad(e)) <= EXACT_ZERO * largest {
+        let (ga, gb, ge) = (grad(a), grad(b), grad(e));
+        if max_abs(&ge) <= EXACT_ZERO * largest {
             for (side, g) in [("CPU", &ga), ("CUDA", &gb)] {
                 let r = max_abs(g) / largest;
                 assert!(
@@ -183,14 +197,27 @@ fn tiny_model_matches_cpu() {
             exact_zeros.push(name.clone());
             continue;
         }
-        check(&format!("gradient of {name}"), &ga, &gb, &mut worst);
+        let (d, tol) = (rel_error(&ga, &gb), gradient_tolerance(&ge, &ga));
+        assert!(
+            d <= tol,
+            "gradient of {name}: CUDA differs from CPU by {d:.3e} (relative), more than {tol:.3e} (1e-3, or twice the CPU's own error against float64)"
+        );
+        if d > RTOL {
+            widened.push(format!(
+                "{name} {d:.2e} (CPU against float64 {:.2e})",
+                tol / 2.0
+            ));
+        } else {
+            worst = worst.max(d);
+        }
     }
     for ((name, a), (_, b)) in cpu.named_buffers().iter().zip(cuda.named_buffers()) {
         check(&format!("buffer {name}"), &a.get(), &b.get(), &mut worst);
     }
 
     eprintln!(
-        "tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, {} gradients, and buffers; zero in exact arithmetic, rounding-sized on both sides: {exact_zeros:?}",
-        gc.len() - exact_zeros.len()
+        "tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, buffers and {} of {} gradients; beyond 1e-3 but within twice the CPU's own f32 error: {widened:?}; zero in exact arithmetic, rounding-sized on both sides: {exact_zeros:?}",
+        gc.len() - exact_zeros.len() - widened.len(),
+        gc.len()
     );
 }

@@ -6,6 +6,7 @@
 pub mod cuda;
 pub mod device;
 pub mod dtype;
+pub mod heap;
 pub mod ops;
 pub mod rng;
 pub mod shape;

@@ -5,9 +5,7 @@
 //! memory: on a GPU, taken from the device's pool; on the CPU, the heap's
 //! high-water mark, counted by this program's allocator.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{anyhow, Result};
@@ -18,59 +16,15 @@ use dispsegnet::model::{DispSegNet, Preset};
 use dispsegnet::train::parse_size;
 use layers::{Adam, Module};
 use serde_json::json;
-use tensor::{device, DType, Device, Rng, Tensor};
+use tensor::{device, heap, DType, Device, Rng, Tensor};
 
-/// The system allocator, counting the bytes live on the heap and their
-/// high-water mark (the CPU's "peak memory").
-struct CountingAlloc;
-
-static HEAP_NOW: AtomicUsize = AtomicUsize::new(0);
-static HEAP_PEAK: AtomicUsize = AtomicUsize::new(0);
-
-fn heap_grew(bytes: usize) {
-    let now = HEAP_NOW.fetch_add(bytes, Ordering::Relaxed) + bytes;
-    HEAP_PEAK.fetch_max(now, Ordering::Relaxed);
-}
-
-// SAFETY: every call is forwarded to `System` unchanged; only counters move.
-unsafe impl GlobalAlloc for CountingAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(layout) };
-        if !p.is_null() {
-            heap_grew(layout.size());
-        }
-        p
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc_zeroed(layout) };
-        if !p.is_null() {
-            heap_grew(layout.size());
-        }
-        p
-    }
-
-    unsafe fn dealloc(&self, p: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(p, layout) };
-        HEAP_NOW.fetch_sub(layout.size(), Ordering::Relaxed);
-    }
-
-    unsafe fn realloc(&self, p: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let q = unsafe { System.realloc(p, layout, new_size) };
-        if !q.is_null() {
-            HEAP_NOW.fetch_sub(layout.size(), Ordering::Relaxed);
-            heap_grew(new_size);
-        }
-        q
-    }
-}
-
+/// The heap's high-water mark is the CPU's "peak memory".
 #[global_allocator]
-static ALLOC: CountingAlloc = CountingAlloc;
+static HEAP: heap::CountingAlloc = heap::CountingAlloc;
 
 /// Start a new peak-memory measurement (the device's, or the heap's).
 fn reset_peak(dev: Device) -> Result<()> {
-    HEAP_PEAK.store(HEAP_NOW.load(Ordering::Relaxed), Ordering::Relaxed);
+    heap::reset_peak();
     device::reset_peak_memory(dev).map_err(|e| anyhow!(e))
 }
 
@@ -156,7 +110,7 @@ fn peak_mib(dev: Device) -> Result<f64> {
     let stats = device::memory_stats(dev).map_err(|e| anyhow!(e))?;
     let bytes = match stats {
         Some(s) => s.peak_used_bytes,
-        None => HEAP_PEAK.load(Ordering::Relaxed) as u64,
+        None => heap::peak_bytes() as u64,
     };
     Ok(bytes as f64 / (1u64 << 20) as f64)
 }

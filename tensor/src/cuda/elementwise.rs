@@ -85,30 +85,27 @@ fn binary_code(op: BinaryOp) -> i32 {
 }
 
 pub(crate) fn unary(x: &CudaStorage, op: UnaryOp) -> CudaStorage {
-    let dev = x.device();
-    let n = x.len();
-    let y = CudaStorage::alloc(dev, x.dtype(), n);
-    let (code, a, b) = unary_code(op);
-    Launch::new(dev, &SOURCE, x.dtype(), "unary")
-        .buf(x)
-        .buf(&y)
-        .int(n as i64)
-        .i32(code)
-        .scalar(a)
-        .scalar(b)
-        .run(grid_1d(n));
-    y
+    unary_kernel("unary", &[x], op)
 }
 
 /// `g · op(x)` for buffers of one length.
 pub(crate) fn mul_unary(g: &CudaStorage, x: &CudaStorage, op: UnaryOp) -> CudaStorage {
-    let dev = g.device();
-    let n = g.len();
-    let y = CudaStorage::alloc(dev, g.dtype(), n);
+    unary_kernel("mul_unary", &[g, x], op)
+}
+
+/// Launch `kernel(inputs.., y, n, op, a, b)` over a new `y` of the first
+/// input's length.
+fn unary_kernel(kernel: &str, inputs: &[&CudaStorage], op: UnaryOp) -> CudaStorage {
+    let first = inputs[0];
+    let (dev, n) = (first.device(), first.len());
+    let y = CudaStorage::alloc(dev, first.dtype(), n);
     let (code, a, b) = unary_code(op);
-    Launch::new(dev, &SOURCE, g.dtype(), "mul_unary")
-        .buf(g)
-        .buf(x)
+    let launch = inputs
+        .iter()
+        .fold(Launch::new(dev, &SOURCE, first.dtype(), kernel), |l, s| {
+            l.buf(s)
+        });
+    launch
         .buf(&y)
         .int(n as i64)
         .i32(code)

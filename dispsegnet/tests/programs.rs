@@ -84,6 +84,11 @@ fn train_resume_eval_infer() {
     args.extend(["--resume", mid.to_str().unwrap()]);
     let o = run("train", &args);
     assert!(o.status.success(), "resume failed: {}", stderr(&o));
+    assert!(
+        !stderr(&o).contains("other settings"),
+        "a resume with the same flags warns: {}",
+        stderr(&o)
+    );
     let last = "checkpoints/step-0000004.safetensors";
     let (a, b) = (tensors(&straight.join(last)), tensors(&resumed.join(last)));
     assert_eq!(a.len(), b.len());
@@ -94,6 +99,22 @@ fn train_resume_eval_infer() {
             "{na} differs between the resumed and the uninterrupted run"
         );
     }
+
+    // A resume with another learning rate runs, and says so.
+    let mut args = train_args(resumed_s, data_s, "5");
+    let from = resumed.join(last);
+    args.extend(["--lr", "0.5", "--resume", from.to_str().unwrap()]);
+    let o = run("train", &args);
+    assert!(
+        o.status.success(),
+        "resume with --lr failed: {}",
+        stderr(&o)
+    );
+    assert!(
+        stderr(&o).contains("other settings than the checkpoint's run: lr: 0.5 here"),
+        "no warning of the changed rate: {}",
+        stderr(&o)
+    );
 
     // eval and infer on the checkpoint and the generated KITTI-layout folder.
     let ckpt = straight.join(last);

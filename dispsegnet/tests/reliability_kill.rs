@@ -94,7 +94,7 @@ fn assert_all_load(out: &Path) -> Vec<u64> {
         let mut adam = Adam::new(model.named_params(), cfg.lr);
         let got = checkpoints::resume(&path, &model, &mut adam, &cfg)
             .unwrap_or_else(|e| panic!("{} does not load after a kill: {e:#}", path.display()));
-        assert_eq!(got, step, "{}", path.display());
+        assert_eq!(got.step, step, "{}", path.display());
         steps.push(step);
     }
     steps

@@ -105,10 +105,61 @@ pub fn save(
     Ok(path)
 }
 
-/// Load a checkpoint written by `save` into `model` and `adam`; returns the
-/// step it was taken after. A checkpoint of another preset is refused
-/// before anything is loaded.
-pub fn resume(path: &Path, model: &DispSegNet, adam: &mut Adam, cfg: &TrainConfig) -> Result<u64> {
+/// What a resumed run continues from.
+pub struct Resumed {
+    /// The step the checkpoint was taken after.
+    pub step: u64,
+    /// The settings that shape learning in which this run differs from the
+    /// checkpoint's ("lr: 0.5 here, 0.0001 in the checkpoint"); allowed
+    /// (one may lower the rate on purpose), but worth saying.
+    pub changed: Vec<String>,
+}
+
+/// The configuration keys whose change alters what a resumed run learns
+/// (the others, such as the step count, intervals, workers or device, may
+/// change freely).
+const LEARNING_KEYS: [&str; 13] = [
+    "data",
+    "synth_count",
+    "synth_size",
+    "synth_dir",
+    "crop",
+    "lr",
+    "lr_halve_every",
+    "seed",
+    "weights",
+    "no_smoothness",
+    "no_segmentation",
+    "no_refine",
+    "parallel",
+];
+
+/// The learning settings of `cfg` that differ from `saved` (a checkpoint's
+/// configuration as JSON); none where `saved` cannot be read.
+fn changed_settings(saved: &str, cfg: &TrainConfig) -> Vec<String> {
+    let (Ok(saved), Ok(now)) = (
+        serde_json::from_str::<serde_json::Value>(saved),
+        serde_json::to_value(cfg),
+    ) else {
+        return Vec::new();
+    };
+    LEARNING_KEYS
+        .iter()
+        .filter_map(|k| {
+            let (a, b) = (now.get(*k)?, saved.get(*k)?);
+            (a != b).then(|| format!("{k}: {a} here, {b} in the checkpoint"))
+        })
+        .collect()
+}
+
+/// Load a checkpoint written by `save` into `model` and `adam`. A
+/// checkpoint of another preset is refused before anything is loaded.
+pub fn resume(
+    path: &Path,
+    model: &DispSegNet,
+    adam: &mut Adam,
+    cfg: &TrainConfig,
+) -> Result<Resumed> {
     let ckpt = Checkpoint::read(path)?;
     let meta = ckpt.metadata();
     if let Some(p) = meta.get(PRESET_KEY) {
@@ -129,7 +180,10 @@ pub fn resume(path: &Path, model: &DispSegNet, adam: &mut Adam, cfg: &TrainConfi
                 path.display()
             )
         })?;
+    let changed = meta
+        .get(CONFIG_KEY)
+        .map_or_else(Vec::new, |saved| changed_settings(saved, cfg));
     ckpt.load_module(model, true)?;
     ckpt.load_optimizer(adam)?;
-    Ok(step)
+    Ok(Resumed { step, changed })
 }

@@ -222,7 +222,17 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     model.to_device(cfg.device);
     let mut adam = optimizer(cfg, &model);
     let start = match resume {
-        Some(p) => checkpoints::resume(p, &model, &mut adam, cfg)?,
+        Some(p) => {
+            let r = checkpoints::resume(p, &model, &mut adam, cfg)?;
+            if !r.changed.is_empty() {
+                eprintln!(
+                    "warning: {}: resuming with other settings than the checkpoint's run: {}",
+                    p.display(),
+                    r.changed.join("; ")
+                );
+            }
+            r.step
+        }
         None => 0,
     };
     // At `start == steps` only the final validation and summary are left

@@ -3,22 +3,10 @@
 //! by byte reads as value / 256, and what the writer writes reads back the
 //! same.
 
-use dispsegnet::data::png_io::{read_disparity, read_gray16, write_disparity, write_gray16};
+mod support;
 
-fn crc32(bytes: &[u8]) -> u32 {
-    let mut c = 0xffff_ffffu32;
-    for &b in bytes {
-        c ^= b as u32;
-        for _ in 0..8 {
-            c = if c & 1 != 0 {
-                0xedb8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-        }
-    }
-    !c
-}
+use dispsegnet::data::png_io::{read_disparity, read_gray16, write_disparity, write_gray16};
+use support::mutate::crc32;
 
 fn adler32(bytes: &[u8]) -> u32 {
     let (mut a, mut b) = (1u32, 0u32);

@@ -4,10 +4,11 @@
 
 mod support;
 
+use std::path::Path;
 use std::process::Output;
 
 use layers::checkpoint::Checkpoint;
-use support::{checkpoint_tensors as tensors, run, stderr, temp_dir};
+use support::{assert_resumed_equals_straight, run, small_train, stderr, temp_dir};
 
 /// A failed run: non-zero exit, no panic, a message containing `needle`.
 #[track_caller]
@@ -27,29 +28,9 @@ fn assert_fails_with(o: &Output, needle: &str) {
     );
 }
 
-/// A very small training run: 64×128 generated pairs, 64×128 crops.
-fn train_args<'a>(out: &'a str, data: &'a str, steps: &'a str) -> Vec<&'a str> {
-    vec![
-        "--out",
-        out,
-        "--synth-dir",
-        data,
-        "--synth-count",
-        "5",
-        "--synth-size",
-        "64x128",
-        "--crop",
-        "64x128",
-        "--steps",
-        steps,
-        "--checkpoint-every",
-        "2",
-        "--validate-every",
-        "2",
-        "--val-pairs",
-        "1",
-        "--quiet",
-    ]
+/// A very small run, checkpointed and validated every 2 steps.
+fn train_args(out: &Path, data: &Path, steps: &str, more: &[&str]) -> Vec<String> {
+    small_train(out, data, steps, ["2", "2"], more)
 }
 
 #[test]
@@ -57,13 +38,8 @@ fn train_resume_eval_infer() {
     let dir = temp_dir("train");
     let data = dir.join("data");
     let (straight, resumed) = (dir.join("straight"), dir.join("resumed"));
-    let (data_s, straight_s, resumed_s) = (
-        data.to_str().unwrap(),
-        straight.to_str().unwrap(),
-        resumed.to_str().unwrap(),
-    );
 
-    let o = run("train", &train_args(straight_s, data_s, "4"));
+    let o = run("train", &train_args(&straight, &data, "4", &[]));
     assert!(o.status.success(), "train failed: {}", stderr(&o));
     for f in ["log.jsonl", "curves.png", "summary.json", "validation.json"] {
         assert!(straight.join(f).is_file(), "{f} missing");
@@ -77,11 +53,10 @@ fn train_resume_eval_infer() {
     assert!(std::fs::read_dir(straight.join("samples")).unwrap().count() > 0);
 
     // Two steps, then resume from that checkpoint for the other two.
-    let o = run("train", &train_args(resumed_s, data_s, "2"));
+    let o = run("train", &train_args(&resumed, &data, "2", &[]));
     assert!(o.status.success(), "{}", stderr(&o));
     let mid = resumed.join("checkpoints/step-0000002.safetensors");
-    let mut args = train_args(resumed_s, data_s, "4");
-    args.extend(["--resume", mid.to_str().unwrap()]);
+    let args = train_args(&resumed, &data, "4", &["--resume", mid.to_str().unwrap()]);
     let o = run("train", &args);
     assert!(o.status.success(), "resume failed: {}", stderr(&o));
     assert!(
@@ -90,20 +65,16 @@ fn train_resume_eval_infer() {
         stderr(&o)
     );
     let last = "checkpoints/step-0000004.safetensors";
-    let (a, b) = (tensors(&straight.join(last)), tensors(&resumed.join(last)));
-    assert_eq!(a.len(), b.len());
-    for ((na, va), (nb, vb)) in a.iter().zip(&b) {
-        assert_eq!(na, nb);
-        assert!(
-            va == vb,
-            "{na} differs between the resumed and the uninterrupted run"
-        );
-    }
+    assert_resumed_equals_straight(&straight.join(last), &resumed.join(last));
 
     // A resume with another learning rate runs, and says so.
-    let mut args = train_args(resumed_s, data_s, "5");
     let from = resumed.join(last);
-    args.extend(["--lr", "0.5", "--resume", from.to_str().unwrap()]);
+    let args = train_args(
+        &resumed,
+        &data,
+        "5",
+        &["--lr", "0.5", "--resume", from.to_str().unwrap()],
+    );
     let o = run("train", &args);
     assert!(
         o.status.success(),

@@ -5,34 +5,16 @@
 
 mod support;
 
-use support::{checkpoint_tensors, run, stderr, temp_dir};
+use std::path::Path;
 
-fn args<'a>(out: &'a str, data: &'a str, more: &[&'a str]) -> Vec<&'a str> {
-    let mut v = vec![
-        "--out",
-        out,
-        "--synth-dir",
-        data,
-        "--synth-count",
-        "5",
-        "--synth-size",
-        "64x128",
-        "--crop",
-        "64x128",
-        "--steps",
-        "3",
-        "--checkpoint-every",
-        "1",
-        "--validate-every",
-        "100",
-        "--val-pairs",
-        "1",
-        "--lr",
-        "1e30",
-        "--quiet",
-    ];
-    v.extend(more);
-    v
+use support::{checkpoint_tensors, run, small_train, stderr, temp_dir};
+
+/// Three steps at a rate that makes step 2's loss NaN, checkpointed every
+/// step.
+fn args(out: &Path, data: &Path, more: &[&str]) -> Vec<String> {
+    let mut flags = vec!["--lr", "1e30"];
+    flags.extend(more);
+    small_train(out, data, "3", ["1", "100"], &flags)
 }
 
 #[test]
@@ -40,13 +22,8 @@ fn a_nan_loss_stops_the_step_or_skips_the_batch() {
     let dir = temp_dir("numeric");
     let data = dir.join("data");
     let (stop, skip) = (dir.join("stop"), dir.join("skip"));
-    let (data, stop_s, skip_s) = (
-        data.to_str().unwrap(),
-        stop.to_str().unwrap(),
-        skip.to_str().unwrap(),
-    );
 
-    let o = run("train", &args(stop_s, data, &[]));
+    let o = run("train", &args(&stop, &data, &[]));
     let err = stderr(&o);
     assert!(!o.status.success(), "a NaN loss must stop the run: {err}");
     assert!(!err.contains("panicked"), "{err}");
@@ -66,7 +43,7 @@ fn a_nan_loss_stops_the_step_or_skips_the_batch() {
         "no checkpoint of the failed step"
     );
 
-    let o = run("train", &args(skip_s, data, &["--skip-nonfinite"]));
+    let o = run("train", &args(&skip, &data, &["--skip-nonfinite"]));
     let err = stderr(&o);
     assert!(
         o.status.success(),

@@ -8,37 +8,17 @@ mod support;
 use std::path::Path;
 use std::process::Output;
 
-use support::{checkpoint_tensors as tensors, stderr, temp_dir};
+use support::{
+    assert_resumed_equals_straight, checkpoint_tensors as tensors, small_train, stderr, temp_dir,
+};
 
-fn train(args: &[&str]) -> Output {
+fn train(args: &[String]) -> Output {
     support::run("train", args)
 }
 
-/// A very small run (64×128 generated pairs) of `steps` steps.
-fn args<'a>(out: &'a Path, data: &'a Path, steps: &'a str, more: &[&'a str]) -> Vec<&'a str> {
-    let mut v = vec![
-        "--out",
-        out.to_str().unwrap(),
-        "--synth-dir",
-        data.to_str().unwrap(),
-        "--synth-count",
-        "5",
-        "--synth-size",
-        "64x128",
-        "--crop",
-        "64x128",
-        "--steps",
-        steps,
-        "--checkpoint-every",
-        "2",
-        "--validate-every",
-        "100",
-        "--val-pairs",
-        "1",
-        "--quiet",
-    ];
-    v.extend(more);
-    v
+/// A very small run, checkpointed every 2 steps, validated at the end.
+fn args(out: &Path, data: &Path, steps: &str, more: &[&str]) -> Vec<String> {
+    small_train(out, data, steps, ["2", "100"], more)
 }
 
 fn steps_logged(out: &Path) -> usize {
@@ -68,15 +48,7 @@ fn two_replicas_resume_exactly_and_on_any_count() {
     let o = train(&args(&resumed, &data, "4", &more));
     assert!(o.status.success(), "resume failed: {}", stderr(&o));
     let last = "checkpoints/step-0000004.safetensors";
-    let (a, b) = (tensors(&straight.join(last)), tensors(&resumed.join(last)));
-    assert_eq!(a.len(), b.len());
-    for ((na, va), (nb, vb)) in a.iter().zip(&b) {
-        assert_eq!(na, nb);
-        assert!(
-            va == vb,
-            "{na} differs between the resumed and the uninterrupted run"
-        );
-    }
+    let a = assert_resumed_equals_straight(&straight.join(last), &resumed.join(last));
     // The weights moved.
     let first = tensors(&mid);
     assert!(first.iter().zip(&a).any(|((_, x), (_, y))| x != y));

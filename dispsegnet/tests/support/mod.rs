@@ -13,6 +13,64 @@ use dispsegnet::data::synth::{write_dataset, SynthConfig};
 use dispsegnet::model::{DispSegNet, Preset};
 use layers::checkpoint::Checkpoint;
 
+/// The flags of a very small training run of `steps` steps into `out`:
+/// five generated 64×128 pairs in `data`, 64×128 crops, a checkpoint and a
+/// validation on one pair every `[checkpoint, validate]` steps, no
+/// progress bar; then the flags a test varies, `more`.
+pub fn small_train(
+    out: &Path,
+    data: &Path,
+    steps: &str,
+    [checkpoint, validate]: [&str; 2],
+    more: &[&str],
+) -> Vec<String> {
+    let (out, data) = (out.to_str().unwrap(), data.to_str().unwrap());
+    let mut v = vec![
+        "--out",
+        out,
+        "--synth-dir",
+        data,
+        "--synth-count",
+        "5",
+        "--synth-size",
+        "64x128",
+        "--crop",
+        "64x128",
+        "--steps",
+        steps,
+        "--checkpoint-every",
+        checkpoint,
+        "--validate-every",
+        validate,
+        "--val-pairs",
+        "1",
+        "--quiet",
+    ];
+    v.extend(more);
+    v.into_iter().map(String::from).collect()
+}
+
+/// Assert that the checkpoint of a resumed run holds, bit for bit, the
+/// tensors of the uninterrupted run's; returns them.
+#[track_caller]
+pub fn assert_resumed_equals_straight(straight: &Path, resumed: &Path) -> Vec<(String, Vec<f64>)> {
+    let (a, b) = (checkpoint_tensors(straight), checkpoint_tensors(resumed));
+    assert_eq!(
+        a.len(),
+        b.len(),
+        "{}: another tensor count",
+        resumed.display()
+    );
+    for ((na, va), (nb, vb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert!(
+            va == vb,
+            "{na} differs between the resumed and the uninterrupted run"
+        );
+    }
+    a
+}
+
 /// An empty scratch folder for this test process.
 pub fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("dispsegnet-test-{}-{name}", std::process::id()));

@@ -4,6 +4,7 @@
 //! training (updating the running ones), running statistics in evaluation.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
 
 use autograd::Var;
 use tensor::{DType, Tensor};
@@ -20,6 +21,10 @@ pub struct BatchNorm<const D: usize> {
     pub momentum: f64,
     pub eps: f64,
     training: AtomicBool,
+    /// Held from reading the running statistics to writing them back, so
+    /// that two training forwards through this module on different threads
+    /// each apply their update instead of one overwriting the other.
+    stats_update: Mutex<()>,
 }
 
 pub type BatchNorm2d = BatchNorm<2>;
@@ -37,6 +42,7 @@ impl<const D: usize> BatchNorm<D> {
             momentum: 0.1,
             eps: 1e-5,
             training: AtomicBool::new(true),
+            stats_update: Mutex::new(()),
         }
     }
 
@@ -56,7 +62,8 @@ impl<const D: usize> BatchNorm<D> {
             "BatchNorm{D}d: expected a {}-D input, got shape {shape:?}",
             D + 2
         );
-        if let Some(comm) = sync_group().filter(|_| self.is_training()) {
+        let training = self.is_training();
+        if let Some(comm) = sync_group().filter(|_| training) {
             let (y, (mean, var)) = sync_batch_norm(
                 x,
                 &self.weight,
@@ -71,12 +78,20 @@ impl<const D: usize> BatchNorm<D> {
             self.running_var.set(var);
             return y;
         }
+        // Evaluation only reads the statistics; it needs no lock. (The
+        // synchronised path above takes none: its replicas are separate
+        // modules, and one lock across a collective could deadlock.)
+        let _updating = training.then(|| {
+            self.stats_update
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner())
+        });
         let (y, running) = x.batch_norm(
             &self.weight,
             &self.bias,
             &self.running_mean.get(),
             &self.running_var.get(),
-            self.is_training(),
+            training,
             self.momentum,
             self.eps,
         );

@@ -103,6 +103,36 @@ fn batch_norm_training_updates_running_statistics() {
 }
 
 #[test]
+fn batch_norm_forwards_on_several_threads_each_update_the_statistics() {
+    // The same batch every time, so the order of the updates does not
+    // matter: after n of them the running mean is m·(1 − 0.9ⁿ). An update
+    // lost to another thread's would leave it short of that.
+    let bn = BatchNorm2d::new(2);
+    bn.to_dtype(DType::F64);
+    let x = Var::constant(input(&[4, 2, 32, 32], 6).value().to_dtype(DType::F64));
+    let (threads, per_thread) = (4, 10);
+    let start = std::sync::Barrier::new(threads as usize);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                start.wait();
+                for _ in 0..per_thread {
+                    bn.forward(&x);
+                }
+            });
+        }
+    });
+    let (mean, _) = channel_stats(&x.value());
+    let kept = 1.0 - 0.9f64.powi(threads * per_thread);
+    let want: Vec<f64> = mean.iter().map(|m| m * kept).collect();
+    let got = bn.running_mean.get().to_vec_f64();
+    assert!(
+        close(&got, &want, 1e-12),
+        "running mean {got:?}, expected {want:?}"
+    );
+}
+
+#[test]
 #[should_panic(expected = "BatchNorm3d: expected a 5-D input")]
 fn batch_norm_checks_the_input_rank() {
     BatchNorm3d::new(2).forward(&input(&[1, 2, 3, 3], 5));

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
+use super::curves::Curves;
 use super::resources::ResourceRecord;
 
 /// One training step.
@@ -57,8 +58,8 @@ impl Record {
 pub struct Log {
     path: PathBuf,
     file: File,
-    /// Everything logged so far (for the plot).
-    pub records: Vec<Record>,
+    /// What `curves.png` shows of everything logged so far.
+    pub curves: Curves,
 }
 
 impl Log {
@@ -89,11 +90,9 @@ impl Log {
             .append(true)
             .open(&path)
             .with_context(|| format!("{}: cannot write", path.display()))?;
-        Ok(Log {
-            path,
-            file,
-            records,
-        })
+        let mut curves = Curves::default();
+        records.iter().for_each(|r| curves.add(r));
+        Ok(Log { path, file, curves })
     }
 
     pub fn push(&mut self, rec: Record) -> Result<()> {
@@ -104,7 +103,7 @@ impl Log {
         self.file
             .write_all(line.as_bytes())
             .with_context(|| format!("{}: cannot write", self.path.display()))?;
-        self.records.push(rec);
+        self.curves.add(&rec);
         Ok(())
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod checkpoints;
 pub mod config;
+pub mod curves;
 pub mod log;
 pub mod replicas;
 pub mod resources;

@@ -16,7 +16,7 @@ use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSamp
 use crate::evaluate::{evaluate, EvalReport, Prediction};
 use crate::model::DispSegNet;
 use crate::output::{write_disparity_color_png, write_error_map_png, write_segmentation_png};
-use crate::plot::{save_png, Panel, Series};
+use crate::plot::save_png;
 
 use super::checkpoints;
 use super::config::{DataSource, TrainConfig};
@@ -113,66 +113,7 @@ fn write_samples(
 }
 
 fn plot(out: &Path, log: &Log) -> Result<()> {
-    let mut loss = Series {
-        name: "total".into(),
-        ..Default::default()
-    };
-    let mut terms: std::collections::BTreeMap<String, Series> = Default::default();
-    let mut val: [Series; 3] = ["D1-all", "EPE/10", "1 - mIoU"].map(|n| Series {
-        name: n.into(),
-        ..Default::default()
-    });
-    for r in &log.records {
-        match r {
-            Record::Step(s) if !s.skipped => {
-                loss.points.push((s.step as f64, s.loss));
-                // Sum each loss over stage and view: photometric, consistency, …
-                let mut by_kind: std::collections::BTreeMap<String, f64> = Default::default();
-                for (name, v) in &s.terms {
-                    let kind = name.split('.').rev().nth(1).unwrap_or(name).to_string();
-                    *by_kind.entry(kind).or_default() += v;
-                }
-                for (kind, v) in by_kind {
-                    terms
-                        .entry(kind.clone())
-                        .or_insert_with(|| Series {
-                            name: kind,
-                            ..Default::default()
-                        })
-                        .points
-                        .push((s.step as f64, v));
-                }
-            }
-            Record::Validation(v) => {
-                let x = v.validation_step as f64;
-                for (series, value) in
-                    val.iter_mut()
-                        .zip([v.d1_all, v.epe.map(|e| e / 10.0), v.miou.map(|m| 1.0 - m)])
-                {
-                    if let Some(value) = value {
-                        series.points.push((x, value));
-                    }
-                }
-            }
-            _ => {}
-        }
-    }
-    let mut loss_series = vec![loss];
-    loss_series.extend(terms.into_values());
-    let panels = [
-        Panel {
-            title: "training loss and its terms (summed over stages and views; log scale) vs step"
-                .into(),
-            series: loss_series,
-            log_y: true,
-        },
-        Panel {
-            title: "validation vs step: D1-all, EPE/10 (pixels), 1 - mIoU".into(),
-            series: val.to_vec(),
-            log_y: false,
-        },
-    ];
-    save_png(&panels, &out.join("curves.png"))
+    save_png(&log.curves.panels(), &out.join("curves.png"))
 }
 
 fn validation_record(step: u64, r: &EvalReport) -> ValidationRecord {

@@ -92,8 +92,6 @@ struct Choice {
     algo: u32,
     math: sys::cudnnMathType_t,
     workspace: usize,
-    /// What the search measured, in milliseconds.
-    time_ms: f32,
 }
 
 /// What identifies a problem.
@@ -184,7 +182,8 @@ struct Problem {
     /// The shapes and parameters, for the search log.
     label: String,
     /// Per direction: not searched yet (`None`), or the search's answer
-    /// (`Some(None)`: no algorithm, the im2col path serves it).
+    /// (`Some(None)`: the im2col path serves it, because no algorithm is
+    /// usable or because it was timed faster).
     choices: [Option<Option<Choice>>; 3],
 }
 
@@ -317,11 +316,12 @@ fn state(dev: &CudaDevice) -> Option<Shared> {
 }
 
 /// Run direction `op` of the convolution `g` on the buffers (x, w, y) (see
-/// `Op`), overwriting the one it writes. Returns false, having queued
-/// nothing, where cuDNN cannot take the problem (sizes beyond its 32-bit
-/// limits, no algorithm, no usable library) or where `im2col`, the same
-/// direction by the im2col path, was timed faster on the first call: the
-/// caller then takes the im2col path.
+/// `Op`), overwriting the one it writes. Returns false where cuDNN cannot
+/// take the problem (sizes beyond its 32-bit limits, no algorithm, no usable
+/// library) or where `im2col`, the same direction by the im2col path, was
+/// timed faster on the first call: the caller then takes the im2col path,
+/// which overwrites whatever the timing runs left in the output. So the
+/// first call gives the same result as every later one.
 pub(super) fn run(
     op: Op,
     g: &Geometry,
@@ -333,7 +333,11 @@ pub(super) fn run(
     let Some(shared) = state(dev) else {
         return false;
     };
-    let mut state = shared.lock().expect("cuDNN state lock");
+    // A panic while the lock was held (out of memory in a timing run, say)
+    // left at most a direction unsearched; the next call searches again.
+    let mut state = shared
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
     let handle = state.handle;
     let dtype = x.dtype();
     let tf32 = dtype == DType::F32 && super::allow_tf32();
@@ -358,7 +362,11 @@ pub(super) fn run(
                 (dtype, tf32, deterministic),
                 [x, w, y],
             )
-            .filter(|best| !im2col.is_some_and(|f| im2col_is_faster(problem, op, best, dev, f)));
+            .filter(|best| {
+                !im2col.is_some_and(|f| {
+                    im2col_is_faster(handle, problem, op, *best, dev, (dtype, tf32), [x, w, y], f)
+                })
+            });
             problem.choices[op as usize] = Some(c);
             c
         }
@@ -366,9 +374,22 @@ pub(super) fn run(
     let Some(choice) = choice else {
         return false;
     };
-    execute(handle, problem, op, choice, dev, dtype, [x, w, y])
-        .unwrap_or_else(|e| panic!("cuda:{}: cuDNN convolution ({op:?}): {e}", dev.ordinal()));
+    execute_or_panic(handle, problem, op, choice, dev, dtype, [x, w, y]);
     true
+}
+
+/// `execute`, where a failure of a problem cuDNN accepted is a bug.
+fn execute_or_panic(
+    handle: sys::cudnnHandle_t,
+    p: &Problem,
+    op: Op,
+    c: Choice,
+    dev: &Arc<CudaDevice>,
+    dtype: DType,
+    buffers: [&CudaStorage; 3],
+) {
+    execute(handle, p, op, c, dev, dtype, buffers)
+        .unwrap_or_else(|e| panic!("cuda:{}: cuDNN convolution ({op:?}): {e}", dev.ordinal()));
 }
 
 /// Measure every algorithm of direction `op` on the real buffers and take
@@ -521,33 +542,46 @@ fn search(
         algo: best.algo,
         math,
         workspace: best.memory,
-        time_ms: best.time,
     })
 }
 
 /// Whether the im2col path (`im2col`, run on the problem's own buffers)
-/// beats cuDNN's `best`: timed on the host around a second run (the first
-/// warms cuBLAS and the pool), launches included.
+/// beats cuDNN's `best` by at least 10% (so that near-ties keep one answer
+/// from process to process). Both are timed the same way, on the host
+/// around a run, launches included: the better of two runs after one that
+/// warms cuBLAS, the pool and the workspace.
+#[allow(clippy::too_many_arguments)]
 fn im2col_is_faster(
+    handle: sys::cudnnHandle_t,
     p: &Problem,
     op: Op,
-    best: &Choice,
-    dev: &CudaDevice,
+    best: Choice,
+    dev: &Arc<CudaDevice>,
+    (dtype, tf32): (DType, bool),
+    buffers: [&CudaStorage; 3],
     im2col: &dyn Fn(),
 ) -> bool {
-    im2col();
-    dev.synchronize();
-    let t = std::time::Instant::now();
-    im2col();
-    dev.synchronize();
-    let ms = t.elapsed().as_secs_f64() * 1e3;
-    let faster = ms < f64::from(best.time_ms);
+    let time_ms = |run: &dyn Fn()| {
+        run();
+        dev.synchronize();
+        (0..2)
+            .map(|_| {
+                let t = std::time::Instant::now();
+                run();
+                dev.synchronize();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let cudnn_ms = time_ms(&|| execute_or_panic(handle, p, op, best, dev, dtype, buffers));
+    let im2col_ms = time_ms(im2col);
+    let faster = im2col_ms < 0.9 * cudnn_ms;
     if log_searches() {
+        let tf32 = if tf32 { " tf32" } else { "" };
         eprintln!(
-            "cuDNN {op:?} {}: im2col path {ms:.3} ms against algorithm {}'s {:.3} ms: {}",
+            "cuDNN {op:?} {dtype}{tf32} {}: im2col path {im2col_ms:.3} ms against algorithm {}'s {cudnn_ms:.3} ms: {}",
             p.label,
             best.algo,
-            best.time_ms,
             if faster { "im2col taken" } else { "cuDNN kept" }
         );
     }

@@ -2,7 +2,9 @@
 //! transposed convolution, their adjoint), bias add and bias gradient.
 //!
 //! - `cudnn.rs`: cuDNN where its library loads, algorithms measured once
-//!   per problem;
+//!   per problem; for weight gradients the im2col path is timed against
+//!   the fastest algorithm on that first call and kept where it is at
+//!   least 10% faster (`DISPSEGNET_CUDNN_LOG=1` prints each decision);
 //! - `fallback.rs`: im2col + cuBLAS otherwise, or for a problem cuDNN
 //!   cannot take, or when `force_conv_fallback(true)` asks for it, and
 //!   for every 1×1 convolution at stride 1 without padding (a plain GEMM);

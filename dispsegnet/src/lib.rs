@@ -1,6 +1,7 @@
 //! DispSegNet: the model of SPEC.md, its losses, metrics, data sets and programs.
 
 pub mod audit;
+pub mod cli;
 pub mod data;
 pub mod evaluate;
 pub mod loss;

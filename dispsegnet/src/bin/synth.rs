@@ -83,15 +83,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    // One line naming what is wrong (anyhow's `Termination` would print the
-    // chain over several lines, and a backtrace when RUST_BACKTRACE is set).
-    match run(&Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    dispsegnet::cli::exit_code(run(&Args::parse()))
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {

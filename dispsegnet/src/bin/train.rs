@@ -158,11 +158,12 @@ impl Args {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
-    if let Err(e) = tensor::device::check_available(args.device) {
-        eprintln!("error: --device {}: {e}", args.device);
-        return ExitCode::FAILURE;
-    }
+    dispsegnet::cli::exit_code(run(&Args::parse()))
+}
+
+fn run(args: &Args) -> anyhow::Result<()> {
+    tensor::device::check_available(args.device)
+        .map_err(|e| anyhow::anyhow!("--device {}: {e}", args.device))?;
     if !args.devices.is_empty() {
         let list: Vec<String> = args.devices.iter().map(|d| d.to_string()).collect();
         let why = if cfg!(feature = "cuda") {
@@ -170,33 +171,25 @@ fn main() -> ExitCode {
         } else {
             tensor::device::cuda_unavailable_message()
         };
-        eprintln!("error: --devices {}: {why}", list.join(","));
-        return ExitCode::FAILURE;
+        anyhow::bail!("--devices {}: {why}", list.join(","));
     }
     let cfg = args.config();
-    match train(&cfg, args.resume.as_deref(), args.quiet) {
-        Ok(s) => {
-            let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
-            println!(
-                "trained {} steps in {:.0} s: D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
-                s.steps,
-                s.seconds,
-                pct(s.d1_all),
-                pct(s.d1_noc),
-                s.epe.map_or("n/a".into(), |e| format!("{e:.3} px")),
-                pct(s.miou),
-                s.validation_pairs
-            );
-            println!(
-                "outputs in {} (checkpoint {})",
-                cfg.out.display(),
-                s.checkpoint.display()
-            );
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    let s = train(&cfg, args.resume.as_deref(), args.quiet)?;
+    let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
+    println!(
+        "trained {} steps in {:.0} s: D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
+        s.steps,
+        s.seconds,
+        pct(s.d1_all),
+        pct(s.d1_noc),
+        s.epe.map_or("n/a".into(), |e| format!("{e:.3} px")),
+        pct(s.miou),
+        s.validation_pairs
+    );
+    println!(
+        "outputs in {} (checkpoint {})",
+        cfg.out.display(),
+        s.checkpoint.display()
+    );
+    Ok(())
 }

@@ -11,7 +11,7 @@
 
 use std::cell::Cell;
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 
 use tensor::Tensor;
@@ -61,7 +61,8 @@ impl Parent {
 
 struct Node {
     id: u64,
-    requires_grad: bool,
+    /// Fixed for an op's result; a leaf's may be switched (freezing).
+    requires_grad: AtomicBool,
     /// Produced by a recorded op (its closure may since have run).
     is_op: bool,
     /// The value's shape, to check the gradients backward gives it.
@@ -124,7 +125,7 @@ impl Var {
         Var {
             node: Arc::new(Node {
                 id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
-                requires_grad,
+                requires_grad: AtomicBool::new(requires_grad),
                 is_op: grad_fn.is_some(),
                 shape: value.shape().into(),
                 grad: Mutex::new(None),
@@ -175,7 +176,24 @@ impl Var {
 
     /// Would an op on this value be recorded? (Saves work in op code.)
     pub fn requires_grad(&self) -> bool {
-        self.node.requires_grad
+        self.node.requires_grad.load(Ordering::Relaxed)
+    }
+
+    /// Switch whether this leaf collects gradients, as PyTorch's
+    /// `requires_grad_`: ops recorded from now on see the new setting, so a
+    /// frozen parameter gets no gradient and an op none of whose inputs
+    /// needs one is not recorded at all (no backward work). Graphs already
+    /// recorded are unchanged.
+    ///
+    /// # Panics
+    /// If this is an op's result: its gradient follows from its inputs
+    /// (`detach` gives a leaf).
+    pub fn set_requires_grad(&self, on: bool) {
+        assert!(
+            !self.node.is_op,
+            "set_requires_grad: only a leaf (an input or a parameter) can be switched; this is the result of an op (detach it first)"
+        );
+        self.node.requires_grad.store(on, Ordering::Relaxed);
     }
 
     /// The current value (a cheap clone of the tensor handle).

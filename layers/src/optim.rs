@@ -7,7 +7,7 @@
 //! p ← p − (lr / (1 − β₁ᵗ)) · m / (√v / √(1 − β₂ᵗ) + ε).
 //! The moments are kept in the parameter's element type, as PyTorch does.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use autograd::Var;
 use tensor::Tensor;
@@ -45,6 +45,9 @@ pub struct Adam {
     pub eps: f64,
     schedule: Option<StepLr>,
     frozen: Vec<String>,
+    /// The parameters `freeze` stopped collecting gradients (those that
+    /// collected them before), to be switched back by `unfreeze`.
+    silenced: BTreeSet<String>,
     steps: u64,
     state: BTreeMap<String, AdamState>,
 }
@@ -74,6 +77,7 @@ impl Adam {
             eps: 1e-8,
             schedule: None,
             frozen: Vec::new(),
+            silenced: BTreeSet::new(),
             steps: 0,
             state: BTreeMap::new(),
         }
@@ -127,17 +131,32 @@ impl Adam {
     }
 
     /// Stop updating every parameter in the sub-tree `prefix`
-    /// (`"trunk"` freezes `trunk.*`; `""` freezes everything).
+    /// (`"trunk"` freezes `trunk.*`; `""` freezes everything). The frozen
+    /// parameters also stop collecting gradients (`Var::set_requires_grad`),
+    /// so backward spends no work on them: none at all on a frozen first
+    /// stage, which nothing before it needs a gradient through.
     pub fn freeze(&mut self, prefix: &str) {
         if !self.frozen.iter().any(|p| p == prefix) {
             self.frozen.push(prefix.to_string());
         }
+        for (name, p) in &self.params {
+            if in_subtree(name, prefix) && p.requires_grad() {
+                p.set_requires_grad(false);
+                self.silenced.insert(name.clone());
+            }
+        }
     }
 
     /// Undo `freeze` for the sub-tree `prefix`, including any frozen
-    /// sub-tree below it.
+    /// sub-tree below it; the parameters `freeze` silenced collect gradients
+    /// again, but for those still under a frozen sub-tree above `prefix`.
     pub fn unfreeze(&mut self, prefix: &str) {
         self.frozen.retain(|p| !in_subtree(p, prefix));
+        for (name, p) in &self.params {
+            if in_subtree(name, prefix) && !self.is_frozen(name) && self.silenced.remove(name) {
+                p.set_requires_grad(true);
+            }
+        }
     }
 
     /// Is this parameter skipped by `step`?

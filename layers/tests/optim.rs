@@ -138,6 +138,54 @@ fn frozen_subtrees_and_constants_are_skipped() {
 }
 
 #[test]
+fn frozen_parameters_collect_no_gradient_and_ops_on_them_are_not_recorded() {
+    let stem = param(&[1.0, 2.0]);
+    let head = param(&[3.0, 4.0]);
+    let fixed = Var::constant(Tensor::from_vec(vec![5.0f64, 6.0], &[2]));
+    let mut opt = Adam::new(
+        vec![
+            ("stem.w".into(), stem.clone()),
+            ("head.w".into(), head.clone()),
+            ("fixed".into(), fixed.clone()),
+        ],
+        0.1,
+    );
+    let x = Var::constant(Tensor::from_vec(vec![1.0f64, -1.0], &[2]));
+    let forward = || {
+        let features = x.mul(&stem);
+        (features.requires_grad(), features.mul(&head).sum_all())
+    };
+
+    opt.freeze("stem");
+    let (recorded, loss) = forward();
+    assert!(
+        !recorded,
+        "an op on a constant and a frozen parameter was recorded"
+    );
+    loss.backward();
+    assert!(stem.grad().is_none(), "a frozen parameter got a gradient");
+    assert_eq!(head.grad().unwrap().to_vec_f64(), [1.0, -2.0]);
+
+    // Freezing everything and unfreezing it again leaves a constant as it was.
+    opt.freeze("");
+    opt.unfreeze("");
+    assert!(stem.requires_grad() && head.requires_grad());
+    assert!(!fixed.requires_grad(), "unfreeze made a constant trainable");
+    opt.zero_grad();
+    let (recorded, loss) = forward();
+    assert!(recorded);
+    loss.backward();
+    assert_eq!(stem.grad().unwrap().to_vec_f64(), [3.0, -4.0]);
+}
+
+#[test]
+#[should_panic(expected = "only a leaf")]
+fn only_leaves_can_be_frozen() {
+    let p = param(&[1.0]);
+    p.mul(&p).set_requires_grad(false);
+}
+
+#[test]
 fn parameters_without_gradient_are_left_alone() {
     let a = param(&[1.0]);
     let b = param(&[1.0]);

@@ -3,7 +3,12 @@
 //! (forward, the total loss, backward, update) on a 256×512 pair, batch 1.
 //! Prints one JSON line per measurement: median seconds and the peak
 //! memory: on a GPU, taken from the device's pool; on the CPU, the heap's
-//! high-water mark, counted by this program's allocator.
+//! high-water mark, counted by this program's allocator, and the resident
+//! one (`peak_rss_mib`, Linux). The heap's counts faer's per-thread GEMM
+//! packing buffers, twice the L3 size the CPU reports for each thread that
+//! runs a GEMM (2.8 GiB where the main thread and 2 workers do and 480 MiB
+//! is reported), reserved but mostly never touched; the resident peak
+//! counts only what was touched.
 
 use std::process::ExitCode;
 use std::time::Instant;
@@ -13,7 +18,7 @@ use autograd::{no_grad, Var};
 use clap::Parser;
 use dispsegnet::loss::{total_loss, LossInputs, LossWeights};
 use dispsegnet::model::{DispSegNet, Preset};
-use dispsegnet::train::parse_size;
+use dispsegnet::train::{parse_size, resources};
 use layers::{Adam, Module};
 use serde_json::json;
 use tensor::{device, heap, DType, Device, Rng, Tensor};
@@ -65,6 +70,8 @@ struct Measured {
     median_s: f64,
     peak_mib: f64,
     warmup_peak_mib: f64,
+    /// On the CPU, the resident high-water mark of the timed runs.
+    peak_rss_mib: Option<f64>,
 }
 
 /// Median wall time of `reps` runs of `f` after `warm` untimed ones, each
@@ -80,6 +87,7 @@ fn measure(args: &Args, warm: usize, what: &str, mut f: impl FnMut()) -> Result<
     sync()?;
     let warmup_peak_mib = peak_mib(dev)?;
     reset_peak(dev)?;
+    let rss = dev == Device::Cpu && resources::reset_peak_rss();
     let mut times = Vec::with_capacity(args.reps);
     for _ in 0..args.reps.max(1) {
         let t = Instant::now();
@@ -88,6 +96,7 @@ fn measure(args: &Args, warm: usize, what: &str, mut f: impl FnMut()) -> Result<
         times.push(t.elapsed().as_secs_f64());
     }
     let peak_mib = peak_mib(dev)?;
+    let peak_rss_mib = rss.then(resources::peak_rss_mib).flatten();
     times.sort_by(|a, b| a.total_cmp(b));
     if args.profile {
         autograd::profile::start();
@@ -101,6 +110,7 @@ fn measure(args: &Args, warm: usize, what: &str, mut f: impl FnMut()) -> Result<
         median_s: times[times.len() / 2],
         peak_mib,
         warmup_peak_mib,
+        peak_rss_mib,
     })
 }
 
@@ -150,7 +160,8 @@ fn run(args: &Args) -> Result<()> {
         println!(
             "{}",
             json!({"what": "infer", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
-                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib})
+                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib,
+                   "peak_rss_mib": m.peak_rss_mib})
         );
     }
 
@@ -178,7 +189,8 @@ fn run(args: &Args) -> Result<()> {
         println!(
             "{}",
             json!({"what": "train_step", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
-                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib})
+                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib,
+                   "peak_rss_mib": m.peak_rss_mib})
         );
     }
     Ok(())

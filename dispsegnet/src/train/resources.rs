@@ -31,6 +31,19 @@ impl ResourceRecord {
     }
 }
 
+/// The process's peak resident set size (VmHWM), MiB.
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status_mib(&status, "VmHWM:")
+}
+
+/// Restart the peak resident set size from the current one (Linux: `5`
+/// written to `/proc/self/clear_refs`), so that `peak_rss_mib` gives the
+/// peak of what follows; false where that cannot be done.
+pub fn reset_peak_rss() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
 /// A `Key:   1234 kB` line of `/proc/self/status` in MiB.
 fn status_mib(status: &str, key: &str) -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with(key))?;
@@ -71,5 +84,23 @@ mod tests {
         assert!(r.rss_mb.is_some_and(|m| m > 0.0), "{r:?}");
         assert!(r.peak_rss_mb >= r.rss_mb, "{r:?}");
         assert!(r.open_fds.is_some_and(|n| n >= 3), "{r:?}");
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn the_peak_resident_size_restarts_from_the_current_one() {
+        // 64 MiB touched and freed raise the peak above the resident size
+        // (the allocator gives so large a block back to the system).
+        drop(std::hint::black_box(vec![1u8; 64 << 20]));
+        let before = peak_rss_mib().unwrap();
+        if !reset_peak_rss() {
+            eprintln!("skipped: this kernel does not let /proc/self/clear_refs be written");
+            return;
+        }
+        let after = peak_rss_mib().unwrap();
+        assert!(
+            after < before - 32.0,
+            "peak {before:.1} MiB, after reset {after:.1} MiB"
+        );
     }
 }

@@ -1,8 +1,9 @@
 //! Benchmarks of the non-convolution kernels, forward + backward, in f32:
-//! the warp (3 channels, 1×3×256×512; PyTorch 8.1 ms) and batch-norm in
-//! training (2×64×128×256; PyTorch 14.1 ms). Criterion prints the time per
-//! iteration and the throughput: pixels per second for the warp, input
-//! bytes per second for batch-norm.
+//! the warp (3 channels, 1×3×256×512; PyTorch 8.1 ms), batch-norm in
+//! training (2×64×128×256; PyTorch 14.1 ms) and the element-wise leaky ReLU
+//! and its backward (g·f'(x)) on 1×16×48×64×128, a 3-D map of the model.
+//! Criterion prints the time per iteration and the throughput: pixels per
+//! second for the warp, input bytes per second for the others.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -63,6 +64,23 @@ fn batch_norm(c: &mut Criterion) {
     group.finish();
 }
 
+fn elementwise(c: &mut Criterion) {
+    let shape = [1, 16, 48, 64, 128];
+    let mut rng = Rng::new(2);
+    let x = Tensor::randn(&shape, 0.0, 1.0, DType::F32, &mut rng);
+    let g = Tensor::randn(&shape, 0.0, 1.0, DType::F32, &mut rng);
+    let mut group = c.benchmark_group("elementwise");
+    group.throughput(Throughput::Bytes((x.numel() * 4) as u64));
+    group.bench_function("leaky_relu 1x16x48x64x128 f32", |b| {
+        b.iter(|| black_box(x.leaky_relu(0.2)))
+    });
+    group.bench_function("leaky_relu backward 1x16x48x64x128 f32", |b| {
+        b.iter(|| black_box(g.mul_unary(&x, tensor::UnaryOp::LeakyReluGrad(0.2))))
+    });
+    group.bench_function("abs 1x16x48x64x128 f32", |b| b.iter(|| black_box(x.abs())));
+    group.finish();
+}
+
 fn config() -> Criterion {
     Criterion::default()
         .sample_size(10)
@@ -73,6 +91,6 @@ fn config() -> Criterion {
 criterion_group! {
     name = kernels;
     config = config();
-    targets = warp, batch_norm
+    targets = warp, batch_norm, elementwise
 }
 criterion_main!(kernels);

@@ -51,51 +51,89 @@ pub enum BinaryOp {
     Ge,
 }
 
-#[inline(always)]
-fn unary_fn<T: Element>(op: UnaryOp) -> impl Fn(T) -> T + Sync + Send {
-    let c = |v: f64| T::from_f64_lossy(v);
-    move |x: T| match op {
-        UnaryOp::Neg => -x,
-        UnaryOp::Exp => x.exp(),
-        UnaryOp::Log => x.ln(),
-        UnaryOp::Abs => x.abs(),
-        UnaryOp::Sqrt => x.sqrt(),
-        UnaryOp::Recip => x.recip(),
-        UnaryOp::Square => x * x,
-        UnaryOp::Sign => {
-            if x > T::zero() {
-                T::one()
-            } else if x < T::zero() {
-                -T::one()
-            } else {
-                T::zero()
+/// Evaluate `$body` with `$f` bound to the scalar function of `$op` on
+/// element type `$T`: one closure type per op, so each loop that `$body`
+/// runs is compiled per op, with no match per element (and vectorised
+/// where the op allows).
+macro_rules! with_unary_fn {
+    ($op:expr, $T:ty, $f:ident => $body:expr) => {{
+        let c = |v: f64| <$T>::from_f64_lossy(v);
+        let (zero, one) = (<$T>::zero(), <$T>::one());
+        match $op {
+            UnaryOp::Neg => {
+                let $f = |x: $T| -x;
+                $body
+            }
+            UnaryOp::Exp => {
+                let $f = |x: $T| x.exp();
+                $body
+            }
+            UnaryOp::Log => {
+                let $f = |x: $T| x.ln();
+                $body
+            }
+            UnaryOp::Abs => {
+                let $f = |x: $T| x.abs();
+                $body
+            }
+            UnaryOp::Sqrt => {
+                let $f = |x: $T| x.sqrt();
+                $body
+            }
+            UnaryOp::Recip => {
+                let $f = |x: $T| x.recip();
+                $body
+            }
+            UnaryOp::Square => {
+                let $f = |x: $T| x * x;
+                $body
+            }
+            UnaryOp::Sign => {
+                let $f = |x: $T| {
+                    if x > zero {
+                        one
+                    } else if x < zero {
+                        -one
+                    } else {
+                        zero
+                    }
+                };
+                $body
+            }
+            UnaryOp::Powf(p) => {
+                let p = c(p);
+                let $f = |x: $T| x.powf(p);
+                $body
+            }
+            UnaryOp::Clamp(lo, hi) => {
+                let (lo, hi) = (c(lo), c(hi));
+                let $f = |x: $T| x.max(lo).min(hi);
+                $body
+            }
+            UnaryOp::Affine(a, b) => {
+                let (a, b) = (c(a), c(b));
+                let $f = |x: $T| x * a + b;
+                $body
+            }
+            UnaryOp::LeakyRelu(slope) => {
+                let slope = c(slope);
+                // As a product with a selected factor, this vectorises; as
+                // a choice between x and x·slope it compiled to a branch.
+                let $f = |x: $T| x * if x > zero { one } else { slope };
+                $body
+            }
+            UnaryOp::LeakyReluGrad(slope) => {
+                let slope = c(slope);
+                let $f = |x: $T| if x > zero { one } else { slope };
+                $body
+            }
+            UnaryOp::InRange(lo, hi) => {
+                let (lo, hi) = (c(lo), c(hi));
+                let $f = |x: $T| if x >= lo && x <= hi { one } else { zero };
+                $body
             }
         }
-        UnaryOp::Powf(p) => x.powf(c(p)),
-        UnaryOp::Clamp(lo, hi) => x.max(c(lo)).min(c(hi)),
-        UnaryOp::Affine(a, b) => x * c(a) + c(b),
-        UnaryOp::LeakyRelu(s) => {
-            if x > T::zero() {
-                x
-            } else {
-                x * c(s)
-            }
-        }
-        UnaryOp::LeakyReluGrad(s) => {
-            if x > T::zero() {
-                T::one()
-            } else {
-                c(s)
-            }
-        }
-        UnaryOp::InRange(lo, hi) => {
-            if x >= c(lo) && x <= c(hi) {
-                T::one()
-            } else {
-                T::zero()
-            }
-        }
-    }
+    }};
 }
 
 #[inline(always)]
@@ -143,35 +181,15 @@ fn map_par<T: Element, F: Fn(T) -> T + Sync + Send>(x: &[T], f: F) -> Vec<T> {
 }
 
 fn unary_kernel<T: Element>(op: UnaryOp, x: &[T]) -> Vec<T> {
-    // One monomorphised loop per op, so the match stays out of the loop.
-    macro_rules! go {
-        ($($variant:pat),*) => {
-            match op {
-                $($variant => map_par(x, unary_fn::<T>(op)),)*
-            }
-        };
-    }
-    go!(
-        UnaryOp::Neg,
-        UnaryOp::Exp,
-        UnaryOp::Log,
-        UnaryOp::Abs,
-        UnaryOp::Sqrt,
-        UnaryOp::Recip,
-        UnaryOp::Square,
-        UnaryOp::Sign,
-        UnaryOp::Powf(_),
-        UnaryOp::Clamp(_, _),
-        UnaryOp::Affine(_, _),
-        UnaryOp::LeakyRelu(_),
-        UnaryOp::LeakyReluGrad(_),
-        UnaryOp::InRange(_, _)
-    )
+    with_unary_fn!(op, T, f => map_par(x, f))
 }
 
-/// `g · op(x)` element by element, one monomorphised loop per op.
+/// `g · op(x)` element by element, one loop per op.
 fn mul_unary_kernel<T: Element>(g: &[T], x: &[T], op: UnaryOp) -> Vec<T> {
-    let f = unary_fn::<T>(op);
+    with_unary_fn!(op, T, f => mul_map_par(g, x, f))
+}
+
+fn mul_map_par<T: Element, F: Fn(T) -> T + Sync + Send>(g: &[T], x: &[T], f: F) -> Vec<T> {
     let mut out = vec![T::zero(); g.len()];
     let run = |o: &mut [T], g: &[T], x: &[T]| {
         for ((o, &g), &x) in o.iter_mut().zip(g).zip(x) {

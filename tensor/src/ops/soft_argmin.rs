@@ -109,32 +109,32 @@ fn backward_kernel<T: Element>(
     let (n, levels, h, w) = shape;
     let taps = typed_taps::<T>(levels, d);
     let plane = h * w;
-    // One chunk per image: each row's gradient touches all L levels of
-    // that row, so an image's L planes are written together.
-    build_chunks(
-        n * levels * plane,
-        levels * plane,
-        n * d * h * w,
-        |b, out| {
-            let xb = &x[b * levels * plane..(b + 1) * levels * plane];
-            for y in 0..h {
-                let xr = &xb[y * w..];
-                let st = row_stats(xr, plane, w, &taps);
-                let gr = &g[(b * h + y) * w..(b * h + y + 1) * w];
-                for (dd, &(l0, l1, w0, w1)) in taps.iter().enumerate() {
-                    let level = T::from_f64_lossy(dd as f64);
-                    for j in 0..w {
-                        let c = level_cost(xr, plane, (l0, l1, w0, w1), j);
-                        let p = (-c - st.m[j]).exp() / st.s[j];
-                        // d E / d cost_d = −p_d·(d − E)
-                        let q = -gr[j] * p * (level - st.e[j]);
-                        out[l0 * plane + y * w + j] += w0 * q;
-                        out[l1 * plane + y * w + j] += w1 * q;
-                    }
-                }
+    // Row (b, y) touches only row y of image b's L planes: the rows are
+    // built in parallel, each level-major (`L×W`), then moved into the
+    // planes. (Parallel over images alone left batch 1 on one thread.)
+    let rows = build_chunks(n * h * levels * w, levels * w, n * d * h * w, |row, out| {
+        let (b, y) = (row / h, row % h);
+        let xr = &x[b * levels * plane + y * w..];
+        let st = row_stats(xr, plane, w, &taps);
+        let gr = &g[row * w..(row + 1) * w];
+        for (dd, &(l0, l1, w0, w1)) in taps.iter().enumerate() {
+            let level = T::from_f64_lossy(dd as f64);
+            for j in 0..w {
+                let c = level_cost(xr, plane, (l0, l1, w0, w1), j);
+                let p = (-c - st.m[j]).exp() / st.s[j];
+                // d E / d cost_d = −p_d·(d − E)
+                let q = -gr[j] * p * (level - st.e[j]);
+                out[l0 * w + j] += w0 * q;
+                out[l1 * w + j] += w1 * q;
             }
-        },
-    )
+        }
+    });
+    // Output row r is row y of plane l of image b: r = (b·L + l)·H + y.
+    build_chunks(n * levels * plane, w, n * levels * plane, |r, out| {
+        let (b, l, y) = (r / (levels * h), (r / h) % levels, r % h);
+        let start = ((b * h + y) * levels + l) * w;
+        out.copy_from_slice(&rows[start..start + w]);
+    })
 }
 
 impl Tensor {

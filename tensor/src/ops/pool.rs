@@ -157,14 +157,6 @@ impl Pool2d {
             self.out_shape()
         );
     }
-
-    /// Average pooling's divisor of window `(oh, ow)`: padded zeros count
-    /// (count_include_pad), the ceil-mode overhang does not.
-    fn divisor(&self, oh: usize, ow: usize) -> f64 {
-        let (hs, he) = self.h.padded(oh);
-        let (ws, we) = self.w.padded(ow);
-        ((he - hs) * (we - ws)) as f64
-    }
 }
 
 // The plane kernels work one output row at a time: for every input row and
@@ -244,8 +236,43 @@ fn max_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T], idx: &mut [u32]) {
     }
 }
 
+/// Average pooling divides window `(oh, ow)` by its row count times its
+/// column count: padded zeros count (count_include_pad), the ceil-mode
+/// overhang does not. The column counts, computed once per plane.
+fn column_counts<T: Element>(p: &Pool2d) -> Vec<T> {
+    (0..p.w.output)
+        .map(|ow| {
+            let (ws, we) = p.w.padded(ow);
+            T::from_f64_lossy((we - ws) as f64)
+        })
+        .collect()
+}
+
+/// The row count of output row `oh`'s windows (see `column_counts`).
+fn row_count<T: Element>(p: &Pool2d, oh: usize) -> T {
+    let (hs, he) = p.h.padded(oh);
+    T::from_f64_lossy((he - hs) as f64)
+}
+
+/// `out[j] += row[first + j·stride]` over `out`: plain slices at stride 1,
+/// so the loop vectorises.
+#[inline(always)]
+fn add_strided<T: Element>(out: &mut [T], row: &[T], first: usize, stride: usize) {
+    if stride == 1 {
+        let n = out.len();
+        for (o, &v) in out.iter_mut().zip(&row[first..first + n]) {
+            *o += v;
+        }
+    } else {
+        for (o, &v) in out.iter_mut().zip(row[first..].iter().step_by(stride)) {
+            *o += v;
+        }
+    }
+}
+
 fn avg_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T]) {
     let (wi, wo, s) = (p.w.input, p.w.output, p.w.stride);
+    let columns = column_counts::<T>(p);
     for oh in 0..p.h.output {
         let (hs, he) = p.h.clipped(oh);
         let yr = &mut y[oh * wo..(oh + 1) * wo];
@@ -253,28 +280,31 @@ fn avg_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T]) {
             let row = &x[ih * wi..(ih + 1) * wi];
             for kw in 0..p.w.kernel {
                 let (outs, first) = p.w.reading(kw);
-                if outs.is_empty() {
-                    continue;
-                }
-                for (o, &v) in yr[outs].iter_mut().zip(row[first..].iter().step_by(s)) {
-                    *o += v;
+                if !outs.is_empty() {
+                    add_strided(&mut yr[outs], row, first, s);
                 }
             }
         }
-        for (ow, o) in yr.iter_mut().enumerate() {
-            let sum = *o;
-            *o = sum / T::from_f64_lossy(p.divisor(oh, ow));
+        let rows = row_count::<T>(p, oh);
+        for (o, &c) in yr.iter_mut().zip(&columns) {
+            *o /= rows * c;
         }
     }
 }
 
 fn avg_plane_backward<T: Element>(p: &Pool2d, g: &[T], gx: &mut [T]) {
     let (wi, wo, s) = (p.w.input, p.w.output, p.w.stride);
+    let columns = column_counts::<T>(p);
     let mut share = vec![T::zero(); wo];
     for oh in 0..p.h.output {
         let (hs, he) = p.h.clipped(oh);
-        for (ow, v) in share.iter_mut().enumerate() {
-            *v = g[oh * wo + ow] / T::from_f64_lossy(p.divisor(oh, ow));
+        let rows = row_count::<T>(p, oh);
+        for ((v, &g), &c) in share
+            .iter_mut()
+            .zip(&g[oh * wo..(oh + 1) * wo])
+            .zip(&columns)
+        {
+            *v = g / (rows * c);
         }
         for ih in hs..he {
             let row = &mut gx[ih * wi..(ih + 1) * wi];
@@ -283,8 +313,15 @@ fn avg_plane_backward<T: Element>(p: &Pool2d, g: &[T], gx: &mut [T]) {
                 if outs.is_empty() {
                     continue;
                 }
-                for (o, &v) in row[first..].iter_mut().step_by(s).zip(&share[outs]) {
-                    *o += v;
+                let share = &share[outs];
+                if s == 1 {
+                    for (o, &v) in row[first..first + share.len()].iter_mut().zip(share) {
+                        *o += v;
+                    }
+                } else {
+                    for (o, &v) in row[first..].iter_mut().step_by(s).zip(share) {
+                        *o += v;
+                    }
                 }
             }
         }

@@ -23,7 +23,9 @@ pub struct BatchNorm<const D: usize> {
     training: AtomicBool,
     /// Held from reading the running statistics to writing them back, so
     /// that two training forwards through this module on different threads
-    /// each apply their update instead of one overwriting the other.
+    /// each apply their update instead of one overwriting the other. (The
+    /// synchronised path takes none: its replicas are separate modules, and
+    /// a lock across a collective could deadlock.)
     stats_update: Mutex<()>,
 }
 
@@ -78,27 +80,35 @@ impl<const D: usize> BatchNorm<D> {
             self.running_var.set(var);
             return y;
         }
-        // Evaluation only reads the statistics; it needs no lock. (The
-        // synchronised path above takes none: its replicas are separate
-        // modules, and one lock across a collective could deadlock.)
-        let _updating = training.then(|| {
-            self.stats_update
-                .lock()
-                .unwrap_or_else(|poisoned| poisoned.into_inner())
-        });
-        let (y, running) = x.batch_norm(
-            &self.weight,
-            &self.bias,
+        if !training {
+            let (y, _) = x.batch_norm(
+                &self.weight,
+                &self.bias,
+                &self.running_mean.get(),
+                &self.running_var.get(),
+                false,
+                self.momentum,
+                self.eps,
+            );
+            return y;
+        }
+        let (y, stats) = x.batch_norm_training(&self.weight, &self.bias, self.eps);
+        // Only the blend into the running statistics is under the lock, not
+        // the kernel: a forward run as a rayon task that waited for the
+        // kernel's own parallel work could be handed another forward
+        // through this module on the same thread, which would then wait
+        // for a lock its own thread holds.
+        let _updating = self
+            .stats_update
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let (mean, var) = stats.update_running(
             &self.running_mean.get(),
             &self.running_var.get(),
-            training,
             self.momentum,
-            self.eps,
         );
-        if let Some((mean, var)) = running {
-            self.running_mean.set(mean);
-            self.running_var.set(var);
-        }
+        self.running_mean.set(mean);
+        self.running_var.set(var);
         y
     }
 }

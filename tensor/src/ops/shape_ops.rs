@@ -93,10 +93,16 @@ fn pad_kernel<T: Element>(
                 None => return,
             }
         }
-        for (j, o) in o.iter_mut().enumerate() {
-            if let Some(s) = pad_source(j, pads[nd - 1].0, shape[nd - 1], mode) {
-                *o = x[off + s];
-            }
+        // The last dim: the source row copied whole between its pads (zeros
+        // already, or the edge values repeated).
+        let (before, size) = (pads[nd - 1].0, shape[nd - 1]);
+        let src = &x[off..off + size];
+        let (head, rest) = o.split_at_mut(before);
+        let (middle, tail) = rest.split_at_mut(size);
+        middle.copy_from_slice(src);
+        if mode == PadMode::Replicate {
+            head.fill(src[0]);
+            tail.fill(src[size - 1]);
         }
     };
     if n >= PAR_THRESHOLD {

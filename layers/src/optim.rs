@@ -134,7 +134,10 @@ impl Adam {
     /// (`"trunk"` freezes `trunk.*`; `""` freezes everything). The frozen
     /// parameters also stop collecting gradients (`Var::set_requires_grad`),
     /// so backward spends no work on them: none at all on a frozen first
-    /// stage, which nothing before it needs a gradient through.
+    /// stage, which nothing before it needs a gradient through. That switch
+    /// is on the parameters themselves, so every optimiser and graph that
+    /// shares them sees it; with data-parallel replicas, freeze the same
+    /// sub-trees on every replica (`broadcast_adam` does not carry them).
     pub fn freeze(&mut self, prefix: &str) {
         if !self.frozen.iter().any(|p| p == prefix) {
             self.frozen.push(prefix.to_string());

@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{BufRead, BufReader, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
@@ -65,33 +65,41 @@ pub struct Log {
 impl Log {
     /// Open `log.jsonl` in `out`, keeping only records up to `keep_until`
     /// (the step a resumed run starts after); `None` (a fresh run) starts
-    /// an empty log.
+    /// an empty log. The records are read one line at a time into the
+    /// curves, and the log, in step order, is cut after the last one kept:
+    /// resuming a long run holds none of it in memory.
     pub fn open(out: &Path, keep_until: Option<u64>) -> Result<Log> {
         let path = out.join("log.jsonl");
-        let mut records = Vec::new();
-        if let Some(limit) = keep_until {
-            match std::fs::read_to_string(&path) {
-                Ok(text) => records = parse(&path, &text, limit)?,
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        let mut curves = Curves::default();
+        let existing = match keep_until {
+            None => None,
+            Some(limit) => match File::open(&path) {
+                Ok(f) => Some(scan(&path, BufReader::new(f), limit, &mut curves)?),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
                 Err(e) => {
                     return Err(e).with_context(|| format!("{}: cannot read", path.display()))
                 }
+            },
+        };
+        let file = match existing {
+            Some(kept) => {
+                let mut file = OpenOptions::new()
+                    .write(true)
+                    .open(&path)
+                    .with_context(|| format!("{}: cannot write", path.display()))?;
+                cut(&mut file, kept).with_context(|| {
+                    format!("{}: cannot cut after step {keep_until:?}", path.display())
+                })?;
+                file
             }
-        }
-        // What is kept replaces the file whole (a kill now loses nothing),
-        // then new records are appended.
-        let mut kept = String::new();
-        for r in &records {
-            kept.push_str(&serde_json::to_string(r)?);
-            kept.push('\n');
-        }
-        layers::checkpoint::write_atomic(&path, kept.as_bytes())?;
-        let file = OpenOptions::new()
-            .append(true)
-            .open(&path)
-            .with_context(|| format!("{}: cannot write", path.display()))?;
-        let mut curves = Curves::default();
-        records.iter().for_each(|r| curves.add(r));
+            None => {
+                layers::checkpoint::write_atomic(&path, b"")?;
+                OpenOptions::new()
+                    .append(true)
+                    .open(&path)
+                    .with_context(|| format!("{}: cannot write", path.display()))?
+            }
+        };
         Ok(Log { path, file, curves })
     }
 
@@ -108,28 +116,63 @@ impl Log {
     }
 }
 
-/// The records of a log up to step `limit`. A last line without its
-/// newline that does not parse was cut short by a kill and is dropped; any
-/// other line that does not parse is an error.
-fn parse(path: &Path, text: &str, limit: u64) -> Result<Vec<Record>> {
-    let lines: Vec<&str> = text.split_terminator('\n').collect();
-    let complete = text.ends_with('\n');
-    let mut records = Vec::new();
-    for (i, line) in lines.iter().enumerate() {
-        let rec: Record = match serde_json::from_str(line) {
+/// What of a log is kept: its first `bytes`, whose last line lacks its
+/// newline where `add_newline`.
+#[derive(Debug, PartialEq)]
+struct Kept {
+    bytes: u64,
+    add_newline: bool,
+}
+
+/// Feed the records of a log up to step `limit` to `curves`, and say how
+/// much of the log holds them (the log is in step order, so they are its
+/// beginning). A last line without its newline was cut short by a kill:
+/// dropped if it does not parse, kept and given its newline if it does.
+/// Any other line that does not parse is an error.
+fn scan(path: &Path, mut log: impl BufRead, limit: u64, curves: &mut Curves) -> Result<Kept> {
+    let mut kept = Kept {
+        bytes: 0,
+        add_newline: false,
+    };
+    let mut line = Vec::new();
+    for number in 1.. {
+        line.clear();
+        let n = log
+            .read_until(b'\n', &mut line)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        if n == 0 {
+            break;
+        }
+        let complete = line.ends_with(b"\n");
+        let rec: Record = match serde_json::from_slice(&line) {
             Ok(r) => r,
-            Err(_) if i + 1 == lines.len() && !complete => break,
+            Err(_) if !complete => break,
             Err(e) => {
                 return Err(e).with_context(|| {
-                    format!("{}: line {} is not a log record", path.display(), i + 1)
+                    format!("{}: line {number} is not a log record", path.display())
                 })
             }
         };
-        if rec.step() <= limit {
-            records.push(rec);
+        if rec.step() > limit {
+            break;
         }
+        curves.add(&rec);
+        kept = Kept {
+            bytes: kept.bytes + n as u64,
+            add_newline: !complete,
+        };
     }
-    Ok(records)
+    Ok(kept)
+}
+
+/// Cut the log after what is kept and leave `file` at its end, for appending.
+fn cut(file: &mut File, kept: Kept) -> std::io::Result<()> {
+    file.set_len(kept.bytes)?;
+    file.seek(SeekFrom::End(0))?;
+    if kept.add_newline {
+        file.write_all(b"\n")?;
+    }
+    file.sync_all()
 }
 
 #[cfg(test)]
@@ -150,12 +193,59 @@ mod tests {
             .unwrap()
         };
         let p = Path::new("log.jsonl");
-        let full = format!("{}\n{}\n{}\n", step(1), step(2), step(3));
-        assert_eq!(parse(p, &full, 2).unwrap().len(), 2);
+        let scan_text = |text: &str, limit: u64| {
+            let mut curves = Curves::default();
+            scan(p, text.as_bytes(), limit, &mut curves)
+        };
+        let lines = [step(1), step(2), step(3)].map(|l| l + "\n");
+        let full = lines.concat();
+        let len = |n: usize| lines[..n].concat().len() as u64;
+        let kept = |bytes: u64, add_newline: bool| Kept { bytes, add_newline };
+        assert_eq!(scan_text(&full, 2).unwrap(), kept(len(2), false));
+        assert_eq!(scan_text(&full, 10).unwrap(), kept(len(3), false));
+        // Cut inside the third record: dropped; cut just before its
+        // newline: kept, and given one.
         let cut = &full[..full.len() - 5];
-        assert_eq!(parse(p, cut, 10).unwrap().len(), 2);
+        assert_eq!(scan_text(cut, 10).unwrap(), kept(len(2), false));
+        let no_newline = &full[..full.len() - 1];
+        assert_eq!(scan_text(no_newline, 10).unwrap(), kept(len(3) - 1, true));
         let bad_middle = format!("{}\n{{\"step\": \n{}\n", step(1), step(3));
-        let e = parse(p, &bad_middle, 10).unwrap_err();
+        let e = scan_text(&bad_middle, 10).unwrap_err();
         assert!(format!("{e:#}").contains("line 2"), "{e:#}");
+    }
+
+    #[test]
+    fn resuming_cuts_the_log_after_the_step_and_appends_on_a_new_line() {
+        let dir = std::env::temp_dir().join(format!("log-resume-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let step = |s: u64| {
+            Record::Step(StepRecord {
+                step: s,
+                loss: s as f64,
+                terms: BTreeMap::new(),
+                lr: 1e-3,
+                seconds: 0.1,
+                skipped: false,
+            })
+        };
+        let line = |s: u64| serde_json::to_string(&step(s)).unwrap();
+        let path = dir.join("log.jsonl");
+        let read = || std::fs::read_to_string(&path).unwrap();
+
+        std::fs::write(&path, format!("{}\n{}\n{}\n", line(1), line(2), line(3))).unwrap();
+        let mut log = Log::open(&dir, Some(2)).unwrap();
+        log.push(step(3)).unwrap();
+        assert_eq!(read(), format!("{}\n{}\n{}\n", line(1), line(2), line(3)));
+
+        // A last record whose newline a kill cut off is kept, on its own line.
+        std::fs::write(&path, format!("{}\n{}", line(1), line(2))).unwrap();
+        let mut log = Log::open(&dir, Some(5)).unwrap();
+        log.push(step(3)).unwrap();
+        assert_eq!(read(), format!("{}\n{}\n{}\n", line(1), line(2), line(3)));
+
+        // A fresh run starts an empty log.
+        Log::open(&dir, None).unwrap();
+        assert_eq!(read(), "");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -89,9 +89,10 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn the_peak_resident_size_restarts_from_the_current_one() {
-        // 64 MiB touched and freed raise the peak above the resident size
-        // (the allocator gives so large a block back to the system).
-        drop(std::hint::black_box(vec![1u8; 64 << 20]));
+        // 512 MiB touched and freed raise the peak above the resident size
+        // (the allocator gives so large a block back to the system), by
+        // far more than other tests of this process may hold meanwhile.
+        drop(std::hint::black_box(vec![1u8; 512 << 20]));
         let before = peak_rss_mib().unwrap();
         if !reset_peak_rss() {
             eprintln!("skipped: this kernel does not let /proc/self/clear_refs be written");

@@ -1,8 +1,8 @@
 //! Benchmarks of the non-convolution kernels, forward + backward, in f32:
 //! the warp (3 channels, 1×3×256×512; PyTorch 8.1 ms), batch-norm in
 //! training (2×64×128×256; PyTorch 14.1 ms) and the element-wise leaky ReLU
-//! and abs with their backward (g·f'(x)) on 1×16×48×64×128, a 3-D map of
-//! the model.
+//! and abs with their backward (g·f'(x)) and a broadcasting subtraction on
+//! 1×16×48×64×128, a 3-D map of the model.
 //! Criterion prints the time per iteration and the throughput: pixels per
 //! second for the warp, input bytes per second for the others.
 
@@ -81,6 +81,11 @@ fn elementwise(c: &mut Criterion) {
     group.bench_function("abs 1x16x48x64x128 f32", |b| b.iter(|| black_box(x.abs())));
     group.bench_function("abs backward 1x16x48x64x128 f32", |b| {
         b.iter(|| black_box(g.mul_unary(&x, tensor::UnaryOp::Sign)))
+    });
+    // Broadcasting along the channels, as softmax and the losses do.
+    let planes = Tensor::randn(&[1, 1, 48, 64, 128], 0.0, 1.0, DType::F32, &mut rng);
+    group.bench_function("sub 1x16x48x64x128 - 1x1x48x64x128 f32", |b| {
+        b.iter(|| black_box(x.sub(&planes)))
     });
     group.finish();
 }

@@ -225,9 +225,51 @@ fn same_shape_kernel<T: Element + SimdElement>(op: BinaryOp, a: &[T], b: &[T]) -
     out
 }
 
-/// General broadcasting: loop over rows of the last output dimension.
+/// Evaluate `$body` with `$f` bound to `binary_scalar` for the constant
+/// `$op`: one closure type per op, so the loops of `$body` are compiled per
+/// op with the match folded away.
+macro_rules! with_binary_fn {
+    ($op:expr, $T:ty, $f:ident => $body:expr) => {{
+        macro_rules! arm {
+            ($variant:ident) => {{
+                let $f = |x: $T, y: $T| binary_scalar(BinaryOp::$variant, x, y);
+                $body
+            }};
+        }
+        match $op {
+            BinaryOp::Add => arm!(Add),
+            BinaryOp::Sub => arm!(Sub),
+            BinaryOp::Mul => arm!(Mul),
+            BinaryOp::Div => arm!(Div),
+            BinaryOp::Maximum => arm!(Maximum),
+            BinaryOp::Minimum => arm!(Minimum),
+            BinaryOp::Eq => arm!(Eq),
+            BinaryOp::Ne => arm!(Ne),
+            BinaryOp::Lt => arm!(Lt),
+            BinaryOp::Le => arm!(Le),
+            BinaryOp::Gt => arm!(Gt),
+            BinaryOp::Ge => arm!(Ge),
+        }
+    }};
+}
+
+/// General broadcasting, for shapes that differ.
 fn broadcast_kernel<T: Element>(
     op: BinaryOp,
+    a: &[T],
+    ashape: &[usize],
+    b: &[T],
+    bshape: &[usize],
+    out_shape: &[usize],
+) -> Vec<T> {
+    with_binary_fn!(op, T, f => broadcast_rows(f, a, ashape, b, bshape, out_shape))
+}
+
+/// One row of the last output dim at a time; within a row each operand is
+/// contiguous (stride 1) or one repeated value (stride 0), and those cases
+/// are plain slice loops, which vectorise.
+fn broadcast_rows<T: Element, F: Fn(T, T) -> T + Sync + Send>(
+    f: F,
     a: &[T],
     ashape: &[usize],
     b: &[T],
@@ -253,8 +295,30 @@ fn broadcast_kernel<T: Element>(
             oa += i * sa[d];
             ob += i * sb[d];
         }
-        for (j, o) in o.iter_mut().enumerate() {
-            *o = binary_scalar(op, a[oa + j * la], b[ob + j * lb]);
+        let len = o.len();
+        match (la, lb) {
+            (1, 1) => {
+                for ((o, &x), &y) in o.iter_mut().zip(&a[oa..oa + len]).zip(&b[ob..ob + len]) {
+                    *o = f(x, y);
+                }
+            }
+            (1, 0) => {
+                let y = b[ob];
+                for (o, &x) in o.iter_mut().zip(&a[oa..oa + len]) {
+                    *o = f(x, y);
+                }
+            }
+            (0, 1) => {
+                let x = a[oa];
+                for (o, &y) in o.iter_mut().zip(&b[ob..ob + len]) {
+                    *o = f(x, y);
+                }
+            }
+            _ => {
+                for (j, o) in o.iter_mut().enumerate() {
+                    *o = f(a[oa + j * la], b[ob + j * lb]);
+                }
+            }
         }
     };
     if n >= PAR_THRESHOLD {

@@ -374,22 +374,8 @@ pub(super) fn run(
     let Some(choice) = choice else {
         return false;
     };
-    execute_or_panic(handle, problem, op, choice, dev, dtype, [x, w, y]);
+    execute(handle, problem, op, choice, dev, dtype, [x, w, y]);
     true
-}
-
-/// `execute`, where a failure of a problem cuDNN accepted is a bug.
-fn execute_or_panic(
-    handle: sys::cudnnHandle_t,
-    p: &Problem,
-    op: Op,
-    c: Choice,
-    dev: &Arc<CudaDevice>,
-    dtype: DType,
-    buffers: [&CudaStorage; 3],
-) {
-    execute(handle, p, op, c, dev, dtype, buffers)
-        .unwrap_or_else(|e| panic!("cuda:{}: cuDNN convolution ({op:?}): {e}", dev.ordinal()));
 }
 
 /// Measure every algorithm of direction `op` on the real buffers and take
@@ -573,7 +559,7 @@ fn im2col_is_faster(
             })
             .fold(f64::INFINITY, f64::min)
     };
-    let cudnn_ms = time_ms(&|| execute_or_panic(handle, p, op, best, dev, dtype, buffers));
+    let cudnn_ms = time_ms(&|| execute(handle, p, op, best, dev, dtype, buffers));
     let im2col_ms = time_ms(im2col);
     let faster = im2col_ms < 0.9 * cudnn_ms;
     if log_searches() {
@@ -594,7 +580,9 @@ fn log_searches() -> bool {
     *LOG.get_or_init(|| std::env::var("DISPSEGNET_CUDNN_LOG").is_ok_and(|v| v == "1"))
 }
 
-/// Queue direction `op` with the chosen algorithm.
+/// Queue direction `op` with the chosen algorithm. cuDNN accepted the
+/// problem and measured the algorithm, so a failure here is a bug: it
+/// panics.
 fn execute(
     handle: sys::cudnnHandle_t,
     p: &Problem,
@@ -603,8 +591,10 @@ fn execute(
     dev: &Arc<CudaDevice>,
     dtype: DType,
     [x, w, y]: [&CudaStorage; 3],
-) -> Result<(), String> {
-    p.set_math(c.math)?;
+) {
+    let fail =
+        |e: String| -> ! { panic!("cuda:{}: cuDNN convolution ({op:?}): {e}", dev.ordinal()) };
+    p.set_math(c.math).unwrap_or_else(|e| fail(e));
     let ws =
         (c.workspace > 0).then(|| CudaStorage::alloc(dev, DType::F32, c.workspace.div_ceil(4)));
     let wsp = ws
@@ -680,5 +670,5 @@ fn execute(
             ),
         }
     }
-    .map_err(|e| e.to_string())
+    .unwrap_or_else(|e| fail(e.to_string()));
 }

@@ -54,42 +54,44 @@ pub enum BinaryOp {
 /// Evaluate `$body` with `$f` bound to the scalar function of `$op` on
 /// element type `$T`: one closure type per op, so each loop that `$body`
 /// runs is compiled per op, with no match per element (and vectorised
-/// where the op allows).
+/// where the op allows). The closures own their constants (`move`):
+/// constants read through a reference were reloaded for every element,
+/// which kept `sign`'s loop scalar and 3× slower.
 macro_rules! with_unary_fn {
     ($op:expr, $T:ty, $f:ident => $body:expr) => {{
         let c = |v: f64| <$T>::from_f64_lossy(v);
         let (zero, one) = (<$T>::zero(), <$T>::one());
         match $op {
             UnaryOp::Neg => {
-                let $f = |x: $T| -x;
+                let $f = move |x: $T| -x;
                 $body
             }
             UnaryOp::Exp => {
-                let $f = |x: $T| x.exp();
+                let $f = move |x: $T| x.exp();
                 $body
             }
             UnaryOp::Log => {
-                let $f = |x: $T| x.ln();
+                let $f = move |x: $T| x.ln();
                 $body
             }
             UnaryOp::Abs => {
-                let $f = |x: $T| x.abs();
+                let $f = move |x: $T| x.abs();
                 $body
             }
             UnaryOp::Sqrt => {
-                let $f = |x: $T| x.sqrt();
+                let $f = move |x: $T| x.sqrt();
                 $body
             }
             UnaryOp::Recip => {
-                let $f = |x: $T| x.recip();
+                let $f = move |x: $T| x.recip();
                 $body
             }
             UnaryOp::Square => {
-                let $f = |x: $T| x * x;
+                let $f = move |x: $T| x * x;
                 $body
             }
             UnaryOp::Sign => {
-                let $f = |x: $T| {
+                let $f = move |x: $T| {
                     if x > zero {
                         one
                     } else if x < zero {
@@ -102,34 +104,34 @@ macro_rules! with_unary_fn {
             }
             UnaryOp::Powf(p) => {
                 let p = c(p);
-                let $f = |x: $T| x.powf(p);
+                let $f = move |x: $T| x.powf(p);
                 $body
             }
             UnaryOp::Clamp(lo, hi) => {
                 let (lo, hi) = (c(lo), c(hi));
-                let $f = |x: $T| x.max(lo).min(hi);
+                let $f = move |x: $T| x.max(lo).min(hi);
                 $body
             }
             UnaryOp::Affine(a, b) => {
                 let (a, b) = (c(a), c(b));
-                let $f = |x: $T| x * a + b;
+                let $f = move |x: $T| x * a + b;
                 $body
             }
             UnaryOp::LeakyRelu(slope) => {
                 let slope = c(slope);
                 // As a product with a selected factor, this vectorises; as
                 // a choice between x and x·slope it compiled to a branch.
-                let $f = |x: $T| x * if x > zero { one } else { slope };
+                let $f = move |x: $T| x * if x > zero { one } else { slope };
                 $body
             }
             UnaryOp::LeakyReluGrad(slope) => {
                 let slope = c(slope);
-                let $f = |x: $T| if x > zero { one } else { slope };
+                let $f = move |x: $T| if x > zero { one } else { slope };
                 $body
             }
             UnaryOp::InRange(lo, hi) => {
                 let (lo, hi) = (c(lo), c(hi));
-                let $f = |x: $T| if x >= lo && x <= hi { one } else { zero };
+                let $f = move |x: $T| if x >= lo && x <= hi { one } else { zero };
                 $body
             }
         }
@@ -232,7 +234,7 @@ macro_rules! with_binary_fn {
     ($op:expr, $T:ty, $f:ident => $body:expr) => {{
         macro_rules! arm {
             ($variant:ident) => {{
-                let $f = |x: $T, y: $T| binary_scalar(BinaryOp::$variant, x, y);
+                let $f = move |x: $T, y: $T| binary_scalar(BinaryOp::$variant, x, y);
                 $body
             }};
         }

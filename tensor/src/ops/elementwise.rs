@@ -61,78 +61,51 @@ macro_rules! with_unary_fn {
     ($op:expr, $T:ty, $f:ident => $body:expr) => {{
         let c = |v: f64| <$T>::from_f64_lossy(v);
         let (zero, one) = (<$T>::zero(), <$T>::one());
+        macro_rules! bind {
+            ($scalar:expr) => {{
+                let $f = $scalar;
+                $body
+            }};
+        }
         match $op {
-            UnaryOp::Neg => {
-                let $f = move |x: $T| -x;
-                $body
-            }
-            UnaryOp::Exp => {
-                let $f = move |x: $T| x.exp();
-                $body
-            }
-            UnaryOp::Log => {
-                let $f = move |x: $T| x.ln();
-                $body
-            }
-            UnaryOp::Abs => {
-                let $f = move |x: $T| x.abs();
-                $body
-            }
-            UnaryOp::Sqrt => {
-                let $f = move |x: $T| x.sqrt();
-                $body
-            }
-            UnaryOp::Recip => {
-                let $f = move |x: $T| x.recip();
-                $body
-            }
-            UnaryOp::Square => {
-                let $f = move |x: $T| x * x;
-                $body
-            }
-            UnaryOp::Sign => {
-                let $f = move |x: $T| {
-                    if x > zero {
-                        one
-                    } else if x < zero {
-                        -one
-                    } else {
-                        zero
-                    }
-                };
-                $body
-            }
+            UnaryOp::Neg => bind!(move |x: $T| -x),
+            UnaryOp::Exp => bind!(move |x: $T| x.exp()),
+            UnaryOp::Log => bind!(move |x: $T| x.ln()),
+            UnaryOp::Abs => bind!(move |x: $T| x.abs()),
+            UnaryOp::Sqrt => bind!(move |x: $T| x.sqrt()),
+            UnaryOp::Recip => bind!(move |x: $T| x.recip()),
+            UnaryOp::Square => bind!(move |x: $T| x * x),
+            UnaryOp::Sign => bind!(move |x: $T| if x > zero {
+                one
+            } else if x < zero {
+                -one
+            } else {
+                zero
+            }),
             UnaryOp::Powf(p) => {
                 let p = c(p);
-                let $f = move |x: $T| x.powf(p);
-                $body
+                bind!(move |x: $T| x.powf(p))
             }
             UnaryOp::Clamp(lo, hi) => {
                 let (lo, hi) = (c(lo), c(hi));
-                let $f = move |x: $T| x.max(lo).min(hi);
-                $body
+                bind!(move |x: $T| x.max(lo).min(hi))
             }
             UnaryOp::Affine(a, b) => {
                 let (a, b) = (c(a), c(b));
-                let $f = move |x: $T| x * a + b;
-                $body
+                bind!(move |x: $T| x * a + b)
             }
+            // x·(1 or slope): a product with a selected factor vectorises.
             UnaryOp::LeakyRelu(slope) => {
                 let slope = c(slope);
-                // As a product with a selected factor, this vectorises; as
-                // a choice between x and x·slope it compiled to a branch.
-                let $f = move |x: $T| x * if x > zero { one } else { slope };
-                $body
+                bind!(move |x: $T| x * if x > zero { one } else { slope })
             }
             UnaryOp::LeakyReluGrad(slope) => {
                 let slope = c(slope);
-                let $f = move |x: $T| if x > zero { one } else { slope };
-                $body
+                bind!(move |x: $T| if x > zero { one } else { slope })
             }
             UnaryOp::InRange(lo, hi) => {
                 let (lo, hi) = (c(lo), c(hi));
-                let $f = move |x: $T| if x >= lo && x <= hi { one } else { zero };
-                $body
+                bind!(move |x: $T| if x >= lo && x <= hi { one } else { zero })
             }
         }
     }};

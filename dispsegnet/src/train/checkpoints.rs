@@ -187,3 +187,27 @@ pub fn resume(
     ckpt.load_optimizer(adam)?;
     Ok(Resumed { step, changed })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_learning_key_names_a_setting_and_a_change_is_reported() {
+        // A renamed field would otherwise stop being compared, silently.
+        let cfg = TrainConfig::default();
+        let fields = serde_json::to_value(&cfg).unwrap();
+        for k in LEARNING_KEYS {
+            assert!(fields.get(k).is_some(), "'{k}' is not a TrainConfig field");
+        }
+        let saved = serde_json::to_string(&cfg).unwrap();
+        assert!(changed_settings(&saved, &cfg).is_empty());
+        let faster = TrainConfig {
+            lr: cfg.lr * 2.0,
+            ..cfg.clone()
+        };
+        let changed = changed_settings(&saved, &faster);
+        assert_eq!(changed.len(), 1, "{changed:?}");
+        assert!(changed[0].starts_with("lr: "), "{changed:?}");
+    }
+}

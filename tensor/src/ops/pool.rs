@@ -238,7 +238,7 @@ fn max_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T], idx: &mut [u32]) {
 
 /// Average pooling divides window `(oh, ow)` by its row count times its
 /// column count: padded zeros count (count_include_pad), the ceil-mode
-/// overhang does not. The column counts, computed once per plane.
+/// overhang does not. The column counts, computed once per call.
 fn column_counts<T: Element>(p: &Pool2d) -> Vec<T> {
     (0..p.w.output)
         .map(|ow| {
@@ -270,9 +270,8 @@ fn add_strided<T: Element>(out: &mut [T], row: &[T], first: usize, stride: usize
     }
 }
 
-fn avg_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T]) {
+fn avg_plane<T: Element>(p: &Pool2d, columns: &[T], x: &[T], y: &mut [T]) {
     let (wi, wo, s) = (p.w.input, p.w.output, p.w.stride);
-    let columns = column_counts::<T>(p);
     for oh in 0..p.h.output {
         let (hs, he) = p.h.clipped(oh);
         let yr = &mut y[oh * wo..(oh + 1) * wo];
@@ -286,15 +285,14 @@ fn avg_plane<T: Element>(p: &Pool2d, x: &[T], y: &mut [T]) {
             }
         }
         let rows = row_count::<T>(p, oh);
-        for (o, &c) in yr.iter_mut().zip(&columns) {
+        for (o, &c) in yr.iter_mut().zip(columns) {
             *o /= rows * c;
         }
     }
 }
 
-fn avg_plane_backward<T: Element>(p: &Pool2d, g: &[T], gx: &mut [T]) {
+fn avg_plane_backward<T: Element>(p: &Pool2d, columns: &[T], g: &[T], gx: &mut [T]) {
     let (wi, wo, s) = (p.w.input, p.w.output, p.w.stride);
-    let columns = column_counts::<T>(p);
     let mut share = vec![T::zero(); wo];
     for oh in 0..p.h.output {
         let (hs, he) = p.h.clipped(oh);
@@ -302,7 +300,7 @@ fn avg_plane_backward<T: Element>(p: &Pool2d, g: &[T], gx: &mut [T]) {
         for ((v, &g), &c) in share
             .iter_mut()
             .zip(&g[oh * wo..(oh + 1) * wo])
-            .zip(&columns)
+            .zip(columns)
         {
             *v = g / (rows * c);
         }
@@ -484,8 +482,9 @@ impl Tensor {
         crate::dispatch_dtype!(self.dtype(), T => {
             let x = self.as_slice::<T>();
             let work = x.len() * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
+            let columns = column_counts::<T>(&p);
             let y = build_chunks(p.n * p.c * op, op, work, |i, out: &mut [T]| {
-                avg_plane(&p, &x[i * ip..(i + 1) * ip], out)
+                avg_plane(&p, &columns, &x[i * ip..(i + 1) * ip], out)
             });
             Tensor::from_vec(y, &p.out_shape())
         })
@@ -519,8 +518,9 @@ impl Tensor {
             let g = self.as_slice::<T>();
             let len = p.n * p.c * ip;
             let work = len * kernel[0] * kernel[1] / (stride[0] * stride[1]).max(1);
+            let columns = column_counts::<T>(&p);
             let gx = build_chunks(len, ip, work, |i, out: &mut [T]| {
-                avg_plane_backward(&p, &g[i * op..(i + 1) * op], out)
+                avg_plane_backward(&p, &columns, &g[i * op..(i + 1) * op], out)
             });
             Tensor::from_vec(gx, &p.in_shape())
         })

@@ -23,7 +23,7 @@ use layers::{Adam, Module};
 use serde_json::json;
 use tensor::{device, heap, DType, Device, Rng, Tensor};
 
-/// The heap's high-water mark is the CPU's "peak memory".
+/// The heap's high-water mark, one of the CPU's two peak-memory figures.
 #[global_allocator]
 static HEAP: heap::CountingAlloc = heap::CountingAlloc;
 
@@ -72,6 +72,18 @@ struct Measured {
     warmup_peak_mib: f64,
     /// On the CPU, the resident high-water mark of the timed runs.
     peak_rss_mib: Option<f64>,
+}
+
+impl Measured {
+    /// One JSON line: what was measured, where, and the figures.
+    fn print(&self, what: &str, preset: &str, (h, w): (usize, usize), dev: Device) {
+        println!(
+            "{}",
+            json!({"what": what, "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
+                   "median_s": self.median_s, "peak_mib": self.peak_mib,
+                   "warmup_peak_mib": self.warmup_peak_mib, "peak_rss_mib": self.peak_rss_mib})
+        );
+    }
 }
 
 /// Median wall time of `reps` runs of `f` after `warm` untimed ones, each
@@ -157,12 +169,7 @@ fn run(args: &Args) -> Result<()> {
         let m = measure(args, args.warmup, "inference", || {
             no_grad(|| drop(model.forward(&Var::constant(l.clone()), &Var::constant(r.clone()))));
         })?;
-        println!(
-            "{}",
-            json!({"what": "infer", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
-                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib,
-                   "peak_rss_mib": m.peak_rss_mib})
-        );
+        m.print("infer", &preset, (h, w), dev);
     }
 
     if !args.no_train {
@@ -186,12 +193,7 @@ fn run(args: &Args) -> Result<()> {
             loss.backward();
             adam.step();
         })?;
-        println!(
-            "{}",
-            json!({"what": "train_step", "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
-                   "median_s": m.median_s, "peak_mib": m.peak_mib, "warmup_peak_mib": m.warmup_peak_mib,
-                   "peak_rss_mib": m.peak_rss_mib})
-        );
+        m.print("train_step", &preset, (h, w), dev);
     }
     Ok(())
 }

@@ -165,31 +165,31 @@ fn mul_unary_kernel<T: Element>(g: &[T], x: &[T], op: UnaryOp) -> Vec<T> {
 }
 
 fn mul_map_par<T: Element, F: Fn(T) -> T + Sync + Send>(g: &[T], x: &[T], f: F) -> Vec<T> {
-    let mut out = vec![T::zero(); g.len()];
-    let run = |o: &mut [T], g: &[T], x: &[T]| {
+    zip_chunks(g, x, |o, g, x| {
         for ((o, &g), &x) in o.iter_mut().zip(g).zip(x) {
             *o = g * f(x);
         }
-    };
-    if g.len() >= PAR_THRESHOLD {
-        out.par_chunks_mut(PAR_CHUNK)
-            .zip(g.par_chunks(PAR_CHUNK).zip(x.par_chunks(PAR_CHUNK)))
-            .for_each(|(o, (g, x))| run(o, g, x));
-    } else {
-        run(&mut out, g, x);
-    }
-    out
+    })
 }
 
 fn same_shape_kernel<T: Element + SimdElement>(op: BinaryOp, a: &[T], b: &[T]) -> Vec<T> {
-    let mut out = vec![T::zero(); a.len()];
-    let run = |o: &mut [T], a: &[T], b: &[T]| {
+    zip_chunks(a, b, |o, a, b| {
         if !T::simd_binary(op, a, b, o) {
             for i in 0..o.len() {
                 o[i] = binary_scalar(op, a[i], b[i]);
             }
         }
-    };
+    })
+}
+
+/// A new buffer of `a`'s length filled by `run(out, a, b)` over matching
+/// chunks of the three, in parallel where the buffers are large.
+fn zip_chunks<T: Element>(
+    a: &[T],
+    b: &[T],
+    run: impl Fn(&mut [T], &[T], &[T]) + Sync + Send,
+) -> Vec<T> {
+    let mut out = vec![T::zero(); a.len()];
     if a.len() >= PAR_THRESHOLD {
         out.par_chunks_mut(PAR_CHUNK)
             .zip(a.par_chunks(PAR_CHUNK).zip(b.par_chunks(PAR_CHUNK)))

@@ -14,4 +14,4 @@ mod var;
 
 pub use comm::{Communicator, Solo};
 pub use gradcheck::{gradcheck, GradcheckError, GradcheckOptions};
-pub use var::{grad, is_grad_enabled, no_grad, BackwardFn, NoGradGuard, Var};
+pub use var::{grad, is_grad_enabled, no_grad, BackwardError, BackwardFn, NoGradGuard, Var};

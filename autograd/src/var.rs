@@ -252,8 +252,11 @@ impl Var {
     }
 
     /// Back-propagate from a one-element value, accumulating into the
-    /// `grad` of every leaf that requires one.
-    pub fn backward(&self) {
+    /// `grad` of every leaf that requires one. A value that needs no
+    /// gradient (computed from constants, detached or frozen parameters
+    /// only, or under `no_grad`) is an error, as in PyTorch: nothing would
+    /// receive a gradient.
+    pub fn backward(&self) -> Result<(), BackwardError> {
         let v = self.value();
         assert_eq!(
             v.numel(),
@@ -261,12 +264,12 @@ impl Var {
             "backward: called on a value of shape {:?}; give an upstream gradient with backward_with",
             v.shape()
         );
-        self.backward_with(&v.ones_like());
+        self.backward_with(&v.ones_like())
     }
 
     /// Back-propagate an upstream gradient of this value's shape.
-    pub fn backward_with(&self, upstream: &Tensor) {
-        self.backward_with_hook(upstream, &mut |_| {});
+    pub fn backward_with(&self, upstream: &Tensor) -> Result<(), BackwardError> {
+        self.backward_with_hook(upstream, &mut |_| {})
     }
 
     /// As `backward_with`, calling `ready(leaf)` as soon as a leaf's
@@ -274,7 +277,14 @@ impl Var {
     /// the graph is still being differentiated: data-parallel training
     /// starts averaging gradients there. Leaves that get no gradient are
     /// not called.
-    pub fn backward_with_hook(&self, upstream: &Tensor, ready: &mut dyn FnMut(&Var)) {
+    pub fn backward_with_hook(
+        &self,
+        upstream: &Tensor,
+        ready: &mut dyn FnMut(&Var),
+    ) -> Result<(), BackwardError> {
+        if !self.requires_grad() {
+            return Err(BackwardError::NeedsNoGradient);
+        }
         run_backward(self, upstream, &[], &mut |leaf, g| {
             {
                 let mut slot = leaf.node.grad.lock().expect("grad lock poisoned");
@@ -285,7 +295,17 @@ impl Var {
             }
             ready(leaf);
         });
+        Ok(())
     }
+}
+
+/// Why a backward pass did not run.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum BackwardError {
+    #[error(
+        "backward: the value needs no gradient (it was computed only from constants, detached or frozen parameters, or under no_grad), so no parameter would get one"
+    )]
+    NeedsNoGradient,
 }
 
 /// The gradients of `output` (with upstream gradient `upstream`) with

@@ -12,7 +12,8 @@ fn vec_of(v: &Var) -> Vec<f64> {
 fn backward_with_an_upstream_tensor() {
     let x = Var::param(Tensor::from_vec(vec![1.0f64, 2.0, 3.0], &[3]));
     let y = x.mul(&x); // dy/dx = 2x
-    y.backward_with(&Tensor::from_vec(vec![1.0f64, 0.5, -1.0], &[3]));
+    y.backward_with(&Tensor::from_vec(vec![1.0f64, 0.5, -1.0], &[3]))
+        .unwrap();
     assert_eq!(vec_of(&x), vec![2.0, 2.0, -6.0]);
 }
 
@@ -20,10 +21,10 @@ fn backward_with_an_upstream_tensor() {
 fn gradients_accumulate_over_uses_and_calls() {
     let x = Var::param(Tensor::from_vec(vec![2.0f64], &[1]));
     let y = x.add(&x).mul(&x); // 2x², dy/dx = 4x = 8
-    y.sum_all().backward();
+    y.sum_all().backward().unwrap();
     assert_eq!(vec_of(&x), vec![8.0]);
     // A second graph adds onto the stored gradient until it is zeroed.
-    x.mul_scalar(3.0).sum_all().backward();
+    x.mul_scalar(3.0).sum_all().backward().unwrap();
     assert_eq!(vec_of(&x), vec![11.0]);
     x.zero_grad();
     assert!(x.grad().is_none_or(|g| g.to_vec_f64() == vec![0.0]));
@@ -45,7 +46,7 @@ fn no_grad_records_nothing() {
 fn detach_cuts_the_graph() {
     let x = Var::param(Tensor::from_vec(vec![3.0f64], &[1]));
     let y = x.mul(&x.detach()); // d/dx treats the detached copy as constant
-    y.sum_all().backward();
+    y.sum_all().backward().unwrap();
     assert_eq!(vec_of(&x), vec![3.0]);
 }
 
@@ -56,8 +57,8 @@ fn saved_tensors_are_released_after_backward() {
     // backward; walking the same graph again is a program error.
     let x = Var::param(Tensor::from_vec(vec![1.0f64, 2.0], &[2]));
     let y = x.exp().sum_all();
-    y.backward();
-    y.backward();
+    y.backward().unwrap();
+    y.backward().unwrap();
 }
 
 /// Whether `t` is the only handle on its buffer: `make_mut` copies a shared
@@ -86,9 +87,23 @@ fn the_graph_keeps_only_what_backward_needs() {
         !sole_owner(saved.clone()),
         "mul's backward needs its operand"
     );
-    b.backward();
+    b.backward().unwrap();
     assert!(sole_owner(saved), "backward has run: nothing needs it");
-    z.backward();
+    z.backward().unwrap();
     // d/dx of sum(2(x + 1)) + sum((x + 1)·x) = 2 + 2x + 1.
     assert_eq!(vec_of(&x), vec![5.0, 7.0]);
+}
+
+#[test]
+fn backward_of_a_value_that_needs_no_gradient_is_an_error() {
+    let c = Var::constant(Tensor::from_vec(vec![1.0f64, 2.0], &[2]));
+    assert_eq!(
+        c.exp().sum_all().backward(),
+        Err(autograd::BackwardError::NeedsNoGradient)
+    );
+    let x = Var::param(Tensor::from_vec(vec![1.0f64, 2.0], &[2]));
+    let under_no_grad = no_grad(|| x.exp().sum_all());
+    assert!(under_no_grad.backward().is_err());
+    assert!(x.detach().sum_all().backward().is_err());
+    assert!(x.grad().is_none());
 }

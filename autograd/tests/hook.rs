@@ -21,7 +21,8 @@ fn leaves_are_announced_as_their_gradients_complete() {
     y.backward_with_hook(&Tensor::ones(&[], DType::F64), &mut |leaf| {
         let grad_of = |v: &Var| v.grad().map(|g| g.to_vec_f64());
         seen.push((leaf.id(), grad_of(leaf), grad_of(&w1)));
-    });
+    })
+    .unwrap();
     assert_eq!(seen.len(), 2, "w1 and w2, not the unused leaf");
     let (first, first_grad, w1_then) = &seen[0];
     assert_eq!(*first, w2.id());
@@ -41,7 +42,8 @@ fn gradients_accumulate_across_calls_as_with_backward() {
     for _ in 0..2 {
         w.mul(&w)
             .sum_all()
-            .backward_with_hook(&Tensor::ones(&[], DType::F64), &mut |_| {});
+            .backward_with_hook(&Tensor::ones(&[], DType::F64), &mut |_| {})
+            .unwrap();
     }
     assert_eq!(w.grad().unwrap().to_vec_f64(), [8.0]);
 }

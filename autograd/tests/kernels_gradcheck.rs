@@ -105,7 +105,10 @@ fn max_pool2d_strides_paddings_and_whole_input_kernel() {
 #[test]
 fn max_pool2d_ties_go_to_the_first_maximum() {
     let x = Var::param(Tensor::from_vec(vec![1.0f64, 3.0, 3.0, 2.0], &[1, 1, 2, 2]));
-    x.max_pool2d([2, 2], [2, 2], [0, 0]).sum_all().backward();
+    x.max_pool2d([2, 2], [2, 2], [0, 0])
+        .sum_all()
+        .backward()
+        .unwrap();
     assert_eq!(x.grad().unwrap().to_vec_f64(), vec![0.0, 1.0, 0.0, 0.0]);
 }
 
@@ -172,7 +175,7 @@ fn max_pool2d_matches_a_direct_scan_with_ties() {
             want_y,
             "max_pool2d {h}x{w} k{k:?} s{s:?} p{p:?}"
         );
-        y.sum_all().backward();
+        y.sum_all().backward().unwrap();
         let mut want_g = vec![0.0; h * w];
         want_at.iter().for_each(|&a| want_g[a] += 1.0);
         assert_eq!(

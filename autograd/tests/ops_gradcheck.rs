@@ -153,7 +153,7 @@ fn max_splits_ties_evenly() {
     // Where two elements share the maximum, each gets half the gradient
     // (the subgradient PyTorch's amax uses).
     let x = Var::param(Tensor::from_vec(vec![1.0f64, 3.0, 3.0, 0.0], &[4]));
-    x.max(&[0], false).backward();
+    x.max(&[0], false).backward().unwrap();
     assert_eq!(x.grad().unwrap().to_vec::<f64>(), vec![0.0, 0.5, 0.5, 0.0]);
 }
 

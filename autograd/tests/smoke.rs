@@ -20,6 +20,6 @@ fn smoke_chain_rule() {
     assert!(r.is_ok(), "{}", r.unwrap_err());
     let x = Var::param(Tensor::ones(&[2], DType::F32));
     let y = x.mul(&x).sum_all();
-    y.backward();
+    y.backward().unwrap();
     assert_eq!(x.grad().unwrap().to_vec::<f32>(), vec![2.0, 2.0]);
 }

@@ -61,8 +61,8 @@ fn fused_equals_composed_ops() {
                 .fold(0.0, f64::max)
         };
         assert!(diff(&fa.value(), &fb.value()) < 1e-12, "forward {shape:?}");
-        fa.backward_with(&g);
-        fb.backward_with(&g);
+        fa.backward_with(&g).unwrap();
+        fb.backward_with(&g).unwrap();
         assert!(
             diff(&a.grad().unwrap(), &b.grad().unwrap()) < 1e-12,
             "backward {shape:?}"

@@ -51,7 +51,8 @@ fn main() {
             .sub(&out.right.disp.mean_all())
             .square();
         let loss = paper.add(&extra.mul_scalar(0.01));
-        loss.backward();
+        loss.backward()
+            .expect("the loss depends on the unfrozen parameters");
         let grad_norm = watched
             .1
             .grad()

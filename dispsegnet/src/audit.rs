@@ -38,16 +38,17 @@ pub enum AuditError {
 }
 
 /// The output names an audit accepts: `<output>.<view>` with output
-/// `disp_init`, `disp`, `logits` or `embedding` and view `left` or `right`.
+/// `disp_init`, `disp`, `logits` or `embedding_lo` (the embedding at 1/8,
+/// which the loss reads) and view `left` or `right`.
 pub const OUTPUT_NAMES: [&str; 8] = [
     "disp_init.left",
     "disp.left",
     "logits.left",
-    "embedding.left",
+    "embedding_lo.left",
     "disp_init.right",
     "disp.right",
     "logits.right",
-    "embedding.right",
+    "embedding_lo.right",
 ];
 
 fn output_slot<'a>(o: &'a mut Outputs, name: &str) -> Option<&'a mut Var> {
@@ -61,7 +62,7 @@ fn output_slot<'a>(o: &'a mut Outputs, name: &str) -> Option<&'a mut Var> {
         "disp_init" => &mut v.disp_init,
         "disp" => &mut v.disp,
         "logits" => &mut v.logits,
-        "embedding" => &mut v.embedding,
+        "embedding_lo" => &mut v.embedding_lo,
         _ => return None,
     })
 }

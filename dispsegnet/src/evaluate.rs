@@ -73,6 +73,7 @@ pub fn predict(model: &DispSegNet, left: &Tensor, right: &Tensor) -> Prediction 
         raw.push((format!("disp.{view}"), host(&v.disp)));
         raw.push((format!("logits.{view}"), host(&v.logits)));
         raw.push((format!("embedding.{view}"), host(&v.embedding)));
+        raw.push((format!("embedding_lo.{view}"), host(&v.embedding_lo)));
     }
     Prediction {
         height: h,
@@ -92,6 +93,9 @@ pub struct DisparityFigures {
     pub epe: Option<f64>,
     pub bad2: Option<f64>,
     pub pixels: u64,
+    /// Pixels with ground truth whose prediction was NaN or ±∞: counted
+    /// wrong in D1 and bad-2.0, left out of the EPE.
+    pub non_finite: u64,
 }
 
 impl DisparityFigures {
@@ -102,6 +106,7 @@ impl DisparityFigures {
             epe: m.all.epe(),
             bad2: m.all.bad2(),
             pixels: m.all.pixels,
+            non_finite: m.all.non_finite,
         }
     }
 }

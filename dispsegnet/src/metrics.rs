@@ -21,8 +21,11 @@ pub struct DisparityErrors {
     pub d1_outliers: u64,
     /// Pixels with |d − gt| > 2.
     pub bad2: u64,
-    /// Σ |d − gt| over pixels with ground truth.
+    /// Σ |d − gt| over pixels with ground truth and a finite prediction.
     pub abs_error_sum: f64,
+    /// Pixels with ground truth whose prediction is NaN or ±∞: wrong for
+    /// D1 and bad-2.0, left out of the EPE (which says how many).
+    pub non_finite: u64,
 }
 
 impl DisparityErrors {
@@ -41,8 +44,16 @@ impl DisparityErrors {
             if g <= 0.0 {
                 continue;
             }
-            let err = (d - g).abs();
             e.pixels += 1;
+            if !d.is_finite() {
+                // `err > 3` is false for NaN: without this a diverged
+                // network would score 0 % outliers.
+                e.non_finite += 1;
+                e.d1_outliers += 1;
+                e.bad2 += 1;
+                continue;
+            }
+            let err = (d - g).abs();
             e.abs_error_sum += err;
             if err > 3.0 && err > 0.05 * g {
                 e.d1_outliers += 1;
@@ -60,6 +71,7 @@ impl DisparityErrors {
         self.d1_outliers += other.d1_outliers;
         self.bad2 += other.bad2;
         self.abs_error_sum += other.abs_error_sum;
+        self.non_finite += other.non_finite;
     }
 
     fn share(&self, count: f64) -> Option<f64> {
@@ -71,9 +83,12 @@ impl DisparityErrors {
         self.share(self.d1_outliers as f64)
     }
 
-    /// Mean end-point error in pixels; None without any ground truth.
+    /// Mean end-point error in pixels over the pixels with ground truth
+    /// and a finite prediction ([`non_finite`](Self::non_finite) counts
+    /// the others); None where there are none.
     pub fn epe(&self) -> Option<f64> {
-        self.share(self.abs_error_sum)
+        let finite = self.pixels - self.non_finite;
+        (finite > 0).then(|| self.abs_error_sum / finite as f64)
     }
 
     /// Share of pixels off by more than 2 (0..1); None without ground truth.

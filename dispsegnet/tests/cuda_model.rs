@@ -86,6 +86,7 @@ fn outputs_of(o: &Outputs) -> Vec<(String, Tensor)> {
         v.push((format!("disp.{view}"), vo.disp.value()));
         v.push((format!("logits.{view}"), vo.logits.value()));
         v.push((format!("embedding.{view}"), vo.embedding.value()));
+        v.push((format!("embedding_lo.{view}"), vo.embedding_lo.value()));
     }
     v
 }
@@ -160,7 +161,7 @@ fn tiny_model_matches_cpu() {
             &Var::constant(i.right.clone()),
         );
         let (loss, _) = total_loss(&out, i, &weights);
-        loss.backward();
+        loss.backward().unwrap();
         loss.value()
     };
     check(

@@ -20,6 +20,7 @@ fn outputs(rng: &mut Rng) -> Outputs {
         disp: Var::param(rand(&[1, 1, 8, 12], 0.0, 3.0, rng)),
         logits: Var::param(rand(&[1, 19, 8, 12], -1.0, 1.0, rng)),
         embedding: Var::param(rand(&[1, 4, 8, 12], -1.0, 1.0, rng)),
+        embedding_lo: Var::param(rand(&[1, 4, 4, 6], -1.0, 1.0, rng)),
     };
     Outputs {
         left: view(),

@@ -39,6 +39,38 @@ fn disparity_errors_at_the_thresholds() {
 }
 
 #[test]
+fn non_finite_predictions_count_as_wrong() {
+    // gt 10 everywhere; predictions NaN, +inf, −inf and one exact 10.
+    // Three of four are wrong for D1 and bad-2.0 (a NaN compares false
+    // with every threshold, so it must be caught before); the EPE is over
+    // the one finite pixel (0) and the three others are counted apart.
+    let gt = t(&[10.0; 4], &[4]);
+    let pred = t(&[f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 10.0], &[4]);
+    let e = DisparityErrors::measure(&pred, &gt);
+    assert_eq!(e.pixels, 4);
+    assert_eq!(e.non_finite, 3);
+    assert_eq!(e.d1_outliers, 3);
+    assert_eq!(e.bad2, 3);
+    assert_eq!(e.d1(), Some(0.75));
+    assert_eq!(e.bad2(), Some(0.75));
+    assert_eq!(e.epe(), Some(0.0));
+    // Only non-finite predictions: every pixel wrong, no EPE to give.
+    let all_nan = DisparityErrors::measure(&t(&[f64::NAN; 2], &[2]), &t(&[5.0; 2], &[2]));
+    assert_eq!(all_nan.d1(), Some(1.0));
+    assert_eq!(all_nan.epe(), None);
+    // Merged over images, the counts add up.
+    let mut m = StereoMetrics::default();
+    m.add(&pred, &gt, Some(&gt));
+    m.add(
+        &t(&[11.0], &[1]),
+        &t(&[10.0], &[1]),
+        Some(&t(&[10.0], &[1])),
+    );
+    assert_eq!((m.all.non_finite, m.noc.non_finite), (3, 3));
+    assert_eq!(m.all.epe(), Some(0.5));
+}
+
+#[test]
 fn no_ground_truth_gives_none() {
     let e = DisparityErrors::measure(&t(&[1.0, 2.0], &[2]), &t(&[0.0, 0.0], &[2]));
     assert_eq!(e.pixels, 0);

@@ -81,7 +81,8 @@ fn valid_checkpoint(dir: &Path) -> Vec<u8> {
     m.bn.forward(&m.conv.forward(&Var::constant(x)))
         .square()
         .mean_all()
-        .backward();
+        .backward()
+        .unwrap();
     adam.step();
     let path = dir.join("valid.safetensors");
     let meta = BTreeMap::from([("step".to_string(), "1".to_string())]);

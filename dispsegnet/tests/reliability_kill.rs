@@ -1,9 +1,12 @@
-//! Killed runs: `train` is killed (SIGKILL) at moments drawn from a seeded
-//! generator, resumed each time from its newest checkpoint, and must end
-//! with the weights and Adam state of an uninterrupted run, bit for bit,
-//! and the same log. After every kill, every checkpoint present must load
-//! (the resume path of `train`), and the log must read (its last line may
-//! be cut short by the kill; the resume drops it).
+//! Killed runs: `train` is killed (SIGKILL) four times at moments drawn
+//! from a seeded generator, resumed each time from its newest checkpoint,
+//! and must end with the weights and Adam state of an uninterrupted run,
+//! bit for bit, and the same log. After every kill, every checkpoint
+//! present must load (the resume path of `train`), and the log must read
+//! (its last line may be cut short by the kill; the resume drops it).
+//! Checked for an ordinary run and for one whose steps from the second on
+//! are skipped as non-finite (`--lr 1e30 --skip-nonfinite`), whose log
+//! holds NaN losses.
 
 mod support;
 
@@ -37,7 +40,7 @@ impl Moments {
     }
 }
 
-fn args(data: &Path, out: &Path, resume: Option<&Path>) -> Vec<String> {
+fn args(data: &Path, out: &Path, resume: Option<&Path>, more: &[&str]) -> Vec<String> {
     let mut a: Vec<String> = [
         "--data",
         &format!("kitti:{}", data.display()),
@@ -59,6 +62,7 @@ fn args(data: &Path, out: &Path, resume: Option<&Path>) -> Vec<String> {
     ]
     .map(String::from)
     .to_vec();
+    a.extend(more.iter().map(|s| s.to_string()));
     if let Some(r) = resume {
         a.extend(["--resume".into(), r.to_str().unwrap().into()]);
     }
@@ -145,30 +149,37 @@ fn partial_saves(out: &Path) -> Vec<PathBuf> {
         .unwrap_or_default()
 }
 
-/// One kill: when, the checkpoint step it resumed from, the newest
+/// One kill: the checkpoint step it resumed from, the step it waited
+/// for, how long after that step's checkpoint it landed, the newest
 /// checkpoint it left, and how many temporary files of interrupted saves
 /// lay beside them.
 #[derive(Debug)]
 #[allow(dead_code)] // read through Debug, in the test's output
 struct Kill {
-    after_ms: u64,
     from_step: u64,
+    target_step: u64,
+    after_ms: u64,
     newest_after: u64,
     partial_saves: usize,
 }
 
-#[test]
-fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
-    let dir = temp_dir("kill");
+fn newest_step(out: &Path) -> u64 {
+    checkpoints::list(out).pop().map_or(0, |(s, _)| s)
+}
+
+/// Train `STEPS` steps straight, then again with `KILLS` kills, and
+/// compare the two.
+fn killed_run_resumes_to_the_uninterrupted_one(name: &str, more: &[&str]) {
+    let dir = temp_dir(name);
     let data = tiny_kitti(&dir.join("data"), 5, 64, 128);
     let straight = dir.join("straight");
     let t0 = Instant::now();
     let o = Command::new(exe("train"))
-        .args(args(&data, &straight, None))
+        .args(args(&data, &straight, None, more))
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    let full = t0.elapsed();
+    let step_ms = t0.elapsed().as_secs_f64() * 1e3 / STEPS as f64;
     let last = format!("checkpoints/step-{STEPS:07}.safetensors");
     let expected = tensor_bits(&straight.join(&last));
     let expected_log = comparable(&read_log(&straight));
@@ -176,50 +187,52 @@ fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
     let killed = dir.join("killed");
     let mut moments = Moments(SEED);
     let mut kills = Vec::new();
-    let mut runs = 0;
     loop {
-        runs += 1;
-        assert!(runs <= 20, "no end after {runs} runs");
-        let (done, newest) = checkpoints::list(&killed)
-            .pop()
-            .map_or((0, None), |(s, p)| (s, Some(p)));
+        assert!(kills.len() <= KILLS, "no end after {} kills", kills.len());
+        let done = newest_step(&killed);
+        let newest = checkpoints::list(&killed).pop().map(|(_, p)| p);
         let mut child = Command::new(exe("train"))
-            .args(args(&data, &killed, newest.as_deref()))
+            .args(args(&data, &killed, newest.as_deref(), more))
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
         if kills.len() < KILLS {
-            // A moment within what is left of the run (plus start-up).
-            let left = (STEPS - done) as f64 / STEPS as f64;
-            let ms =
-                (full.as_secs_f64() * 1e3 * (0.05 + 0.75 * moments.unit()) * left.max(0.1)) as u64;
-            std::thread::sleep(Duration::from_millis(ms));
-            if child.try_wait().unwrap().is_none() {
-                child.kill().unwrap(); // SIGKILL
-                child.wait().unwrap();
-                let present = assert_all_load(&killed);
-                read_log(&killed);
-                kills.push(Kill {
-                    after_ms: ms,
-                    from_step: done,
-                    newest_after: present.last().copied().unwrap_or(0),
-                    partial_saves: partial_saves(&killed).len(),
-                });
-                continue;
+            // Wait for a checkpoint drawn from an even share of the steps
+            // left (so every kill has steps to land in, two at least after
+            // it), then a drawn part of one step's time: the kill lands
+            // anywhere in a step, its save included.
+            let room = (STEPS - 2).saturating_sub(done);
+            let share = room / (KILLS - kills.len()) as u64;
+            let target = done + 1 + (moments.unit() * share as f64) as u64;
+            let after_ms = (moments.unit() * step_ms) as u64;
+            while newest_step(&killed) < target && child.try_wait().unwrap().is_none() {
+                std::thread::sleep(Duration::from_millis(2));
             }
+            std::thread::sleep(Duration::from_millis(after_ms));
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "the run ended before the kill after step {target} (+{after_ms} ms) landed"
+            );
+            child.kill().unwrap(); // SIGKILL
+            child.wait().unwrap();
+            let present = assert_all_load(&killed);
+            read_log(&killed);
+            kills.push(Kill {
+                from_step: done,
+                target_step: target,
+                after_ms,
+                newest_after: present.last().copied().unwrap_or(0),
+                partial_saves: partial_saves(&killed).len(),
+            });
+            continue;
         }
         let o = child.wait_with_output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         break;
     }
-    eprintln!(
-        "uninterrupted run {:.2} s; {} kills: {:#?}",
-        full.as_secs_f64(),
-        kills.len(),
-        kills
-    );
-    assert!(kills.len() >= 3, "only {} kills landed", kills.len());
+    eprintln!("{name}: one step {step_ms:.0} ms; kills: {kills:#?}");
+    assert_eq!(kills.len(), KILLS);
 
     assert!(
         tensor_bits(&killed.join(&last)) == expected,
@@ -233,4 +246,16 @@ fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
         partial_saves(&killed)
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
+    killed_run_resumes_to_the_uninterrupted_one("kill", &[]);
+}
+
+/// A run that met a numeric fault: from step 2 on every loss is NaN and
+/// every batch skipped, and its log (NaN losses) must read back on resume.
+#[test]
+fn killed_runs_that_skip_nonfinite_steps_resume_too() {
+    killed_run_resumes_to_the_uninterrupted_one("kill-skip", &["--lr", "1e30", "--skip-nonfinite"]);
 }

@@ -53,7 +53,7 @@ fn train_step(m: &Toy, opt: &mut Adam, x: &Tensor, target: &Tensor) {
         .forward(&m.stem.conv.forward(&Var::constant(x.clone())));
     let y = m.head.forward(&h.leaky_relu(0.2));
     let d = y.sub(&Var::constant(target.clone()));
-    d.mul(&d).mean_all().backward();
+    d.mul(&d).mean_all().backward().unwrap();
     opt.step();
 }
 

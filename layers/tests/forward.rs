@@ -28,7 +28,7 @@ fn convolutions_apply_their_parameters() {
     assert_eq!(y.shape(), [2, 5, 5, 4]);
     let want = x.conv2d(&c.weight, c.bias.as_ref(), [2, 2], [2, 2], [2, 2]);
     assert_eq!(y.value().to_vec_f64(), want.value().to_vec_f64());
-    y.sum_all().backward();
+    y.sum_all().backward().unwrap();
     assert!(c.weight.grad().is_some() && c.bias.as_ref().unwrap().grad().is_some());
 
     let c = Conv3d::new(2, 3, [3, 1, 3], 1, [1, 0, 1], 1, false, &mut rng);

@@ -12,7 +12,7 @@ fn param(values: &[f64]) -> Var {
 /// loss = Σ w·p² (gradient 2·w·p), so each element moves differently.
 fn backward_quadratic(p: &Var, weights: &[f64]) {
     let w = Var::constant(Tensor::from_vec(weights.to_vec(), &[weights.len()]));
-    p.mul(p).mul(&w).sum_all().backward();
+    p.mul(p).mul(&w).sum_all().backward().unwrap();
 }
 
 #[test]
@@ -44,7 +44,7 @@ fn adam_follows_the_reference_update() {
 fn adam_keeps_f32_parameters_in_f32() {
     let p = Var::param(Tensor::from_vec(vec![1.0f32, 2.0], &[2]));
     let mut opt = Adam::new(vec![("p".into(), p.clone())], 0.01);
-    p.mul(&p).sum_all().backward();
+    p.mul(&p).sum_all().backward().unwrap();
     opt.step();
     assert_eq!(p.value().dtype(), DType::F32);
     assert_eq!(opt.state()["p"].m.dtype(), DType::F32);
@@ -162,19 +162,32 @@ fn frozen_parameters_collect_no_gradient_and_ops_on_them_are_not_recorded() {
         !recorded,
         "an op on a constant and a frozen parameter was recorded"
     );
-    loss.backward();
+    loss.backward().unwrap();
     assert!(stem.grad().is_none(), "a frozen parameter got a gradient");
     assert_eq!(head.grad().unwrap().to_vec_f64(), [1.0, -2.0]);
 
-    // Freezing everything and unfreezing it again leaves a constant as it was.
+    // A loss of a fully frozen model needs no gradient: backward says so
+    // instead of doing nothing.
     opt.freeze("");
+    let (_, loss) = forward();
+    assert_eq!(
+        loss.backward(),
+        Err(autograd::BackwardError::NeedsNoGradient)
+    );
+    let e = loss.backward().unwrap_err().to_string();
+    assert!(
+        e.contains("needs no gradient") && e.contains("frozen"),
+        "{e}"
+    );
+
+    // Freezing everything and unfreezing it again leaves a constant as it was.
     opt.unfreeze("");
     assert!(stem.requires_grad() && head.requires_grad());
     assert!(!fixed.requires_grad(), "unfreeze made a constant trainable");
     opt.zero_grad();
     let (recorded, loss) = forward();
     assert!(recorded);
-    loss.backward();
+    loss.backward().unwrap();
     assert_eq!(stem.grad().unwrap().to_vec_f64(), [3.0, -4.0]);
 }
 

@@ -148,7 +148,7 @@ fn train(world: usize, steps: u64, sync_bn: bool) -> Vec<Vec<(String, Tensor)>> 
             } else {
                 net.loss(&x, &t)
             };
-            sync.backward(&loss);
+            sync.backward(&loss).unwrap();
             adam.step();
             adam.zero_grad();
         }
@@ -203,7 +203,7 @@ fn broadcast_gives_every_replica_rank_0s_weights_buffers_and_adam_state() {
         if r == 0 {
             // Rank 0 has stepped (a resumed run); the others have not.
             let (x, t) = batch(0);
-            net.loss(&x, &t).backward();
+            net.loss(&x, &t).backward().unwrap();
             adam.step();
             adam.zero_grad();
         }
@@ -249,7 +249,7 @@ fn a_gradient_only_some_replicas_have_counts_as_zero_on_the_others() {
         if r == 1 {
             loss = loss.add(&sometimes.mul_scalar(6.0).sum_all());
         }
-        sync.backward(&loss);
+        sync.backward(&loss).unwrap();
         (used.grad(), sometimes.grad(), never.grad())
     });
     for (used, sometimes, never) in grads {
@@ -268,7 +268,7 @@ fn the_all_reduce_op_sends_every_replicas_gradient_to_every_input() {
         assert_eq!(y.value().to_vec_f64(), [3.0, -2.0]);
         // Replica r's loss weighs the sum by c_r; d(Σ_r c_r·y)/dx_r = Σ_r c_r.
         let c = Tensor::from_vec(vec![1.0 + r as f64, 10.0 * (1.0 + r as f64)], &[2]);
-        y.mul(&Var::constant(c)).sum_all().backward();
+        y.mul(&Var::constant(c)).sum_all().backward().unwrap();
         x.grad().unwrap().to_vec_f64()
     });
     for g in grads {

@@ -67,7 +67,7 @@ fn run(c: &Case, x: &Tensor, g: &Tensor, comm: Option<&Arc<dyn Communicator>>) -
         }
     };
     let value = y.value();
-    y.backward_with(g);
+    y.backward_with(g).unwrap();
     let grads = [xv, wv, bv].iter().map(|v| v.grad().unwrap()).collect();
     (value, running, grads)
 }

@@ -190,7 +190,7 @@ fn run(args: &Args) -> Result<()> {
             );
             let (loss, _) = total_loss(&out, &inputs, &weights);
             drop(out);
-            loss.backward();
+            loss.backward().expect("the loss depends on the parameters");
             adam.step();
         })?;
         m.print("train_step", &preset, (h, w), dev);

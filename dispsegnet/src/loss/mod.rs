@@ -281,7 +281,7 @@ impl LossTerms {
                             let w = detached.0.entry(name.clone()).or_insert_with(|| {
                                 no_grad(|| smoothness_weight(d[i], &d[other].warp(d[i], sign)))
                             });
-                            smoothness(d[i], w, &views[i].embedding)
+                            smoothness(d[i], w, &views[i].embedding_lo)
                         }
                     };
                     terms.insert(&name, value);

@@ -1,5 +1,6 @@
-//! The loss terms of SPEC §4, one part (one view) each. `image` arguments
-//! are `N×3×H×W`, disparities `N×1×H×W`, embeddings `N×E×H×W`.
+//! The loss terms of SPEC §4 (revision 2), one part (one view) each.
+//! `image` arguments are `N×3×H×W` in [−1, 1], disparities `N×1×H×W`, the
+//! embedding `N×E×h×w` at its own resolution (1/8).
 
 use autograd::Var;
 use tensor::Tensor;
@@ -16,9 +17,11 @@ fn l1(a: &Var, b: &Var) -> Var {
 }
 
 /// L_p for one view: 0.85·mean(SSIM_d(I, I')) + 0.15·mean|I − I'|
-/// + 0.15·(mean|∂x I − ∂x I'| + mean|∂y I − ∂y I'|).
+/// + 0.15·(mean|∂x I − ∂x I'| + mean|∂y I − ∂y I'|), SSIM on both images
+/// mapped back to [0, 1], the range its constants assume.
 pub fn photometric(image: &Var, reconstructed: &Var) -> Var {
-    let ssim = ssim_dist(image, reconstructed).mean_all();
+    let unit = |v: &Var| v.affine(0.5, 0.5);
+    let ssim = ssim_dist(&unit(image), &unit(reconstructed)).mean_all();
     let grads = l1(&diff1(image, Axis::X), &diff1(reconstructed, Axis::X))
         .add(&l1(&diff1(image, Axis::Y), &diff1(reconstructed, Axis::Y)));
     ssim.mul_scalar(0.85)
@@ -58,16 +61,23 @@ pub fn smoothness_weight(disp: &Var, disp_seen: &Var) -> Tensor {
         .exp()
 }
 
-/// L_s for one view: mean(|∂²x D|·(exp(−mean_c|∂²x f|) + W)) + the same in
-/// y, W the left-right weight of [`smoothness_weight`] (at the interior
-/// positions), f the embedding.
-pub fn smoothness(disp: &Var, lr_weight: &Tensor, embedding: &Var) -> Var {
+/// L_s for one view: mean(|∂²x D|·(S_x + W)) + the same in y, W the
+/// left-right weight of [`smoothness_weight`] (at the interior positions)
+/// and S_x the semantic weight exp(−mean_c|∂²x e|), computed on the
+/// embedding e at its own resolution and resized bilinearly (half-pixel
+/// centres) to the interior positions of D. Second differences of an
+/// upsampled map vanish between its grid lines, so the weight is taken
+/// before the resize (SPEC §4, revision 2).
+pub fn smoothness(disp: &Var, lr_weight: &Tensor, embedding_lo: &Var) -> Var {
     let lr_weight = Var::constant(lr_weight.clone());
     [Axis::X, Axis::Y]
         .iter()
         .map(|&a| {
-            let w = edge_weight(embedding, a).add(&interior(&lr_weight, a));
-            diff2(disp, a).abs().mul(&w).mean_all()
+            let d2 = diff2(disp, a);
+            let s = d2.shape();
+            let semantic = edge_weight(embedding_lo, a).resize_bilinear([s[2], s[3]], false);
+            let w = semantic.add(&interior(&lr_weight, a));
+            d2.abs().mul(&w).mean_all()
         })
         .reduce(|a, b| a.add(&b))
         .expect("two axes")

@@ -113,7 +113,8 @@ impl DispSegNet {
             let (embedding, logits) = self.seg.forward(&l4);
             (features, embedding, logits)
         };
-        let embedding = embedding.resize_bilinear([hp, wp], false);
+        let embedding_lo = embedding;
+        let embedding = embedding_lo.resize_bilinear([hp, wp], false);
         let logits = logits.resize_bilinear([hp, wp], false);
         let (fl, fr) = (features.narrow(0, 0, n), features.narrow(0, n, n));
         let view = |i: usize, view: View| {
@@ -134,6 +135,7 @@ impl DispSegNet {
                 disp: crop(disp),
                 logits: crop(logits.narrow(0, i * n, n)),
                 embedding: crop(emb),
+                embedding_lo: embedding_lo.narrow(0, i * n, n),
             }
         };
         let left = view(0, View::Left);

@@ -139,7 +139,11 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     /// The embedded default: the tiny preset on generated scenes, sized to
-    /// finish within 15 minutes on 2 CPU cores.
+    /// finish within 15 minutes on 2 CPU cores, building and generating the
+    /// data included. 1600 steps at 1e-3, halved at step 800: on its 40
+    /// validation pairs D1-all fell from 17.7 % at step 600 to 6.4 % at
+    /// 800 with the rate still at 1e-3, then to 5.1 % by 1600 (the old
+    /// default, 600 steps halved every 200, ended at 15.1 %).
     fn default() -> Self {
         TrainConfig {
             preset: Preset::Tiny,
@@ -148,9 +152,9 @@ impl Default for TrainConfig {
             synth_size: (128, 256),
             synth_dir: PathBuf::from("runs/data"),
             crop: (128, 256),
-            steps: 600,
+            steps: 1600,
             lr: 1e-3,
-            lr_halve_every: 200,
+            lr_halve_every: 800,
             seed: 0,
             out: PathBuf::from("runs/train"),
             checkpoint_every: 50,

@@ -14,11 +14,15 @@ use serde::{Deserialize, Serialize};
 use super::curves::Curves;
 use super::resources::ResourceRecord;
 
-/// One training step.
+/// One training step. A loss or term that is NaN or ±∞ (a step skipped
+/// by `--skip-nonfinite`) is written as the string `"NaN"`, `"inf"` or
+/// `"-inf"`, which JSON has no number for, and read back as that value.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct StepRecord {
     pub step: u64,
+    #[serde(with = "any_float")]
     pub loss: f64,
+    #[serde(with = "any_float::map")]
     pub terms: BTreeMap<String, f64>,
     pub lr: f64,
     pub seconds: f64,
@@ -51,6 +55,73 @@ impl Record {
             Record::Validation(v) => v.validation_step,
             Record::Resources(r) => r.resources_step,
             Record::Step(s) => s.step,
+        }
+    }
+}
+
+/// f64 in JSON including NaN and ±∞, as strings (serde_json would write
+/// `null`, which a reader cannot tell from a missing value).
+mod any_float {
+    use serde::{de, Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(untagged)]
+    enum Repr {
+        Number(f64),
+        Text(String),
+    }
+
+    fn to_repr(v: f64) -> Repr {
+        match v {
+            v if v.is_finite() => Repr::Number(v),
+            v if v.is_nan() => Repr::Text("NaN".into()),
+            v if v > 0.0 => Repr::Text("inf".into()),
+            _ => Repr::Text("-inf".into()),
+        }
+    }
+
+    fn from_repr<E: de::Error>(r: Repr) -> Result<f64, E> {
+        match r {
+            Repr::Number(v) => Ok(v),
+            Repr::Text(t) => match t.as_str() {
+                "NaN" => Ok(f64::NAN),
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                _ => Err(E::custom(format!(
+                    "'{t}' is not a number (expected a number, \"NaN\", \"inf\" or \"-inf\")"
+                ))),
+            },
+        }
+    }
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        to_repr(*v).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        from_repr(Repr::deserialize(d)?)
+    }
+
+    /// The same for the values of a map.
+    pub mod map {
+        use std::collections::BTreeMap;
+
+        use serde::{Deserialize, Deserializer, Serializer};
+
+        pub fn serialize<S: Serializer>(
+            m: &BTreeMap<String, f64>,
+            s: S,
+        ) -> Result<S::Ok, S::Error> {
+            s.collect_map(m.iter().map(|(k, v)| (k, super::to_repr(*v))))
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(
+            d: D,
+        ) -> Result<BTreeMap<String, f64>, D::Error> {
+            BTreeMap::<String, super::Repr>::deserialize(d)?
+                .into_iter()
+                .map(|(k, r)| super::from_repr(r).map(|v| (k, v)))
+                .collect()
         }
     }
 }
@@ -212,6 +283,35 @@ mod tests {
         let bad_middle = format!("{}\n{{\"step\": \n{}\n", step(1), step(3));
         let e = scan_text(&bad_middle, 10).unwrap_err();
         assert!(format!("{e:#}").contains("line 2"), "{e:#}");
+    }
+
+    #[test]
+    fn non_finite_values_are_read_back() {
+        let terms: BTreeMap<String, f64> =
+            [("a", f64::INFINITY), ("b", f64::NEG_INFINITY), ("c", 0.5)]
+                .map(|(k, v)| (k.to_string(), v))
+                .into();
+        let line = serde_json::to_string(&Record::Step(StepRecord {
+            step: 7,
+            loss: f64::NAN,
+            terms,
+            lr: 1e-3,
+            seconds: 0.1,
+            skipped: true,
+        }))
+        .unwrap();
+        assert!(line.contains(r#""loss":"NaN""#), "{line}");
+        let Record::Step(s) = serde_json::from_str(&line).unwrap() else {
+            panic!("{line} read back as another record");
+        };
+        assert!(s.loss.is_nan() && s.skipped);
+        assert_eq!(s.terms["a"], f64::INFINITY);
+        assert_eq!(s.terms["b"], f64::NEG_INFINITY);
+        assert_eq!(s.terms["c"], 0.5);
+        let mut curves = Curves::default();
+        let text = line + "\n";
+        let kept = scan(Path::new("log.jsonl"), text.as_bytes(), 10, &mut curves).unwrap();
+        assert_eq!(kept.bytes, text.len() as u64);
     }
 
     #[test]

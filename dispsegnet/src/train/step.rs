@@ -153,7 +153,7 @@ impl Replica<'_> {
             _ => None,
         };
         if problem.is_none() {
-            self.grads.backward(&total);
+            self.grads.backward(&total).map_err(|e| e.to_string())?;
             // The averaged gradients are the same on every replica.
             problem =
                 non_finite_grad(self.model).map(|p| format!("gradient of '{p}' is not finite"));

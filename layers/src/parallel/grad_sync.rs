@@ -16,7 +16,7 @@ use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::Mutex;
 use std::thread::JoinHandle;
 
-use autograd::{Communicator, Var};
+use autograd::{BackwardError, Communicator, Var};
 use tensor::{dispatch_dtype, Element, Tensor};
 
 /// PyTorch's DDP uses 25 MiB buckets on GPUs; CPU replicas get smaller
@@ -96,12 +96,16 @@ impl GradSync {
     /// parameter the mean of its gradient over the replicas (a replica
     /// without a gradient for it counts as zero; a parameter no replica
     /// has a gradient for keeps none). Gradients already accumulated count
-    /// as part of this one.
-    pub fn backward(&self, loss: &Var) {
+    /// as part of this one. A loss that needs no gradient is an error
+    /// before any all-reduce starts (every replica runs the same model, so
+    /// every replica meets it).
+    pub fn backward(&self, loss: &Var) -> Result<(), BackwardError> {
         let Some(reducer) = &self.reducer else {
-            loss.backward();
-            return;
+            return loss.backward();
         };
+        if !loss.requires_grad() {
+            return Err(BackwardError::NeedsNoGradient);
+        }
         let value = loss.value();
         assert_eq!(
             value.numel(),
@@ -125,7 +129,7 @@ impl GradSync {
                     submit(b, &mut submitted);
                 }
             }
-        });
+        })?;
         // Buckets with a parameter that got no gradient on this replica.
         for b in 0..self.buckets.len() {
             if !submitted[b] {
@@ -139,6 +143,7 @@ impl GradSync {
                 .expect("the gradient reducer stopped: another replica failed");
             self.scatter(idx, &sum);
         }
+        Ok(())
     }
 
     /// The bucket's gradients (zeros where there is none) end to end, then

@@ -53,89 +53,12 @@ fn soft_argmin_case(case: &Case, dtype: DType) -> Vec<Check> {
     ]
 }
 
-/// `ssim_dist-0` stores its output under `y`, the name of its second
-/// input, so the second input is not in the file. It can be rebuilt: the
-/// generator drew both inputs as `2·torch.rand(…) − 1` in float64 from
-/// PyTorch's CPU generator seeded with 0, `x` starting at 32-bit word
-/// 59822 of the stream and the second input right after it. The rebuilt
-/// stream must reproduce `x` exactly before its continuation is used.
-const SSIM_STREAM_OFFSET: usize = 59_822;
-
-/// MT19937, PyTorch's CPU generator (`torch.manual_seed(s)` seeds it as
-/// the reference `init_genrand(s)`).
-struct Mt19937 {
-    mt: [u32; 624],
-    i: usize,
-}
-
-impl Mt19937 {
-    fn new(seed: u32) -> Mt19937 {
-        let mut mt = [0u32; 624];
-        mt[0] = seed;
-        for i in 1..624 {
-            mt[i] = 1_812_433_253u32
-                .wrapping_mul(mt[i - 1] ^ (mt[i - 1] >> 30))
-                .wrapping_add(i as u32);
-        }
-        Mt19937 { mt, i: 624 }
-    }
-
-    fn next_u32(&mut self) -> u32 {
-        if self.i == 624 {
-            for k in 0..624 {
-                let y = (self.mt[k] & 0x8000_0000) | (self.mt[(k + 1) % 624] & 0x7fff_ffff);
-                let mag = if y & 1 == 1 { 0x9908_b0df } else { 0 };
-                self.mt[k] = self.mt[(k + 397) % 624] ^ (y >> 1) ^ mag;
-            }
-            self.i = 0;
-        }
-        let mut y = self.mt[self.i];
-        self.i += 1;
-        y ^= y >> 11;
-        y ^= (y << 7) & 0x9d2c_5680;
-        y ^= (y << 15) & 0xefc6_0000;
-        y ^ (y >> 18)
-    }
-
-    /// A float64 of `torch.rand`: 53 bits of two words (first one high).
-    fn next_f64(&mut self) -> f64 {
-        let bits = (u64::from(self.next_u32()) << 32) | u64::from(self.next_u32());
-        (bits & ((1 << 53) - 1)) as f64 / (1u64 << 53) as f64
-    }
-}
-
-/// The second input of `ssim_dist-0`, or None when the stream does not
-/// reproduce the file's `x`.
-fn ssim_second_input(x: &Tensor) -> Option<Tensor> {
-    let mut rng = Mt19937::new(0);
-    (0..SSIM_STREAM_OFFSET).for_each(|_| {
-        rng.next_u32();
-    });
-    let mut draw = |n: usize| {
-        (0..n)
-            .map(|_| 2.0 * rng.next_f64() - 1.0)
-            .collect::<Vec<f64>>()
-    };
-    let again = draw(x.numel());
-    (again == x.to_vec_f64()).then(|| Tensor::from_vec(draw(x.numel()), x.shape()))
-}
-
 fn ssim_case(case: &Case, dtype: DType) -> Vec<Check> {
     let tol = op_tolerance(dtype);
-    let x64 = case.get("x", DType::F64);
-    let Some(second) = ssim_second_input(&x64) else {
-        return vec![Check {
-            name:
-                "second input (not in the file, and the generator stream does not give back its x)"
-                    .into(),
-            err: f64::INFINITY,
-            tol: tol.output,
-        }];
-    };
-    let x = Var::param(x64.to_dtype(dtype));
-    let y_in = Var::param(second.to_dtype(dtype));
-    let out = ssim_dist(&x, &y_in);
-    let gs = grad(&out, &case.get("gy", dtype), &[&x, &y_in]);
+    let x = Var::param(case.get("x", dtype));
+    let r = Var::param(case.get("r", dtype));
+    let out = ssim_dist(&x, &r);
+    let gs = grad(&out, &case.get("gy", dtype), &[&x, &r]);
     vec![
         check("y", &out.value(), &case.get("y", dtype), tol.output),
         check(
@@ -145,16 +68,19 @@ fn ssim_case(case: &Case, dtype: DType) -> Vec<Check> {
             tol.grad,
         ),
         check(
-            "grad_y",
-            gs[1].as_ref().expect("y gets a gradient"),
-            &case.get("grad_y", dtype),
+            "grad_r",
+            gs[1].as_ref().expect("r gets a gradient"),
+            &case.get("grad_r", dtype),
             tol.grad,
         ),
     ]
 }
 
-/// The eight outputs of SPEC §4 under the golden file's names.
-const LOSS_OUTPUTS: [&str; 8] = ["dl0", "dr0", "dl", "dr", "logl", "logr", "embl", "embr"];
+/// The eight outputs the loss of SPEC §4 (revision 2) reads, under the
+/// golden file's names; the embeddings are those at 1/8.
+const LOSS_OUTPUTS: [&str; 8] = [
+    "dl0", "dr0", "dl", "dr", "logl", "logr", "embl_lo", "embr_lo",
+];
 
 fn total_loss_case(case: &Case, dtype: DType) -> Vec<Check> {
     let tol = model_tolerance(dtype);
@@ -166,7 +92,9 @@ fn total_loss_case(case: &Case, dtype: DType) -> Vec<Check> {
         disp_init: v[d0].clone(),
         disp: v[d].clone(),
         logits: v[l].clone(),
+        // The loss reads only the embedding at 1/8; the file has no other.
         embedding: v[e].clone(),
+        embedding_lo: v[e].clone(),
     };
     let outputs = Outputs {
         left: view(0, 2, 4, 6),
@@ -195,7 +123,7 @@ fn total_loss_case(case: &Case, dtype: DType) -> Vec<Check> {
 }
 
 /// The output of `o` named `<output>.<view>` as the golden file names it
-/// (`embed` for the embedding).
+/// (`embed` for the embedding, `embed_lo` for it at 1/8).
 fn output_named<'a>(o: &'a Outputs, name: &str, file: &Case) -> &'a Var {
     let (field, view) = name
         .split_once('.')
@@ -210,6 +138,7 @@ fn output_named<'a>(o: &'a Outputs, name: &str, file: &Case) -> &'a Var {
         "disp" => &v.disp,
         "logits" => &v.logits,
         "embed" => &v.embedding,
+        "embed_lo" => &v.embedding_lo,
         _ => panic!("{}: unknown output '{name}'", file.path.display()),
     }
 }

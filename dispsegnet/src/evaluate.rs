@@ -119,9 +119,16 @@ pub struct ClassD1 {
     pub d1: Option<f64>,
 }
 
+/// The first train id of the Cityscapes "things" (person, rider, car,
+/// truck, bus, train, motorcycle, bicycle: ids 11 to 18): KITTI's
+/// foreground, where D1-fg is measured.
+pub const FIRST_THING: usize = 11;
+
 /// Everything `evaluate` measures.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct EvalReport {
+    /// Where the pairs came from (folder, split, how many).
+    pub data: String,
     pub pairs: usize,
     pub has_disparity: bool,
     pub has_labels: bool,
@@ -129,6 +136,10 @@ pub struct EvalReport {
     pub postprocessed: Option<DisparityFigures>,
     pub miou: Option<f64>,
     pub per_class: Vec<ClassD1>,
+    /// D1-all on foreground pixels (the Cityscapes things) and on the
+    /// others (KITTI's D1-fg and D1-bg), raw; where labels are present.
+    pub d1_fg: Option<f64>,
+    pub d1_bg: Option<f64>,
 }
 
 /// The element type the model's parameters are stored in.
@@ -164,7 +175,11 @@ pub fn evaluate(
     let mut processed = StereoMetrics::default();
     let mut confusion = ConfusionMatrix::new(NUM_CLASSES);
     let mut per_class = vec![DisparityErrors::default(); NUM_CLASSES];
-    let mut report = EvalReport::default();
+    let (mut foreground, mut background) = (DisparityErrors::default(), DisparityErrors::default());
+    let mut report = EvalReport {
+        data: ds.source(),
+        ..EvalReport::default()
+    };
     for i in indices {
         let s = ds.get(i)?;
         let (left, right) = sample_images(&s, dtype);
@@ -178,17 +193,20 @@ pub fn evaluate(
                 processed.add(&pred.postprocessed(), &gt_all, gt_noc.as_ref());
             }
             if let Some(labels) = &s.labels {
-                // Per class: ground truth kept only on that class's pixels.
-                for (c, errors) in per_class.iter_mut().enumerate() {
+                let kept = |keep: &dyn Fn(usize) -> bool| {
                     let masked: Vec<f32> = all
                         .iter()
                         .zip(labels)
-                        .map(|(&g, &l)| if l as usize == c { g } else { 0.0 })
+                        .map(|(&g, &l)| if keep(l as usize) { g } else { 0.0 })
                         .collect();
-                    errors.merge(&DisparityErrors::measure(
-                        &pred.disp,
-                        &gt_tensor(&masked, h, w),
-                    ));
+                    DisparityErrors::measure(&pred.disp, &gt_tensor(&masked, h, w))
+                };
+                let thing = |l: usize| (FIRST_THING..NUM_CLASSES).contains(&l);
+                foreground.merge(&kept(&thing));
+                background.merge(&kept(&|l| l < FIRST_THING));
+                // Per class: ground truth kept only on that class's pixels.
+                for (c, errors) in per_class.iter_mut().enumerate() {
+                    errors.merge(&kept(&|l| l == c));
                 }
             }
         }
@@ -204,6 +222,8 @@ pub fn evaluate(
     report.raw = DisparityFigures::from_metrics(&raw);
     report.postprocessed = post.then(|| DisparityFigures::from_metrics(&processed));
     report.miou = confusion.mean_iou();
+    report.d1_fg = foreground.d1();
+    report.d1_bg = background.d1();
     report.per_class = per_class
         .iter()
         .zip(CLASS_NAMES)

@@ -1,5 +1,6 @@
 //! DispSegNet: the model of SPEC.md, its losses, metrics, data sets and programs.
 
+pub mod ablation;
 pub mod audit;
 pub mod cli;
 pub mod data;

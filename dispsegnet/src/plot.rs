@@ -1,6 +1,7 @@
 //! Line plots of training curves as PNG: panels stacked vertically, each
-//! with axes, tick labels, a title and a legend. Text uses the 8×8 bitmap
-//! font of `font8x8`, so no system font is needed.
+//! with axes, tick labels, a title and a legend; and bar charts with a
+//! whisker per bar (the ablation's spread over seeds). Text uses the 8×8
+//! bitmap font of `font8x8`, so no system font is needed.
 
 use std::path::Path;
 
@@ -188,9 +189,93 @@ pub fn render(panels: &[Panel], width: u32, panel_height: u32) -> RgbImage {
     img
 }
 
+/// One bar: its label under the axis, its height, and a whisker from `lo`
+/// to `hi` (the same as `value` for none).
+#[derive(Clone, Debug)]
+pub struct Bar {
+    pub label: String,
+    pub value: f64,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+/// A bar chart with a zero baseline: bars in palette order, whiskers in
+/// black, the value above each bar.
+pub fn render_bars(title: &str, bars: &[Bar], width: u32, height: u32) -> RgbImage {
+    let mut img = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
+    let (x0, x1) = (MARGIN_LEFT, width as i64 - 40);
+    let (y0, y1) = (MARGIN_TOP + 16, height as i64 - MARGIN_BOTTOM - 8);
+    text(&mut img, x0, 8, title, BLACK);
+    let top = bars
+        .iter()
+        .flat_map(|b| [b.value, b.hi])
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let ymax = if top > 0.0 { top * 1.15 } else { 1.0 };
+    let py = |y: f64| y1 - (y.max(0.0) / ymax * (y1 - y0) as f64).round() as i64;
+    for i in 0..=5 {
+        let yv = ymax * i as f64 / 5.0;
+        let gy = py(yv);
+        for x in x0..=x1 {
+            put(&mut img, x, gy, GRID);
+        }
+        let label = tick_label(yv);
+        text(
+            &mut img,
+            x0 - 8 * label.len() as i64 - 6,
+            gy - 4,
+            &label,
+            BLACK,
+        );
+    }
+    line(&mut img, (x0, y1), (x1, y1), BLACK);
+    line(&mut img, (x0, y0), (x0, y1), BLACK);
+    let slot = (x1 - x0) / bars.len().max(1) as i64;
+    for (k, b) in bars.iter().enumerate() {
+        let c = Rgb(PALETTE[k % PALETTE.len()]);
+        let (left, right) = (
+            x0 + slot * k as i64 + slot / 5,
+            x0 + slot * (k as i64 + 1) - slot / 5,
+        );
+        let mid = (left + right) / 2;
+        if b.value.is_finite() {
+            for x in left..=right {
+                for y in py(b.value)..y1 {
+                    put(&mut img, x, y, c);
+                }
+            }
+            let v = tick_label(b.value);
+            text(
+                &mut img,
+                mid - 4 * v.len() as i64,
+                py(b.value.max(b.hi)) - 12,
+                &v,
+                BLACK,
+            );
+        }
+        if b.lo.is_finite() && b.hi.is_finite() && b.hi > b.lo {
+            line(&mut img, (mid, py(b.hi)), (mid, py(b.lo)), BLACK);
+            line(&mut img, (mid - 6, py(b.hi)), (mid + 6, py(b.hi)), BLACK);
+            line(&mut img, (mid - 6, py(b.lo)), (mid + 6, py(b.lo)), BLACK);
+        }
+        text(
+            &mut img,
+            mid - 4 * b.label.len() as i64,
+            y1 + 8,
+            &b.label,
+            BLACK,
+        );
+    }
+    img
+}
+
 /// Render and write a PNG, atomically (a reader never sees half a file).
 pub fn save_png(panels: &[Panel], path: &Path) -> anyhow::Result<()> {
-    let img = render(panels, 960, 320);
+    write_png(&render(panels, 960, 320), path)
+}
+
+/// Write `img` as a PNG, atomically.
+pub fn write_png(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
     let tmp = path.with_extension("png.tmp");
     img.save_with_format(&tmp, image::ImageFormat::Png)
         .map_err(|e| anyhow::anyhow!("{}: cannot write plot ({e})", tmp.display()))?;
@@ -222,6 +307,31 @@ mod tests {
             coloured > 200,
             "only {coloured} pixels of the curve's colour"
         );
+    }
+
+    #[test]
+    fn bars_are_drawn_to_their_height_with_whiskers() {
+        let bars = [
+            Bar {
+                label: "1".into(),
+                value: 10.0,
+                lo: 8.0,
+                hi: 12.0,
+            },
+            Bar {
+                label: "2".into(),
+                value: 5.0,
+                lo: 5.0,
+                hi: 5.0,
+            },
+        ];
+        let img = render_bars("D1-all", &bars, 400, 300);
+        let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
+        let (a, b) = (count(PALETTE[0]), count(PALETTE[1]));
+        assert!(a > 0 && b > 0);
+        // Same widths: the areas go as the heights, 2 to 1.
+        let ratio = a as f64 / b as f64;
+        assert!((ratio - 2.0).abs() < 0.1, "areas {a} and {b}");
     }
 
     #[test]

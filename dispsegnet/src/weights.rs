@@ -33,10 +33,12 @@ pub fn load_model(path: &Path, preset: Option<Preset>) -> Result<DispSegNet> {
         }
     }
     // A PyTorch state_dict carries no metadata: its stem's width tells.
+    // (Any rank: a damaged file's tensor may have none.)
     let guessed = ckpt.tensor("trunk.stem.conv.weight").and_then(|w| {
+        let width = *w.shape().first()?;
         [Preset::Tiny, Preset::Paper]
             .into_iter()
-            .find(|p| ModelConfig::preset(*p).width == w.dim(0))
+            .find(|p| ModelConfig::preset(*p).width == width)
     });
     let preset = stored.or(preset).or(guessed).unwrap_or(Preset::Tiny);
     // A run trained without the refinement stage has no `refine.*` tensors.
@@ -51,7 +53,28 @@ pub fn load_model(path: &Path, preset: Option<Preset>) -> Result<DispSegNet> {
             c
         }
     };
-    let model = DispSegNet::new(config, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model =
+        DispSegNet::new(config, 0).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     ckpt.load_module(&model, true)?;
     Ok(model)
+}
+
+/// Copy the weights and batch-norm statistics of `path` (a `train`
+/// checkpoint, whose optimiser state is left out, or a PyTorch state_dict)
+/// into `model`, a network of `preset`: the start of a fine-tune. A file
+/// of another preset, or whose tensors do not fit the network (another
+/// network, or a run with another set of modules), is refused, naming the
+/// tensors that do not fit.
+pub fn init_from(path: &Path, model: &DispSegNet, preset: Preset) -> Result<()> {
+    let ckpt = Checkpoint::read(path)?;
+    if let Some(p) = ckpt.metadata().get(PRESET_KEY) {
+        if *p != preset.to_string() {
+            bail!(
+                "--init {}: checkpoint of preset '{p}', but this run is '{preset}' (--preset)",
+                path.display()
+            );
+        }
+    }
+    ckpt.load_module(model, true)
+        .map_err(|e| anyhow::anyhow!("--init: {e}"))
 }

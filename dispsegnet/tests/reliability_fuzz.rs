@@ -23,8 +23,7 @@ use layers::{impl_module, Adam, BatchNorm2d, Conv2d, Module};
 use proptest::prelude::*;
 use proptest::sample::Index;
 use proptest::test_runner::{Config, RngSeed, TestRunner};
-use serde_json::{json, Value};
-use support::mutate::{apply, edits, fix_png_crcs, Edit};
+use support::mutate::{apply, edit_header, edits, fix_png_crcs, header_edit, Edit};
 use support::{temp_dir, tiny_kitti};
 use tensor::{DType, Rng, Tensor};
 
@@ -88,103 +87,6 @@ fn valid_checkpoint(dir: &Path) -> Vec<u8> {
     let meta = BTreeMap::from([("step".to_string(), "1".to_string())]);
     layers::checkpoint::save(&path, &m, Some(&adam), &meta).unwrap();
     std::fs::read(path).unwrap()
-}
-
-/// A change to the JSON header: a leaf (number or string) replaced, or a
-/// key removed; the length prefix is rewritten to fit.
-#[derive(Debug, Clone)]
-enum HeaderEdit {
-    Leaf(Index, Value),
-    DropKey(Index),
-}
-
-fn header_edit() -> impl Strategy<Value = HeaderEdit> {
-    let value = prop_oneof![
-        any::<u64>().prop_map(Value::from),
-        Just(json!(0)),
-        Just(json!(-1)),
-        Just(json!(1.5)),
-        Just(json!(u64::MAX)),
-        Just(Value::Null),
-        Just(json!([])),
-        Just(json!([1u64 << 40, 1u64 << 40])),
-        prop::sample::select(vec!["F32", "F64", "F16", "BF16", "I64", "BOOL", "U8", "XX"])
-            .prop_map(Value::from),
-        "[a-z.]{0,12}".prop_map(Value::from),
-    ];
-    prop_oneof![
-        3 => (any::<Index>(), value).prop_map(|(i, v)| HeaderEdit::Leaf(i, v)),
-        1 => any::<Index>().prop_map(HeaderEdit::DropKey),
-    ]
-}
-
-fn count(v: &Value, objects: bool) -> usize {
-    let inner = |it: &mut dyn Iterator<Item = &Value>| it.map(|x| count(x, objects)).sum::<usize>();
-    match v {
-        Value::Object(m) => usize::from(objects) + inner(&mut m.values()),
-        Value::Array(a) => inner(&mut a.iter()),
-        _ => usize::from(!objects),
-    }
-}
-
-/// The `n`-th leaf (number, string, null…) in document order.
-fn nth_leaf<'a>(v: &'a mut Value, n: &mut usize) -> Option<&'a mut Value> {
-    match v {
-        Value::Object(m) => m.values_mut().find_map(|x| nth_leaf(x, n)),
-        Value::Array(a) => a.iter_mut().find_map(|x| nth_leaf(x, n)),
-        leaf if *n == 0 => Some(leaf),
-        _ => {
-            *n -= 1;
-            None
-        }
-    }
-}
-
-/// The `n`-th object in document order (the header itself is the first).
-fn nth_object<'a>(
-    v: &'a mut Value,
-    n: &mut usize,
-) -> Option<&'a mut serde_json::Map<String, Value>> {
-    let Value::Object(m) = v else {
-        return match v {
-            Value::Array(a) => a.iter_mut().find_map(|x| nth_object(x, n)),
-            _ => None,
-        };
-    };
-    if *n == 0 {
-        return Some(m);
-    }
-    *n -= 1;
-    m.values_mut().find_map(|x| nth_object(x, n))
-}
-
-/// The file with its header edited (the data after it kept).
-fn edit_header(bytes: &[u8], edits: &[HeaderEdit]) -> Vec<u8> {
-    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-    let mut header: Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
-    for e in edits {
-        match e {
-            HeaderEdit::Leaf(i, v) => {
-                let mut k = i.index(count(&header, false).max(1));
-                if let Some(leaf) = nth_leaf(&mut header, &mut k) {
-                    *leaf = v.clone();
-                }
-            }
-            HeaderEdit::DropKey(i) => {
-                let mut k = i.index(count(&header, true).max(1));
-                if let Some(m) = nth_object(&mut header, &mut k) {
-                    if let Some(key) = m.keys().nth(i.index(m.len().max(1))).cloned() {
-                        m.remove(&key);
-                    }
-                }
-            }
-        }
-    }
-    let text = serde_json::to_vec(&header).unwrap();
-    let mut out = (text.len() as u64).to_le_bytes().to_vec();
-    out.extend(text);
-    out.extend_from_slice(&bytes[8 + n..]);
-    out
 }
 
 /// What the reader made of one file; panics propagate (and fail the test).
@@ -415,19 +317,41 @@ fn damage_one(p: &Path, original: &[u8], d: &Damage) {
     }
 }
 
-/// Open a data set and read every pair; errors are tallied by kind.
-fn read_all(open: impl Fn() -> Result<Box<dyn Dataset>, DataError>, tally: &Tally) {
+/// Open a data set under `root` and read every pair; errors are tallied
+/// by kind, and each must name the file or folder it is about (a path
+/// under `root`).
+fn read_all(
+    root: &Path,
+    open: impl Fn() -> Result<Box<dyn Dataset>, DataError>,
+    tally: &Tally,
+) -> Result<(), TestCaseError> {
+    let names_a_file = |e: &DataError| e.to_string().contains(&root.display().to_string());
     match open() {
-        Err(e) => tally.add(format!("open: {}", kind(&e))),
+        Err(e) => {
+            prop_assert!(
+                names_a_file(&e),
+                "names no file under {}: {e}",
+                root.display()
+            );
+            tally.add(format!("open: {}", kind(&e)))
+        }
         Ok(ds) => {
             for i in 0..ds.len() {
                 match ds.get(i) {
                     Ok(_) => tally.add("pair read"),
-                    Err(e) => tally.add(format!("pair: {}", kind(&e))),
+                    Err(e) => {
+                        prop_assert!(
+                            names_a_file(&e),
+                            "names no file under {}: {e}",
+                            root.display()
+                        );
+                        tally.add(format!("pair: {}", kind(&e)))
+                    }
                 }
             }
         }
     }
+    Ok(())
 }
 
 fn fuzz_folder(
@@ -448,9 +372,9 @@ fn fuzz_folder(
                         damage_one(p, &pristine[p], d);
                     }
                 }
-                read_all(&open, &tally);
+                let checked = read_all(root, &open, &tally);
                 restore(root, &pristine);
-                Ok(())
+                checked
             },
         )
         .unwrap();

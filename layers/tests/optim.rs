@@ -111,8 +111,10 @@ fn frozen_subtrees_and_constants_are_skipped() {
 
     let run = |opt: &mut Adam| {
         opt.zero_grad();
+        // Gradients set by hand: a frozen parameter's loss needs no
+        // gradient, so its backward would be an error.
         for (_, p) in &params {
-            backward_quadratic(p, &[1.0, 1.0]);
+            p.set_grad(Some(p.value().mul_scalar(2.0)));
         }
         constant.set_grad(Some(Tensor::from_vec(vec![1.0f64], &[1])));
         opt.step();

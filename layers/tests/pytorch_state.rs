@@ -33,6 +33,11 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// The golden folder: `$GOLDEN_DIR`, else the repository's copy.
+fn golden_dir() -> PathBuf {
+    std::env::var_os("GOLDEN_DIR").map_or_else(|| repo().join("tests/golden"), PathBuf::from)
+}
+
 fn tiny_list() -> Listed {
     let text = std::fs::read_to_string(repo().join("tests/spec/params-tiny.txt")).unwrap();
     let mut m = Listed {
@@ -59,7 +64,7 @@ fn tiny_list() -> Listed {
 
 #[test]
 fn loads_the_golden_pytorch_state_dict() {
-    let path = repo().join("tests/golden/tiny_model-weights.safetensors");
+    let path = golden_dir().join("tiny_model-weights.safetensors");
     let ckpt = Checkpoint::read(&path).unwrap();
     assert_eq!(
         ckpt.metadata()["args"],

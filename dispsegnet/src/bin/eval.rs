@@ -10,6 +10,7 @@ use clap::Parser;
 use dispsegnet::data::{open_dataset, Split};
 use dispsegnet::evaluate::{evaluate, DisparityFigures, EvalReport};
 use dispsegnet::model::Preset;
+use dispsegnet::train::{data_root, DataSource, TrainConfig};
 use dispsegnet::weights::load_model;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -20,10 +21,19 @@ struct Args {
     /// Checkpoint written by `train`, or a PyTorch state_dict as safetensors.
     #[arg(long)]
     checkpoint: PathBuf,
-    /// Data folder: KITTI layout (holding image_2, image_3, …) or a Cityscapes root.
-    #[arg(long)]
-    data: PathBuf,
-    /// Which pairs: val (KITTI: the last fifth), train, or all.
+    /// The data, as `train --data` takes it: synthetic (the set `train`
+    /// generates, made if missing), kitti:PATH or cityscapes:PATH; or a
+    /// folder whose layout is guessed (KITTI, or a Cityscapes root).
+    #[arg(long, value_parser = parse_data)]
+    data: DataSource,
+    /// With --data synthetic: the seed of the generated set (`train --seed`).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// With --data synthetic: where generated sets are kept.
+    #[arg(long, default_value = "runs/data")]
+    synth_dir: PathBuf,
+    /// Which pairs: val (KITTI layout: the last fifth; Cityscapes: its val
+    /// folder), train (the rest; Cityscapes: train), or all (both).
     #[arg(long, default_value = "val")]
     split: Split,
     /// Preset, for a state_dict without metadata (default: from the file).
@@ -35,6 +45,17 @@ struct Args {
     /// Where to write the figures as JSON.
     #[arg(long, default_value = "eval.json")]
     out: PathBuf,
+}
+
+/// `train --data`'s forms, or a plain folder (its layout guessed).
+fn parse_data(s: &str) -> Result<DataSource, String> {
+    if s == "synthetic" || s.starts_with("kitti:") || s.starts_with("cityscapes:") {
+        s.parse()
+    } else if std::path::Path::new(s).join("leftImg8bit").is_dir() {
+        Ok(DataSource::Cityscapes(s.into()))
+    } else {
+        Ok(DataSource::Kitti(s.into()))
+    }
 }
 
 fn pct(v: Option<f64>) -> String {
@@ -52,7 +73,7 @@ fn row(name: &str, f: &DisparityFigures) -> String {
 }
 
 fn print_report(r: &EvalReport) {
-    println!("{} pairs", r.pairs);
+    println!("{} pairs from {}", r.pairs, r.data);
     if !r.has_disparity {
         println!("this data set has no disparity ground truth: no disparity figures");
     } else {
@@ -64,6 +85,13 @@ fn print_report(r: &EvalReport) {
         if let Some(p) = &r.postprocessed {
             println!("{}", row("post-processed", p));
         }
+    }
+    if r.d1_fg.is_some() || r.d1_bg.is_some() {
+        println!(
+            "D1-all on foreground (Cityscapes things) {}, on background {} (raw)",
+            pct(r.d1_fg),
+            pct(r.d1_bg)
+        );
     }
     if r.has_labels {
         println!("mean IoU (19 classes): {}", pct(r.miou));
@@ -103,12 +131,21 @@ fn run(args: &Args) -> Result<()> {
         bail!("--limit 0: nothing to evaluate");
     }
     let model = load_model(&args.checkpoint, args.preset)?;
-    let ds = open_dataset(&args.data, args.split)?;
+    let root = data_root(
+        &TrainConfig {
+            data: args.data.clone(),
+            seed: args.seed,
+            synth_dir: args.synth_dir.clone(),
+            ..TrainConfig::default()
+        },
+        false,
+    )?;
+    let ds = open_dataset(&root, args.split)?;
     if ds.is_empty() {
         bail!(
             "{}: --split {} holds no pairs (try --split all)",
-            args.data.display(),
-            format!("{:?}", args.split).to_lowercase()
+            root.display(),
+            args.split.name()
         );
     }
     let n = args.limit.map_or(ds.len(), |l| l.min(ds.len()));

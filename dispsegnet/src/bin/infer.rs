@@ -49,6 +49,11 @@ struct Args {
     /// Preset, for a state_dict without metadata (default: from the file).
     #[arg(long)]
     preset: Option<Preset>,
+    /// Post-process the disparity (SPEC §5: left-right check, 5×5 median
+    /// of the failure mask, fill from the left) before writing it; the
+    /// disparity PNGs, the error map and the point cloud show it.
+    #[arg(long)]
+    postprocess: bool,
 }
 
 fn positive(s: &str) -> Result<f64, String> {
@@ -145,12 +150,12 @@ fn run(args: &Args) -> Result<()> {
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let disp: Vec<f32> = pred
-        .disp
-        .to_vec_f64()
-        .into_iter()
-        .map(|v| v as f32)
-        .collect();
+    let disp = if args.postprocess {
+        pred.postprocessed()
+    } else {
+        pred.disp.clone()
+    };
+    let disp: Vec<f32> = disp.to_vec_f64().into_iter().map(|v| v as f32).collect();
     let classes = pred.classes();
     let maxdisp = model.config().maxdisp as f32;
     write_disparity_png(&args.out.join("disparity.png"), &disp, w, h)?;

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use dispsegnet::loss::LossSet;
 use dispsegnet::model::Preset;
 use dispsegnet::train::{parse_size, train, DataSource, ParallelConfig, TrainConfig, WeightConfig};
 use tensor::Device;
@@ -51,6 +52,11 @@ struct Args {
     /// Continue from a checkpoint of this run (the same flags).
     #[arg(long)]
     resume: Option<PathBuf>,
+    /// Start from the weights and batch-norm statistics of a `train`
+    /// checkpoint or a PyTorch state_dict (safetensors), with a fresh
+    /// optimiser at step 0: a fine-tune (--resume continues a run instead).
+    #[arg(long, value_name = "CHECKPOINT", conflicts_with = "resume")]
+    init: Option<PathBuf>,
     #[arg(long, default_value_t = TrainConfig::default().checkpoint_every)]
     checkpoint_every: u64,
     /// How many checkpoints to keep.
@@ -89,13 +95,21 @@ struct Args {
     w_ref_consistency: f64,
     #[arg(long, default_value_t = WeightConfig::default().ref_smoothness)]
     w_ref_smoothness: f64,
-    /// Ablation: no smoothness term.
+    /// The loss terms to train on, as the paper's ablation table names
+    /// them: any of init.p, init.c, init.r (photometric, consistency,
+    /// regularisation on D_init), ref.p, ref.c, ref.s (photometric,
+    /// consistency, smoothness on the refined D) and seg. Without a ref.*
+    /// term there is no refinement stage (D = D_init).
+    #[arg(long, default_value_t = LossSet::all())]
+    losses: LossSet,
+    /// Shorthand: --losses without ref.s.
     #[arg(long)]
     no_smoothness: bool,
-    /// Ablation: no segmentation term.
+    /// Shorthand: --losses without seg.
     #[arg(long)]
     no_segmentation: bool,
-    /// Ablation: no refinement stage (D = D_init).
+    /// Shorthand: --losses without ref.p, ref.c, ref.s (no refinement
+    /// stage: D = D_init, L_seg warps with D_init).
     #[arg(long)]
     no_refine: bool,
     /// Skip a batch whose loss or gradient is not finite (default: stop).
@@ -142,9 +156,12 @@ impl Args {
                 ref_consistency: self.w_ref_consistency,
                 ref_smoothness: self.w_ref_smoothness,
             },
-            no_smoothness: self.no_smoothness,
-            no_segmentation: self.no_segmentation,
-            no_refine: self.no_refine,
+            losses: self.losses.clone().without(
+                self.no_smoothness,
+                self.no_segmentation,
+                self.no_refine,
+            ),
+            init: self.init.clone(),
             skip_nonfinite: self.skip_nonfinite,
             workers: self.workers,
             resources_every: self.log_resources,

@@ -17,6 +17,7 @@ const LEFT_SUFFIX: &str = "_leftImg8bit.png";
 pub struct CityscapesDataset {
     pairs: Vec<PairFiles>,
     has_labels: bool,
+    source: String,
 }
 
 impl CityscapesDataset {
@@ -91,7 +92,47 @@ impl CityscapesDataset {
         if pairs.is_empty() {
             return Err(DataError::Empty { path: left_root });
         }
-        Ok(CityscapesDataset { pairs, has_labels })
+        let source = format!(
+            "Cityscapes {}: leftImg8bit/{split}, {} pairs",
+            root.display(),
+            pairs.len()
+        );
+        Ok(CityscapesDataset {
+            pairs,
+            has_labels,
+            source,
+        })
+    }
+
+    /// The pairs of several split folders (e.g. `train` and `val`), one
+    /// after the other; labelled only where every folder has labels.
+    pub fn open_folders(root: &Path, splits: &[&str]) -> Result<Self, DataError> {
+        let parts = splits
+            .iter()
+            .map(|s| CityscapesDataset::open(root, s))
+            .collect::<Result<Vec<_>, _>>()?;
+        let folders: Vec<String> = splits.iter().map(|s| format!("leftImg8bit/{s}")).collect();
+        let pairs: Vec<PairFiles> = parts.iter().flat_map(|p| p.pairs.clone()).collect();
+        let has_labels = parts.iter().all(|p| p.has_labels);
+        let pairs = if has_labels {
+            pairs
+        } else {
+            pairs
+                .into_iter()
+                .map(|p| PairFiles { labels: None, ..p })
+                .collect()
+        };
+        let source = format!(
+            "Cityscapes {}: {}, {} pairs",
+            root.display(),
+            folders.join(" + "),
+            pairs.len()
+        );
+        Ok(CityscapesDataset {
+            pairs,
+            has_labels,
+            source,
+        })
     }
 }
 
@@ -117,5 +158,8 @@ impl Dataset for CityscapesDataset {
             .get(i)
             .map(|p| p.name.clone())
             .unwrap_or_default()
+    }
+    fn source(&self) -> String {
+        self.source.clone()
     }
 }

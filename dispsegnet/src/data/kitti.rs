@@ -181,6 +181,7 @@ pub(crate) fn list_pngs(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
 pub struct KittiDataset {
     dir: PathBuf,
     pairs: Vec<PairFiles>,
+    source: String,
     has_disp: bool,
     has_labels: bool,
     calib: Option<Calib>,
@@ -272,7 +273,15 @@ impl KittiDataset {
                 right,
             });
         }
-        let range = split.range(pairs.len());
+        let all = pairs.len();
+        let range = split.range(all);
+        let source = format!(
+            "KITTI layout in {}: pairs {}-{} of {all} (split {})",
+            dir.display(),
+            range.start + 1,
+            range.end,
+            split.name()
+        );
         let pairs: Vec<PairFiles> = pairs[range].to_vec();
         let calib_path = dir.join("calib.txt");
         let calib = if calib_path.is_file() {
@@ -283,6 +292,7 @@ impl KittiDataset {
         Ok(KittiDataset {
             dir,
             pairs,
+            source,
             has_disp: occ_dir.is_some() || noc_dir.is_some(),
             has_labels: sem_dir.is_some(),
             calib,
@@ -320,5 +330,8 @@ impl Dataset for KittiDataset {
     }
     fn calib(&self) -> Option<Calib> {
         self.calib
+    }
+    fn source(&self) -> String {
+        self.source.clone()
     }
 }

@@ -143,6 +143,16 @@ impl Split {
     }
 }
 
+impl Split {
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::All => "all",
+            Split::Train => "train",
+            Split::Val => "val",
+        }
+    }
+}
+
 impl std::str::FromStr for Split {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
@@ -178,18 +188,25 @@ pub trait Dataset: Send + Sync {
     fn calib(&self) -> Option<Calib> {
         None
     }
+    /// Where the pairs come from, for a reader of the figures: the folder
+    /// and which of its pairs (e.g. "KITTI layout in d/training: pairs
+    /// 161-200 of 200 (split val)").
+    fn source(&self) -> String {
+        format!("{} pairs", self.len())
+    }
 }
 
 /// Opens a folder as a data set, guessing its layout: a Cityscapes root (with
-/// `leftImg8bit/`) uses `split` as `train`/`val`/`test` folder names (`all`
-/// reads `train`); anything else is read as KITTI.
+/// `leftImg8bit/`) reads its `train` or `val` folder for those splits and
+/// both for `all`; anything else is read as KITTI.
 pub fn open_dataset(root: &Path, split: Split) -> Result<Box<dyn Dataset>, DataError> {
     if root.join("leftImg8bit").is_dir() {
-        let name = match split {
-            Split::All | Split::Train => "train",
-            Split::Val => "val",
+        let folders: &[&str] = match split {
+            Split::All => &["train", "val"],
+            Split::Train => &["train"],
+            Split::Val => &["val"],
         };
-        Ok(Box::new(CityscapesDataset::open(root, name)?))
+        Ok(Box::new(CityscapesDataset::open_folders(root, folders)?))
     } else {
         Ok(Box::new(KittiDataset::open(root, split)?))
     }

@@ -14,6 +14,7 @@
 
 mod diff;
 mod ssim;
+mod table;
 mod terms;
 
 use std::collections::BTreeMap;
@@ -23,6 +24,7 @@ use tensor::{Tensor, View};
 
 pub use diff::{diff1, diff2, interior, Axis};
 pub use ssim::ssim_dist;
+pub use table::{LossSet, TableTerm};
 pub use terms::{
     consistency, photometric, regularisation, segmentation, smoothness, smoothness_weight,
     SMOOTHNESS_CAP,

@@ -16,8 +16,8 @@ fn l1(a: &Var, b: &Var) -> Var {
     a.sub(b).abs().mean_all()
 }
 
-/// L_p for one view: 0.85·mean(SSIM_d(I, I')) + 0.15·mean|I − I'|
-/// + 0.15·(mean|∂x I − ∂x I'| + mean|∂y I − ∂y I'|), SSIM on both images
+/// L_p for one view: 0.85·mean(SSIM_d(I, I')) + 0.15·mean|I − I'| +
+/// 0.15·(mean|∂x I − ∂x I'| + mean|∂y I − ∂y I'|), SSIM on both images
 /// mapped back to [0, 1], the range its constants assume.
 pub fn photometric(image: &Var, reconstructed: &Var) -> Var {
     let unit = |v: &Var| v.affine(0.5, 0.5);

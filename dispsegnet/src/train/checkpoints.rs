@@ -118,7 +118,7 @@ pub struct Resumed {
 /// The configuration keys whose change alters what a resumed run learns
 /// (the others, such as the step count, intervals, workers or device, may
 /// change freely).
-const LEARNING_KEYS: [&str; 13] = [
+const LEARNING_KEYS: [&str; 11] = [
     "data",
     "synth_count",
     "synth_size",
@@ -128,9 +128,7 @@ const LEARNING_KEYS: [&str; 13] = [
     "lr_halve_every",
     "seed",
     "weights",
-    "no_smoothness",
-    "no_segmentation",
-    "no_refine",
+    "losses",
     "parallel",
 ];
 

@@ -7,7 +7,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 use tensor::{Device, View};
 
-use crate::loss::{segmentation_name, term_name, LossWeights, Stage, Term};
+use crate::loss::{segmentation_name, term_name, LossSet, LossWeights, TableTerm};
 use crate::model::{ModelConfig, Preset};
 
 use super::replicas::ParallelConfig;
@@ -61,6 +61,19 @@ pub struct WeightConfig {
 }
 
 impl WeightConfig {
+    /// The stage weight × loss weight of a table term (`seg`: its weight).
+    pub fn of(&self, t: TableTerm) -> f64 {
+        match t {
+            TableTerm::InitPhotometric => self.init * self.init_photometric,
+            TableTerm::InitConsistency => self.init * self.init_consistency,
+            TableTerm::InitRegularisation => self.init * self.init_regularisation,
+            TableTerm::RefPhotometric => self.refined * self.ref_photometric,
+            TableTerm::RefConsistency => self.refined * self.ref_consistency,
+            TableTerm::RefSmoothness => self.refined * self.ref_smoothness,
+            TableTerm::Segmentation => self.segmentation,
+        }
+    }
+
     /// Each weight with the flag of `train` that sets it.
     pub fn flags(&self) -> [(&'static str, f64); 9] {
         [
@@ -118,9 +131,13 @@ pub struct TrainConfig {
     /// Validation pairs used during training (the final validation uses all).
     pub val_pairs: usize,
     pub weights: WeightConfig,
-    pub no_smoothness: bool,
-    pub no_segmentation: bool,
-    pub no_refine: bool,
+    /// The loss terms trained on, as the paper's table names them; without
+    /// a `ref.*` term the network has no refinement stage.
+    pub losses: LossSet,
+    /// Start from this checkpoint's weights with a fresh optimiser (a
+    /// fine-tune); recorded, not compared on resume.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
     /// On a non-finite loss or gradient: skip the batch (else stop).
     pub skip_nonfinite: bool,
     /// Background loader threads.
@@ -162,9 +179,8 @@ impl Default for TrainConfig {
             validate_every: 100,
             val_pairs: 8,
             weights: WeightConfig::default(),
-            no_smoothness: false,
-            no_segmentation: false,
-            no_refine: false,
+            losses: LossSet::all(),
+            init: None,
             skip_nonfinite: false,
             workers: 1,
             resources_every: 0,
@@ -177,36 +193,22 @@ impl Default for TrainConfig {
 impl TrainConfig {
     pub fn model_config(&self) -> ModelConfig {
         let mut m = ModelConfig::preset(self.preset);
-        m.refine = !self.no_refine;
+        m.refine = self.losses.has_refinement();
         m
     }
 
-    /// The loss weights of SPEC §4 from the stage and loss weights, with
-    /// the ablations' terms left out.
+    /// The loss weights of SPEC §4 (stage weight × loss weight, each part
+    /// over both views) of the terms in `losses`.
     pub fn loss_weights(&self) -> LossWeights {
-        let w = &self.weights;
         let mut out = LossWeights::empty();
-        for view in [View::Left, View::Right] {
-            let init = [
-                (Term::Photometric, w.init_photometric),
-                (Term::Consistency, w.init_consistency),
-                (Term::Regularisation, w.init_regularisation),
-            ];
-            for (term, tw) in init {
-                out.set(&term_name(Stage::Init, term, view), w.init * tw);
-            }
-            let mut refined = vec![
-                (Term::Photometric, w.ref_photometric),
-                (Term::Consistency, w.ref_consistency),
-            ];
-            if !self.no_smoothness {
-                refined.push((Term::Smoothness, w.ref_smoothness));
-            }
-            for (term, tw) in refined {
-                out.set(&term_name(Stage::Refined, term, view), w.refined * tw);
-            }
-            if !self.no_segmentation {
-                out.set(&segmentation_name(view), w.segmentation);
+        for t in self.losses.iter() {
+            let w = self.weights.of(t);
+            for view in [View::Left, View::Right] {
+                let name = match t.stage_term() {
+                    Some((stage, term)) => term_name(stage, term, view),
+                    None => segmentation_name(view),
+                };
+                out.set(&name, w);
             }
         }
         out
@@ -231,6 +233,12 @@ impl TrainConfig {
         }
         if self.steps == 0 {
             return Err("--steps 0: nothing to train".into());
+        }
+        if self.losses.is_empty() {
+            return Err(
+                "--losses: no loss term left to train on (give at least one of init.p, init.c, init.r, ref.p, ref.c, ref.s, seg)"
+                    .into(),
+            );
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(format!("--lr {}: must be a positive number", self.lr));
@@ -346,8 +354,7 @@ mod tests {
     #[test]
     fn ablations_drop_their_terms() {
         let cfg = TrainConfig {
-            no_smoothness: true,
-            no_segmentation: true,
+            losses: LossSet::all().without(true, true, false),
             ..Default::default()
         };
         let w = cfg.loss_weights();
@@ -355,5 +362,27 @@ mod tests {
             .iter()
             .all(|(n, _)| !n.contains("smoothness") && !n.starts_with("segmentation")));
         assert_eq!(w.iter().count(), 10);
+        assert!(cfg.model_config().refine);
+    }
+
+    #[test]
+    fn a_set_without_ref_terms_has_no_refinement_stage() {
+        let cfg = TrainConfig {
+            losses: "init.p,init.c,init.r,seg".parse().unwrap(),
+            ..Default::default()
+        };
+        assert!(!cfg.model_config().refine);
+        let names: Vec<String> = cfg
+            .loss_weights()
+            .iter()
+            .map(|(n, _)| n.to_string())
+            .collect();
+        assert!(names.iter().all(|n| !n.starts_with("ref.")), "{names:?}");
+        assert_eq!(names.len(), 8);
+        let empty = TrainConfig {
+            losses: LossSet::of(&[]),
+            ..Default::default()
+        };
+        assert!(empty.validate().unwrap_err().contains("--losses"));
     }
 }

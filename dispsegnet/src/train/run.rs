@@ -38,16 +38,22 @@ pub struct Summary {
     pub checkpoint: PathBuf,
 }
 
-/// The data sets of a run: training pairs and validation pairs.
-pub fn open_data(cfg: &TrainConfig, quiet: bool) -> Result<(Arc<dyn Dataset>, Arc<dyn Dataset>)> {
-    let root = match &cfg.data {
+/// The folder of a run's data: the generated set (made here if it is not
+/// there yet), or the folder given.
+pub fn data_root(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
+    Ok(match &cfg.data {
         DataSource::Synthetic => synthetic_folder(cfg, quiet)?,
         DataSource::Cityscapes(p) if !p.join("leftImg8bit").is_dir() => bail!(
             "--data cityscapes:{}: not a Cityscapes root (no leftImg8bit folder)",
             p.display()
         ),
         DataSource::Kitti(p) | DataSource::Cityscapes(p) => p.clone(),
-    };
+    })
+}
+
+/// The data sets of a run: training pairs and validation pairs.
+pub fn open_data(cfg: &TrainConfig, quiet: bool) -> Result<(Arc<dyn Dataset>, Arc<dyn Dataset>)> {
+    let root = data_root(cfg, quiet)?;
     let train: Arc<dyn Dataset> = open_dataset(&root, Split::Train)?.into();
     let val: Arc<dyn Dataset> = open_dataset(&root, Split::Val)?.into();
     if train.is_empty() {
@@ -142,8 +148,30 @@ fn describe(r: &ValidationRecord) -> String {
     )
 }
 
+/// How a run shows its progress.
+pub enum Progress<'a> {
+    /// A progress bar (and the validations) on the terminal.
+    Bar,
+    /// Nothing.
+    Quiet,
+    /// Nothing printed; the step just finished is handed to the function
+    /// (a caller that draws its own bar over several runs).
+    Steps(&'a dyn Fn(u64)),
+}
+
 /// Train as `cfg` says; `resume` continues from a checkpoint of this run.
 pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Summary> {
+    let progress = if quiet {
+        Progress::Quiet
+    } else {
+        Progress::Bar
+    };
+    train_with(cfg, resume, progress)
+}
+
+/// As [`train`], showing progress as `progress` says.
+pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) -> Result<Summary> {
+    let quiet = !matches!(progress, Progress::Bar);
     cfg.validate().map_err(anyhow::Error::msg)?;
     if resume.is_none() {
         checkpoints::refuse_existing_run(&cfg.out)?;
@@ -161,6 +189,9 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     tensor::device::check_available(cfg.device)
         .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
     model.to_device(cfg.device);
+    if let (Some(init), None) = (&cfg.init, resume) {
+        crate::weights::init_from(init, &model, cfg.preset)?;
+    }
     let mut adam = optimizer(cfg, &model);
     let start = match resume {
         Some(p) => {
@@ -293,6 +324,9 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
             get("segmentation")
         ));
         bar.set_position(step);
+        if let Progress::Steps(f) = &progress {
+            f(step);
+        }
         if cfg.resources_every > 0 && step % cfg.resources_every == 0 {
             log.push(Record::Resources(ResourceRecord::now(step)))?;
         }

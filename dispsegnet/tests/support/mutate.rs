@@ -8,6 +8,7 @@
 use proptest::collection::vec;
 use proptest::prelude::*;
 use proptest::sample::Index;
+use serde_json::{json, Value};
 
 #[derive(Debug, Clone)]
 pub enum Op {
@@ -124,4 +125,103 @@ pub fn fix_png_crcs(b: &mut [u8]) {
         b[end..end + 4].copy_from_slice(&crc.to_be_bytes());
         i = end + 4;
     }
+}
+
+// ------------------------------------------------ safetensors headers
+
+/// A change to the JSON header: a leaf (number or string) replaced, or a
+/// key removed; the length prefix is rewritten to fit.
+#[derive(Debug, Clone)]
+pub enum HeaderEdit {
+    Leaf(Index, Value),
+    DropKey(Index),
+}
+
+pub fn header_edit() -> impl Strategy<Value = HeaderEdit> {
+    let value = prop_oneof![
+        any::<u64>().prop_map(Value::from),
+        Just(json!(0)),
+        Just(json!(-1)),
+        Just(json!(1.5)),
+        Just(json!(u64::MAX)),
+        Just(Value::Null),
+        Just(json!([])),
+        Just(json!([1u64 << 40, 1u64 << 40])),
+        prop::sample::select(vec!["F32", "F64", "F16", "BF16", "I64", "BOOL", "U8", "XX"])
+            .prop_map(Value::from),
+        "[a-z.]{0,12}".prop_map(Value::from),
+    ];
+    prop_oneof![
+        3 => (any::<Index>(), value).prop_map(|(i, v)| HeaderEdit::Leaf(i, v)),
+        1 => any::<Index>().prop_map(HeaderEdit::DropKey),
+    ]
+}
+
+fn count(v: &Value, objects: bool) -> usize {
+    let inner = |it: &mut dyn Iterator<Item = &Value>| it.map(|x| count(x, objects)).sum::<usize>();
+    match v {
+        Value::Object(m) => usize::from(objects) + inner(&mut m.values()),
+        Value::Array(a) => inner(&mut a.iter()),
+        _ => usize::from(!objects),
+    }
+}
+
+/// The `n`-th leaf (number, string, null…) in document order.
+fn nth_leaf<'a>(v: &'a mut Value, n: &mut usize) -> Option<&'a mut Value> {
+    match v {
+        Value::Object(m) => m.values_mut().find_map(|x| nth_leaf(x, n)),
+        Value::Array(a) => a.iter_mut().find_map(|x| nth_leaf(x, n)),
+        leaf if *n == 0 => Some(leaf),
+        _ => {
+            *n -= 1;
+            None
+        }
+    }
+}
+
+/// The `n`-th object in document order (the header itself is the first).
+fn nth_object<'a>(
+    v: &'a mut Value,
+    n: &mut usize,
+) -> Option<&'a mut serde_json::Map<String, Value>> {
+    let Value::Object(m) = v else {
+        return match v {
+            Value::Array(a) => a.iter_mut().find_map(|x| nth_object(x, n)),
+            _ => None,
+        };
+    };
+    if *n == 0 {
+        return Some(m);
+    }
+    *n -= 1;
+    m.values_mut().find_map(|x| nth_object(x, n))
+}
+
+/// The file with its header edited (the data after it kept).
+pub fn edit_header(bytes: &[u8], edits: &[HeaderEdit]) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    for e in edits {
+        match e {
+            HeaderEdit::Leaf(i, v) => {
+                let mut k = i.index(count(&header, false).max(1));
+                if let Some(leaf) = nth_leaf(&mut header, &mut k) {
+                    *leaf = v.clone();
+                }
+            }
+            HeaderEdit::DropKey(i) => {
+                let mut k = i.index(count(&header, true).max(1));
+                if let Some(m) = nth_object(&mut header, &mut k) {
+                    if let Some(key) = m.keys().nth(i.index(m.len().max(1))).cloned() {
+                        m.remove(&key);
+                    }
+                }
+            }
+        }
+    }
+    let text = serde_json::to_vec(&header).unwrap();
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend(text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    out
 }

@@ -105,6 +105,15 @@ pub fn run(case: &Case, dtype: DType) -> Vec<Check> {
         }
         "warp" => {
             let sign = case.arg_f64("sign");
+            // SPEC §3's warp clamps the sample to the image: grid_sample's
+            // border padding, the only mode `Var::warp` has.
+            let padding = case.arg_str("padding");
+            assert_eq!(
+                padding,
+                "border",
+                "{}: warp with padding '{padding}'; Var::warp pads with the border",
+                case.path.display()
+            );
             op_case(case, dtype, &["img", "disp"], |v| v[0].warp(&v[1], sign))
         }
         "cost_volume" => {

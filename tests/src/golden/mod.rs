@@ -2,7 +2,8 @@
 //! `run_case` dispatches a case to the runner of its op family; each
 //! family's runner lives in its own file beside this one.
 
-use std::collections::HashMap;
+use std::cell::RefCell;
+use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
 use safetensors::{Dtype, SafeTensors};
@@ -11,19 +12,54 @@ use tensor::{DType, Tensor};
 
 mod basic;
 mod conv;
+mod folder;
 mod kernels;
 mod model;
 mod optim;
 
+pub use folder::{run_folder, FolderReport, GOLDEN_OPS};
+
 /// One golden file: its op, its arguments and every tensor in it (as f64).
+/// The arguments are read through the `arg_*` methods, which note each
+/// one read, so that an argument no runner honours is found
+/// ([`Case::unread_args`]).
 pub struct Case {
     pub path: PathBuf,
     pub op: String,
-    pub args: Value,
+    args: Value,
     pub tensors: HashMap<String, Tensor>,
+    read: RefCell<BTreeSet<String>>,
 }
 
 impl Case {
+    fn arg(&self, key: &str) -> &Value {
+        self.read.borrow_mut().insert(key.to_string());
+        &self.args[key]
+    }
+
+    /// The arguments of the file that the runner did not read (`op` aside):
+    /// an argument the implementation does not honour.
+    pub fn unread_args(&self) -> Vec<String> {
+        let read = self.read.borrow();
+        match &self.args {
+            Value::Object(m) => m
+                .keys()
+                .filter(|k| *k != "op" && !read.contains(*k))
+                .cloned()
+                .collect(),
+            _ => Vec::new(),
+        }
+    }
+
+    /// A string argument.
+    pub fn arg_str(&self, key: &str) -> &str {
+        self.arg(key).as_str().unwrap_or_else(|| {
+            panic!(
+                "{}: argument '{key}' missing or not a string",
+                self.path.display()
+            )
+        })
+    }
     /// A tensor of the case, converted to `dtype`.
     pub fn get(&self, name: &str, dtype: DType) -> Tensor {
         self.tensors
@@ -37,7 +73,7 @@ impl Case {
     }
 
     pub fn arg_f64(&self, key: &str) -> f64 {
-        self.args[key].as_f64().unwrap_or_else(|| {
+        self.arg(key).as_f64().unwrap_or_else(|| {
             panic!(
                 "{}: argument '{key}' missing or not a number",
                 self.path.display()
@@ -49,13 +85,14 @@ impl Case {
         self.arg_f64(key) as usize
     }
 
+    /// A flag; absent means false.
     pub fn arg_bool(&self, key: &str) -> bool {
-        self.args[key].as_bool().unwrap_or(false)
+        self.arg(key).as_bool().unwrap_or(false)
     }
 
     /// An argument given as a number or a list of numbers, as a list.
     pub fn arg_list(&self, key: &str) -> Vec<usize> {
-        match &self.args[key] {
+        match self.arg(key) {
             Value::Array(a) => a
                 .iter()
                 .map(|v| v.as_f64().unwrap_or(0.0) as usize)
@@ -76,10 +113,9 @@ pub fn golden_dir() -> PathBuf {
     }
 }
 
-/// Every `*.safetensors` file of the golden folder, sorted.
-pub fn case_files() -> Vec<PathBuf> {
-    let dir = golden_dir();
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+/// Every `*.safetensors` file of a golden folder, sorted.
+pub fn case_files(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap_or_else(|e| panic!("cannot read golden folder {}: {e}", dir.display()))
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "safetensors"))
@@ -136,6 +172,7 @@ pub fn load_case(path: &Path) -> Case {
         op: args["op"].as_str().unwrap_or("").to_string(),
         args,
         tensors,
+        read: RefCell::new(BTreeSet::new()),
     }
 }
 

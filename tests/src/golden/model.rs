@@ -84,6 +84,14 @@ const LOSS_OUTPUTS: [&str; 8] = [
 
 fn total_loss_case(case: &Case, dtype: DType) -> Vec<Check> {
     let tol = model_tolerance(dtype);
+    // The losses here are SPEC §4's revision 2: a file of another revision
+    // cannot agree.
+    let spec = case.arg_str("spec");
+    assert!(
+        spec.contains("revision 2"),
+        "{}: losses of '{spec}', this code implements SPEC §4 revision 2",
+        case.path.display()
+    );
     let v: Vec<Var> = LOSS_OUTPUTS
         .iter()
         .map(|n| Var::param(case.get(n, dtype)))
@@ -146,15 +154,17 @@ fn output_named<'a>(o: &'a Outputs, name: &str, file: &Case) -> &'a Var {
 /// The tiny network with the weights file's tensors, in `dtype`. Every
 /// tensor of the file must be used and every one of the model's given.
 fn load_model(case: &Case, dtype: DType) -> DispSegNet {
-    let preset: Preset = case.args["preset"]
-        .as_str()
-        .unwrap_or("tiny")
+    let preset: Preset = case
+        .arg_str("preset")
         .parse()
         .unwrap_or_else(|e| panic!("{}: {e}", case.path.display()));
-    let file = case.args["weights"]
-        .as_str()
-        .unwrap_or_else(|| panic!("{}: no 'weights' argument", case.path.display()));
-    let weights = load_case(&case.path.with_file_name(file));
+    let weights = load_case(&case.path.with_file_name(case.arg_str("weights")));
+    assert_eq!(
+        weights.arg_str("preset"),
+        case.arg_str("preset"),
+        "{}: weights of another preset",
+        weights.path.display()
+    );
     let model = DispSegNet::preset(preset, 0);
     model.to_dtype(dtype);
     let mut unused: BTreeSet<&String> = weights.tensors.keys().collect();
@@ -198,9 +208,55 @@ fn grad_check(name: &str, got: &Tensor, want: &Tensor, whole: f64, tol: f64) -> 
     }
 }
 
+/// The outputs `model_io` compares in each mode (the generator's training
+/// pass stores the disparities only).
+const EVAL_OUTPUTS: [&str; 5] = ["disp_init", "disp", "logits", "embed", "embed_lo"];
+const TRAIN_OUTPUTS: [&str; 2] = ["disp_init", "disp"];
+
+/// Every key a `model_io` file must hold: the outputs of both views in
+/// each mode, the loss, every parameter's gradient and every running
+/// statistic after the training pass. A file with one deleted would
+/// otherwise check less and still pass.
+fn model_io_keys(model: &DispSegNet) -> Vec<String> {
+    let mut keys = Vec::new();
+    for (mode, outputs) in [("eval", &EVAL_OUTPUTS[..]), ("train", &TRAIN_OUTPUTS[..])] {
+        for o in outputs {
+            for view in ["left", "right"] {
+                keys.push(format!("{mode}.{o}.{view}"));
+            }
+        }
+    }
+    keys.push("train.loss".into());
+    keys.extend(
+        model
+            .named_params()
+            .into_iter()
+            .map(|(n, _)| format!("train.grad.{n}")),
+    );
+    keys.extend(
+        model
+            .named_buffers()
+            .into_iter()
+            .map(|(n, _)| format!("train.after.{n}")),
+    );
+    keys
+}
+
 fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
     let tol = model_tolerance(dtype);
     let model = load_model(case, dtype);
+    let missing: Vec<Check> = model_io_keys(&model)
+        .into_iter()
+        .filter(|k| !case.has(k))
+        .map(|k| Check {
+            name: format!("{k} (missing from the file)"),
+            err: f64::INFINITY,
+            tol: tol.output,
+        })
+        .collect();
+    if !missing.is_empty() {
+        return missing;
+    }
     let left = Var::constant(case.get("left", dtype));
     let right = Var::constant(case.get("right", dtype));
     let mut names: Vec<&String> = case.tensors.keys().collect();

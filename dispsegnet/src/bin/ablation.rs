@@ -1,0 +1,169 @@
+//! `ablation`: the paper's loss-ablation table with one command. Trains
+//! the six rows (same data, crop, steps and seeds for every row),
+//! evaluates each on the validation split, and writes `ablation.md`,
+//! `ablation.json` and `ablation.png` into `--out`. Each run has its own
+//! folder there: a killed ablation, started again, skips the finished runs
+//! and resumes a half-done one from its newest checkpoint.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use dispsegnet::ablation::{markdown, write_chart, Row, RunFigures, ROWS};
+use dispsegnet::model::Preset;
+use dispsegnet::train::{checkpoints, parse_size, train_with, DataSource, Progress, TrainConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+use tensor::Device;
+
+/// Train and evaluate the six rows of the paper's loss-ablation table.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    /// Training data: synthetic, kitti:PATH or cityscapes:PATH.
+    #[arg(long, default_value = "synthetic")]
+    data: DataSource,
+    /// How many seeds each row is trained with (seeds first-seed, first-seed + 1, …).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
+    /// Training steps of every run.
+    #[arg(long, default_value_t = TrainConfig::default().steps)]
+    steps: u64,
+    /// Random crop of each training pair, HxW.
+    #[arg(long, default_value = "128x256", value_parser = parse_size)]
+    crop: (usize, usize),
+    #[arg(long, default_value = "tiny")]
+    preset: Preset,
+    /// cpu, or cuda / cuda:N (needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    device: Device,
+    /// Folder of the runs and the tables.
+    #[arg(long, default_value = "runs/ablation")]
+    out: PathBuf,
+    /// Where generated data sets are kept (one per seed).
+    #[arg(long, default_value = "runs/data")]
+    synth_dir: PathBuf,
+}
+
+impl Args {
+    fn run_config(&self, row: &Row, seed: u64) -> TrainConfig {
+        TrainConfig {
+            preset: self.preset,
+            data: self.data.clone(),
+            synth_dir: self.synth_dir.clone(),
+            crop: self.crop,
+            steps: self.steps,
+            seed,
+            out: self.out.join(row.folder(seed)),
+            // Only the final validation (over every validation pair) counts.
+            validate_every: self.steps,
+            keep_checkpoints: 1,
+            losses: row.loss_set(),
+            device: self.device,
+            ..TrainConfig::default()
+        }
+    }
+
+    fn data_name(&self) -> String {
+        match &self.data {
+            DataSource::Synthetic => format!(
+                "generated scenes ({} pairs of {}x{} a seed)",
+                TrainConfig::default().synth_count,
+                TrainConfig::default().synth_size.0,
+                TrainConfig::default().synth_size.1
+            ),
+            DataSource::Kitti(p) => format!("KITTI layout at {}", p.display()),
+            DataSource::Cityscapes(p) => format!("Cityscapes at {}", p.display()),
+        }
+    }
+}
+
+/// A run is finished when `train` wrote its summary.
+fn finished(dir: &Path) -> bool {
+    dir.join("summary.json").is_file() && dir.join("validation.json").is_file()
+}
+
+fn main() -> ExitCode {
+    dispsegnet::cli::exit_code(run(&Args::parse()))
+}
+
+fn run(args: &Args) -> Result<()> {
+    if args.seeds == 0 {
+        anyhow::bail!("--seeds 0: at least one seed");
+    }
+    tensor::device::check_available(args.device)
+        .map_err(|e| anyhow::anyhow!("--device {}: {e}", args.device))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("--out {}: cannot create", args.out.display()))?;
+    let seeds: Vec<u64> = (args.first_seed..args.first_seed + args.seeds).collect();
+    let plan: Vec<(&Row, u64)> = seeds
+        .iter()
+        .flat_map(|&s| ROWS.iter().map(move |r| (r, s)))
+        .collect();
+    let total = plan.len() as u64 * args.steps;
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} {bar:25} [{elapsed_precise}<{eta_precise}]")
+            .expect("valid template"),
+    );
+    let started = Instant::now();
+    let mut runs = Vec::new();
+    for (k, &(row, seed)) in plan.iter().enumerate() {
+        let cfg = args.run_config(row, seed);
+        let done_before = k as u64 * args.steps;
+        if !finished(&cfg.out) {
+            let resume = checkpoints::list(&cfg.out).pop().map(|(_, p)| p);
+            let label = format!(
+                "run {} of {}: row {} seed {seed}",
+                k + 1,
+                plan.len(),
+                row.number
+            );
+            bar.set_message(format!("{label} step {}/{}", 0, args.steps));
+            bar.set_position(done_before);
+            let on_step = |step: u64| {
+                bar.set_message(format!("{label} step {step}/{}", args.steps));
+                bar.set_position(done_before + step);
+            };
+            train_with(&cfg, resume.as_deref(), Progress::Steps(&on_step)).with_context(|| {
+                format!("row {} seed {seed} ({})", row.number, cfg.out.display())
+            })?;
+        }
+        bar.set_position(done_before + args.steps);
+        let figures = RunFigures::read(&cfg.out, row, seed)?;
+        bar.println(format!(
+            "row {} seed {seed}: D1-all {}, D1-noc {}",
+            row.number,
+            figures
+                .d1_all
+                .map_or("—".into(), |v| format!("{:.2}%", 100.0 * v)),
+            figures
+                .d1_noc
+                .map_or("—".into(), |v| format!("{:.2}%", 100.0 * v)),
+        ));
+        runs.push(figures);
+    }
+    bar.finish_and_clear();
+    let md = markdown(&runs, &seeds, &args.data_name(), args.steps);
+    let write = |name: &str, bytes: &[u8]| {
+        layers::checkpoint::write_atomic(&args.out.join(name), bytes)
+            .with_context(|| format!("writing {name}"))
+    };
+    write("ablation.md", md.as_bytes())?;
+    write(
+        "ablation.json",
+        serde_json::to_string_pretty(&runs)?.as_bytes(),
+    )?;
+    write_chart(&runs, &args.out.join("ablation.png"))?;
+    println!("{md}");
+    println!(
+        "{} runs in {:.0} s; tables in {}",
+        runs.len(),
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -10,7 +10,7 @@ use clap::Parser;
 use dispsegnet::data::{open_dataset, Split};
 use dispsegnet::evaluate::{evaluate, DisparityFigures, EvalReport};
 use dispsegnet::model::Preset;
-use dispsegnet::train::{data_root, DataSource, TrainConfig};
+use dispsegnet::train::{data_root, parse_size, DataSource, TrainConfig};
 use dispsegnet::weights::load_model;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -32,6 +32,12 @@ struct Args {
     /// With --data synthetic: where generated sets are kept.
     #[arg(long, default_value = "runs/data")]
     synth_dir: PathBuf,
+    /// With --data synthetic: the set's pair count and size (`train`'s
+    /// --synth-count and --synth-size).
+    #[arg(long, default_value_t = TrainConfig::default().synth_count)]
+    synth_count: usize,
+    #[arg(long, default_value = "128x256", value_parser = parse_size)]
+    synth_size: (usize, usize),
     /// Which pairs: val (KITTI layout: the last fifth; Cityscapes: its val
     /// folder), train (the rest; Cityscapes: train), or all (both).
     #[arg(long, default_value = "val")]
@@ -136,6 +142,8 @@ fn run(args: &Args) -> Result<()> {
             data: args.data.clone(),
             seed: args.seed,
             synth_dir: args.synth_dir.clone(),
+            synth_count: args.synth_count,
+            synth_size: args.synth_size,
             ..TrainConfig::default()
         },
         false,

@@ -563,6 +563,50 @@ fn hand_written_cityscapes_loads_and_maps_labels() {
 }
 
 #[test]
+fn cityscapes_splits_read_their_folders_and_all_reads_both() {
+    let root = temp_dir("cityscapes-splits");
+    let (w, h) = (8, 4);
+    for (split, n) in [("train", 2), ("val", 1)] {
+        for k in 0..n {
+            let stem = format!("aachen_{k:06}_000019");
+            let at = |kind: &str, suffix: &str| {
+                root.join(format!("{kind}/{split}/aachen/{stem}_{suffix}.png"))
+            };
+            write_rgb8(
+                &at("leftImg8bit", "leftImg8bit"),
+                &vec![100; w * h * 3],
+                w,
+                h,
+            )
+            .unwrap();
+            write_rgb8(
+                &at("rightImg8bit", "rightImg8bit"),
+                &vec![90; w * h * 3],
+                w,
+                h,
+            )
+            .unwrap();
+        }
+    }
+    let open = |s: Split| open_dataset(&root, s).unwrap();
+    assert_eq!(open(Split::Train).len(), 2);
+    assert_eq!(open(Split::Val).len(), 1);
+    // `all` is every pair (it read the train folder alone before).
+    let all = open(Split::All);
+    assert_eq!(all.len(), 3);
+    assert!(
+        all.source()
+            .contains("leftImg8bit/train + leftImg8bit/val, 3 pairs"),
+        "{}",
+        all.source()
+    );
+    assert!(open(Split::Val)
+        .source()
+        .contains("leftImg8bit/val, 1 pairs"));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
 fn split_ranges() {
     assert_eq!(Split::Train.range(200), 0..160);
     assert_eq!(Split::Val.range(200), 160..200);

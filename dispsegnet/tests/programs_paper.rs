@@ -1,0 +1,332 @@
+//! The paper's protocol as a user runs it: loss terms by the names of the
+//! paper's table (`--losses` and its shorthands), a fine-tune from
+//! `--init`, `eval --data synthetic` with the split named and D1 on
+//! foreground and background, and `infer --postprocess`.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use autograd::Var;
+use dispsegnet::data::{Loader, LoaderConfig};
+use dispsegnet::evaluate::{predict, sample_images};
+use dispsegnet::loss::{total_loss, LossInputs};
+use dispsegnet::output::write_disparity_png;
+use dispsegnet::train::log::Record;
+use dispsegnet::train::{open_data, TrainConfig};
+use dispsegnet::weights::load_model;
+use layers::checkpoint::Checkpoint;
+use layers::Module;
+use support::{run, small_train, stderr, temp_dir};
+use tensor::{DType, Tensor};
+
+/// A two-step run into `out` with `more` flags; its last checkpoint.
+fn train_two_steps(out: &Path, data: &Path, more: &[&str]) -> PathBuf {
+    let o = run("train", &small_train(out, data, "2", ["2", "2"], more));
+    assert!(o.status.success(), "train {more:?}: {}", stderr(&o));
+    out.join("checkpoints/step-0000002.safetensors")
+}
+
+/// The `losses` a checkpoint's run recorded, and whether it has tensors
+/// of the refinement stage.
+fn recorded(ckpt: &Path) -> (String, bool) {
+    let c = Checkpoint::read(ckpt).unwrap();
+    let cfg: serde_json::Value = serde_json::from_str(&c.metadata()["train_config"]).unwrap();
+    let refine = c.names().any(|n| n.starts_with("refine."));
+    (cfg["losses"].as_str().unwrap().to_string(), refine)
+}
+
+#[test]
+fn loss_terms_by_the_papers_names_and_their_shorthands() {
+    let dir = temp_dir("losses");
+    let data = dir.join("data");
+    let cases: [(&str, &[&str], &str, bool); 6] = [
+        (
+            "all",
+            &[],
+            "init.p,init.c,init.r,ref.p,ref.c,ref.s,seg",
+            true,
+        ),
+        ("one-init", &["--losses", "init.p"], "init.p", false),
+        ("one-ref", &["--losses", "ref.s"], "ref.s", true),
+        (
+            "no-refine",
+            &["--no-refine"],
+            "init.p,init.c,init.r,seg",
+            false,
+        ),
+        (
+            "no-smoothness",
+            &["--no-smoothness"],
+            "init.p,init.c,init.r,ref.p,ref.c,seg",
+            true,
+        ),
+        (
+            "no-segmentation",
+            &["--no-segmentation"],
+            "init.p,init.c,init.r,ref.p,ref.c,ref.s",
+            true,
+        ),
+    ];
+    for (name, flags, losses, refine) in cases {
+        let ckpt = train_two_steps(&dir.join(name), &data, flags);
+        assert_eq!(recorded(&ckpt), (losses.to_string(), refine), "{name}");
+    }
+    // The log holds exactly the terms asked for (both views of each).
+    let log = std::fs::read_to_string(dir.join("one-init/log.jsonl")).unwrap();
+    let first = log
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Record>(l).ok())
+        .find_map(|r| match r {
+            Record::Step(s) => Some(s),
+            _ => None,
+        })
+        .unwrap();
+    let terms: Vec<&str> = first.terms.keys().map(|k| k.as_str()).collect();
+    assert_eq!(terms, ["init.photometric.left", "init.photometric.right"]);
+    // A resume with other terms warns; no terms at all is refused.
+    let ckpt = dir.join("one-init/checkpoints/step-0000002.safetensors");
+    let more = ["--losses", "init.p,seg", "--resume", ckpt.to_str().unwrap()];
+    let o = run(
+        "train",
+        &small_train(&dir.join("one-init"), &data, "3", ["2", "2"], &more),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("losses: \"init.p,seg\" here"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(
+        "train",
+        &small_train(&dir.join("none"), &data, "2", ["2", "2"], &["--losses", ""]),
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("--losses"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(
+        "train",
+        &small_train(
+            &dir.join("bad"),
+            &data,
+            "2",
+            ["2", "2"],
+            &["--losses", "init.x"],
+        ),
+    );
+    assert!(
+        !o.status.success() && stderr(&o).contains("init.x"),
+        "{}",
+        stderr(&o)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The loss of `ckpt`'s weights on the first training pair of a run of
+/// `cfg`, computed here as the training step computes it.
+fn loss_on_first_pair(ckpt: &Path, cfg: &TrainConfig) -> f64 {
+    let model = load_model(ckpt, None).unwrap();
+    model.train();
+    let (train_set, _) = open_data(cfg, true).unwrap();
+    let mut loader = Loader::new(
+        Arc::clone(&train_set),
+        LoaderConfig {
+            crop: Some(cfg.crop),
+            seed: cfg.seed,
+            shuffle: true,
+            workers: cfg.workers,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let s = loader.next().unwrap().unwrap();
+    let (left, right) = sample_images(&s, DType::F32);
+    let labels = s.labels.as_ref().map(|l| {
+        let v: Vec<f32> = l.iter().map(|&x| x as f32).collect();
+        Tensor::from_vec(v, &[1, s.height, s.width])
+    });
+    let out = model.forward(&Var::constant(left.clone()), &Var::constant(right.clone()));
+    let inputs = LossInputs {
+        left,
+        right,
+        labels,
+    };
+    total_loss(&out, &inputs, &cfg.loss_weights())
+        .0
+        .value()
+        .item()
+}
+
+#[test]
+fn a_fine_tune_starts_from_the_checkpoints_weights_with_a_fresh_optimiser() {
+    let dir = temp_dir("init");
+    let data = dir.join("data");
+    let pretrained = train_two_steps(&dir.join("pretrain"), &data, &[]);
+    let tune = dir.join("tune");
+    let o = run(
+        "train",
+        &small_train(
+            &tune,
+            &data,
+            "1",
+            ["1", "1"],
+            &["--init", pretrained.to_str().unwrap()],
+        ),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = std::fs::read_to_string(tune.join("log.jsonl")).unwrap();
+    let first = log
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Record>(l).ok())
+        .find_map(|r| match r {
+            Record::Step(s) => Some(s),
+            _ => None,
+        })
+        .unwrap();
+    assert_eq!(first.step, 1);
+    let cfg = TrainConfig {
+        synth_dir: data.clone(),
+        synth_count: 5,
+        synth_size: (64, 128),
+        crop: (64, 128),
+        ..TrainConfig::default()
+    };
+    let expected = loss_on_first_pair(&pretrained, &cfg);
+    assert!(
+        (first.loss - expected).abs() <= 1e-6 * expected.abs(),
+        "first loss of the fine-tune {} against the checkpoint's loss on that pair {expected}",
+        first.loss
+    );
+    // A fresh optimiser: one step taken, not the pretraining's two plus one.
+    let tuned = tune.join("checkpoints/step-0000001.safetensors");
+    let model = load_model(&tuned, None).unwrap();
+    let mut adam = layers::Adam::new(model.named_params(), 1e-3);
+    Checkpoint::read(&tuned)
+        .unwrap()
+        .load_optimizer(&mut adam)
+        .unwrap();
+    assert_eq!(adam.steps(), 1);
+    // Another network is refused, naming the tensors that do not fit.
+    let no_refine = train_two_steps(&dir.join("no-refine"), &data, &["--no-refine"]);
+    let o = run(
+        "train",
+        &small_train(
+            &dir.join("bad"),
+            &data,
+            "1",
+            ["1", "1"],
+            &["--init", no_refine.to_str().unwrap()],
+        ),
+    );
+    let err = stderr(&o);
+    assert!(!o.status.success() && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("--init") && err.contains("missing from the file: refine."),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn eval_takes_train_data_names_the_split_and_gives_foreground_d1() {
+    let dir = temp_dir("eval-data");
+    let data = dir.join("data");
+    let ckpt = train_two_steps(&dir.join("run"), &data, &[]);
+    let json = dir.join("eval.json");
+    let o = run(
+        "eval",
+        &[
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--data",
+            "synthetic",
+            "--synth-dir",
+            data.to_str().unwrap(),
+            "--synth-count",
+            "5",
+            "--synth-size",
+            "64x128",
+            "--out",
+            json.to_str().unwrap(),
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let table = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        table.contains("1 pairs from KITTI layout in")
+            && table.contains("pairs 5-5 of 5 (split val)"),
+        "{table}"
+    );
+    assert!(
+        table.contains("D1-all on foreground (Cityscapes things)"),
+        "{table}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(report["data"].as_str().unwrap().contains("split val"));
+    assert!(
+        report["d1_fg"].is_number() || report["d1_bg"].is_number(),
+        "{report}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn infer_postprocess_writes_the_post_processed_disparity() {
+    let dir = temp_dir("infer-post");
+    let data = dir.join("data");
+    let ckpt = train_two_steps(&dir.join("run"), &data, &[]);
+    let kitti = std::fs::read_dir(&data)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path()
+        .join("training");
+    let (left, right) = (
+        kitti.join("image_2/000000_10.png"),
+        kitti.join("image_3/000000_10.png"),
+    );
+    let out = dir.join("infer");
+    let o = run(
+        "infer",
+        &[
+            "--left",
+            left.to_str().unwrap(),
+            "--right",
+            right.to_str().unwrap(),
+            "--checkpoint",
+            ckpt.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--postprocess",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The same pair through the library, post-processed, written alike.
+    let model = load_model(&ckpt, None).unwrap();
+    let img = |p: &Path| {
+        let rgb = dispsegnet::data::png_io::read_rgb8(p).unwrap();
+        Tensor::from_vec(
+            dispsegnet::data::rgb8_to_chw(&rgb.data, rgb.height, rgb.width),
+            &[1, 3, rgb.height, rgb.width],
+        )
+    };
+    let pred = predict(&model, &img(&left), &img(&right));
+    let post: Vec<f32> = pred
+        .postprocessed()
+        .to_vec_f64()
+        .iter()
+        .map(|&v| v as f32)
+        .collect();
+    let expected = dir.join("expected.png");
+    write_disparity_png(&expected, &post, pred.width, pred.height).unwrap();
+    assert!(
+        std::fs::read(out.join("disparity.png")).unwrap() == std::fs::read(&expected).unwrap(),
+        "infer --postprocess wrote another disparity than the post-processed prediction"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

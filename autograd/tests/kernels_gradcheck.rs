@@ -49,6 +49,41 @@ fn batch_norm_train_and_eval_4d_and_5d() {
 }
 
 #[test]
+fn batch_norm_training_and_its_batch_statistics() {
+    // The entry point the layer uses in training (it blends the returned
+    // statistics into its running ones itself).
+    for shape in [&[2, 3, 4, 5][..], &[2, 2, 3, 2, 2]] {
+        let c = shape[1];
+        let (x, w, b) = (randn(shape, 1), uniform(&[c], 0.5, 1.5, 2), randn(&[c], 3));
+        assert_grads(
+            &format!("batch_norm_training {shape:?}"),
+            |v| v[0].batch_norm_training(&v[1], &v[2], 1e-5).0,
+            &[x.clone(), w.clone(), b.clone()],
+        );
+        let (_, stats) = Var::constant(x.clone()).batch_norm_training(
+            &Var::constant(w),
+            &Var::constant(b),
+            1e-5,
+        );
+        // The mean over everything but the channel dim.
+        let dims: Vec<isize> = (0..shape.len() as isize).filter(|&d| d != 1).collect();
+        let mean = x.mean(&dims, false);
+        let close = stats
+            .mean
+            .to_vec_f64()
+            .iter()
+            .zip(mean.to_vec_f64())
+            .all(|(a, b)| (a - b).abs() < 1e-12);
+        assert!(
+            close,
+            "batch mean {:?} against {:?}",
+            stats.mean.to_vec_f64(),
+            mean.to_vec_f64()
+        );
+    }
+}
+
+#[test]
 fn batch_norm_running_statistics() {
     let x = randn(&[2, 2, 3, 2], 5);
     let (rm, rv) = (randn(&[2], 6), uniform(&[2], 0.5, 2.0, 7));

@@ -63,6 +63,16 @@ fn maximum_minimum_and_where() {
         check("maximum", |v| v[0].maximum(&v[1]), &[x.clone(), y.clone()]);
         check("minimum", |v| v[0].minimum(&v[1]), &[x.clone(), y.clone()]);
     }
+    // Exact ties: the function is not differentiable there, and central
+    // differences give each side half the gradient (PyTorch's rule too).
+    let x = Tensor::from_vec(vec![0.5f64, -1.0, 2.0, 0.25, 0.0, 3.0], &[2, 3]);
+    let y = Tensor::from_vec(vec![0.5f64, -1.0, 1.0, 0.25, 0.5, 3.0], &[2, 3]);
+    check(
+        "maximum at ties",
+        |v| v[0].maximum(&v[1]),
+        &[x.clone(), y.clone()],
+    );
+    check("minimum at ties", |v| v[0].minimum(&v[1]), &[x, y]);
     let x = randn(&[3, 4], 1);
     let y = randn(&[4], 2);
     let cond = x.gt(&Tensor::zeros(&[1], DType::F64));
@@ -90,6 +100,11 @@ fn unary_ops() {
         check(
             "leaky_relu",
             |v| v[0].leaky_relu(0.2),
+            std::slice::from_ref(&kinked),
+        );
+        check(
+            "leaky_relu with a negative slope",
+            |v| v[0].leaky_relu(-0.3),
             std::slice::from_ref(&kinked),
         );
         check(

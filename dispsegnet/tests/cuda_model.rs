@@ -37,13 +37,18 @@ const EXACT_ZERO: f64 = 1e-9;
 /// cost.out.bias: 4e-7).
 const ROUNDING: f64 = 1e-5;
 
+/// The GPU, or `None` with the reason printed; where
+/// `DISPSEGNET_REQUIRE_CUDA=1` asks for CUDA (`scripts/cuda-run.sh`), a
+/// missing GPU fails the test instead.
 fn gpu() -> Option<Device> {
-    if tensor::cuda::available() {
-        Some(Device::Cuda(0))
-    } else {
-        eprintln!("skipped: no CUDA driver or GPU on this machine");
-        None
+    let Err(why) = tensor::device::check_available(Device::Cuda(0)) else {
+        return Some(Device::Cuda(0));
+    };
+    if std::env::var("DISPSEGNET_REQUIRE_CUDA").as_deref() == Ok("1") {
+        panic!("DISPSEGNET_REQUIRE_CUDA=1, but {why}");
     }
+    eprintln!("skipped: {why}");
+    None
 }
 
 fn max_abs(t: &Tensor) -> f64 {
@@ -73,10 +78,17 @@ fn check(what: &str, cpu: &Tensor, gpu: &Tensor, worst: &mut f64) {
     *worst = worst.max(d);
 }
 
+/// The widest gradient tolerance: twice 5e-3. The CPU's f32 gradients of
+/// the tiny model sit up to 6e-3 from float64, and f32 rounding of the
+/// weights alone moves the exact gradients by as much (the golden runner
+/// measures it: 5.9e-3); a CPU error beyond that is a CPU bug, which must
+/// not loosen the GPU's check to match.
+const GRAD_CAP: f64 = 1e-2;
+
 /// The tolerance of a gradient whose float64 value is `exact`: 1e-3, or
-/// twice the CPU's own f32 error where that is larger.
+/// twice the CPU's own f32 error where that is larger, at most `GRAD_CAP`.
 fn gradient_tolerance(exact: &Tensor, cpu: &Tensor) -> f64 {
-    RTOL.max(2.0 * rel_error(exact, cpu))
+    RTOL.max(2.0 * rel_error(exact, cpu)).min(GRAD_CAP)
 }
 
 fn outputs_of(o: &Outputs) -> Vec<(String, Tensor)> {
@@ -201,7 +213,7 @@ fn tiny_model_matches_cpu() {
         let (d, tol) = (rel_error(&ga, &gb), gradient_tolerance(&ge, &ga));
         assert!(
             d <= tol,
-            "gradient of {name}: CUDA differs from CPU by {d:.3e} (relative), more than {tol:.3e} (1e-3, or twice the CPU's own error against float64)"
+            "gradient of {name}: CUDA differs from CPU by {d:.3e} (relative), more than {tol:.3e} (1e-3, or twice the CPU's own error against float64, at most 1e-2)"
         );
         if d > RTOL {
             widened.push(format!(

@@ -43,20 +43,12 @@ fn whole_loss_wrt_every_parameter() {
     let names: Vec<String> = model.named_params().into_iter().map(|(n, _)| n).collect();
     let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
     let before = model.state_dict();
-    // Tighter than PyTorch's defaults (atol 1e-5 against projections of
-    // ~5e-4): here they agree to about 1e-9 relative.
-    let opts = GradcheckOptions {
-        atol: 1e-9,
-        rtol: 1e-6,
-        projections: 3,
-        ..GradcheckOptions::fast()
-    };
     let r = audit_params(
         &model,
         &inputs(64, 128),
         &LossWeights::paper(),
         &refs,
-        &opts,
+        &tight(),
     );
     assert!(r.is_ok(), "{}", r.unwrap_err());
     // The audit puts parameters and running statistics back.
@@ -64,6 +56,18 @@ fn whole_loss_wrt_every_parameter() {
     assert!(before
         .iter()
         .all(|(k, v)| v.to_vec_f64() == after[k].to_vec_f64()));
+}
+
+/// The audits' tolerance: far tighter than PyTorch's defaults (atol 1e-5
+/// against projections of ~5e-4 would pass a gradient off by 2 %); the two
+/// derivatives agree to about 1e-9 relative here.
+fn tight() -> GradcheckOptions {
+    GradcheckOptions {
+        atol: 1e-9,
+        rtol: 1e-6,
+        projections: 3,
+        ..GradcheckOptions::fast()
+    }
 }
 
 #[test]
@@ -74,7 +78,7 @@ fn whole_loss_wrt_every_output() {
         &inputs(64, 128),
         &LossWeights::paper(),
         &OUTPUT_NAMES,
-        &GradcheckOptions::fast(),
+        &tight(),
     );
     assert!(r.is_ok(), "{}", r.unwrap_err());
 }

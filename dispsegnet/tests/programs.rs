@@ -47,8 +47,14 @@ fn train_resume_eval_infer() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(straight.join("summary.json")).unwrap())
             .unwrap();
+    // The generated pairs have ground truth and labels: every figure is a
+    // number (a `null` would be a figure that was not measured).
     for key in ["steps", "seconds", "d1_all", "d1_noc", "epe", "miou"] {
-        assert!(summary.get(key).is_some(), "summary.json lacks {key}");
+        assert!(
+            summary.get(key).is_some_and(|v| v.is_number()),
+            "summary.json: {key} is {:?}, not a number",
+            summary.get(key)
+        );
     }
     assert!(std::fs::read_dir(straight.join("samples")).unwrap().count() > 0);
 

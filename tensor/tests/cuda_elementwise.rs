@@ -123,9 +123,10 @@ fn binary_ops_broadcast_like_cpu() {
     ];
     for dt in DTYPES {
         for (i, (sa, sb)) in shapes.iter().enumerate() {
-            let a = rand(sa, dt, 10 + i as u64);
-            // Ties for the comparisons: b shares some of a's values.
-            let b = rand(sb, dt, 20 + i as u64).mul_scalar(0.5).clamp(-0.2, 0.2);
+            // Ties for max/min and the comparisons: both sides draw from the
+            // same five values, so many pairs of elements are equal.
+            let a = five_values(sa, dt, i);
+            let b = five_values(sb, dt, 3 * i + 1);
             for op in ops {
                 let cpu = a.binary(&b, op);
                 let cuda = a.to_device(dev).binary(&b.to_device(dev), op);
@@ -138,6 +139,15 @@ fn binary_ops_broadcast_like_cpu() {
             }
         }
     }
+}
+
+/// Values from {−0.5, −0.25, 0, 0.25, 0.5} in a pattern set by `offset`.
+fn five_values(shape: &[usize], dt: DType, offset: usize) -> Tensor {
+    let n: usize = shape.iter().product();
+    let v: Vec<f64> = (0..n)
+        .map(|k| ((k * 7 + offset) % 5) as f64 * 0.25 - 0.5)
+        .collect();
+    Tensor::from_vec(v, shape).to_dtype(dt)
 }
 
 #[test]

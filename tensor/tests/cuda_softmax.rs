@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_close, gpu, rand, tolerance};
+use common::{assert_close, assert_close_elementwise, gpu, rand, tolerance};
 use tensor::{DType, Tensor};
 
 const DTYPES: [DType; 2] = [DType::F32, DType::F64];
@@ -37,6 +37,14 @@ fn softmax_forward_matches_cpu() {
             let (s, gs) = (x.softmax(*dim), g.softmax(*dim));
             assert_eq!(gs.device(), dev);
             assert_close(&format!("softmax {what}"), &s, &gs, tolerance(dt) * 2.0);
+            // Probabilities span e^±16: each one against its own value.
+            assert_close_elementwise(
+                &format!("softmax {what}, element by element"),
+                &s,
+                &gs,
+                tolerance(dt) * 10.0,
+                tolerance(dt),
+            );
             assert_close(
                 &format!("log_softmax {what}"),
                 &x.log_softmax(*dim),

@@ -54,18 +54,38 @@ const SOURCES: &[&KernelSource] = &[
     &batch_norm::SOURCE,
 ];
 
+/// Why the kernel sources could not all be compiled.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum KernelCheckError {
+    /// The NVRTC library cannot be loaded: nothing could be checked.
+    NvrtcMissing,
+    /// A source failed to compile: NVRTC's log.
+    Compile(String),
+}
+
+impl std::fmt::Display for KernelCheckError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            KernelCheckError::NvrtcMissing => f.write_str("NVRTC (libnvrtc) not found"),
+            KernelCheckError::Compile(log) => f.write_str(log),
+        }
+    }
+}
+
+impl std::error::Error for KernelCheckError {}
+
 /// Compile every kernel source for both element types with NVRTC alone (no
 /// driver or GPU needed) for the given virtual architecture, e.g.
 /// `compute_90`. Returns the first compile log on failure.
-pub fn check_kernel_sources(arch: &str) -> Result<usize, String> {
+pub fn check_kernel_sources(arch: &str) -> Result<usize, KernelCheckError> {
     // SAFETY: only probes whether the shared library can be opened.
     if !unsafe { cudarc::nvrtc::sys::is_culib_present() } {
-        return Err("NVRTC (libnvrtc) not found".into());
+        return Err(KernelCheckError::NvrtcMissing);
     }
     let mut n = 0;
     for src in SOURCES {
         for dtype in [crate::DType::F32, crate::DType::F64] {
-            launch::compile(src, dtype, arch)?;
+            launch::compile(src, dtype, arch).map_err(KernelCheckError::Compile)?;
             n += 1;
         }
     }

@@ -3,15 +3,26 @@
 
 use tensor::{DType, Device, Rng, Tensor};
 
-/// The GPU to test on, or `None` (with the reason printed) where there is
-/// none, so the suite passes on machines without CUDA.
+/// The GPU to test on, or `None` where there is none, so the suite passes
+/// on machines without CUDA (see [`skip_or_fail`]).
 pub fn gpu() -> Option<Device> {
-    if tensor::cuda::available() {
-        Some(Device::Cuda(0))
-    } else {
-        eprintln!("skipped: no CUDA driver or GPU on this machine");
-        None
+    match tensor::device::check_available(Device::Cuda(0)) {
+        Ok(()) => Some(Device::Cuda(0)),
+        Err(why) => {
+            skip_or_fail(&why);
+            None
+        }
     }
+}
+
+/// A CUDA test that cannot run here: it says why (on stderr, shown with
+/// `--nocapture`) and passes, unless `DISPSEGNET_REQUIRE_CUDA=1` asks for
+/// CUDA (as `scripts/cuda-run.sh` does on the GPU machine): then it fails.
+pub fn skip_or_fail(why: &str) {
+    if std::env::var("DISPSEGNET_REQUIRE_CUDA").as_deref() == Ok("1") {
+        panic!("DISPSEGNET_REQUIRE_CUDA=1, but {why}");
+    }
+    eprintln!("skipped: {why}");
 }
 
 /// Random values in [-1, 1) with a fixed seed.
@@ -31,6 +42,22 @@ pub fn tolerance(dtype: DType) -> f64 {
 /// largest magnitude of `cpu`, naming `what` on failure.
 pub fn assert_close(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64) {
     assert_close_scaled(what, cpu, gpu, rtol, 1e-30);
+}
+
+/// Each element within `rtol` of its own CPU value (plus `floor` times the
+/// largest one, for values that are zero in exact arithmetic): where values
+/// span orders of magnitude (softmax probabilities), a check relative to
+/// the largest value alone would hardly look at the small ones.
+pub fn assert_close_elementwise(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64, floor: f64) {
+    assert_eq!(cpu.shape(), gpu.shape(), "{what}: shapes differ");
+    let (a, b) = (cpu.to_vec_f64(), gpu.to_vec_f64());
+    let scale = a.iter().fold(0f64, |m, x| m.max(x.abs()));
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert!(
+            (x - y).abs() <= rtol * x.abs() + floor * scale,
+            "{what}: element {i}: cpu {x}, cuda {y} (rtol {rtol} of the element, floor {floor} of {scale})"
+        );
+    }
 }
 
 /// As `assert_close`, relative to at least `min_scale`: for results that

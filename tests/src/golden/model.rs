@@ -242,8 +242,53 @@ fn model_io_keys(model: &DispSegNet) -> Vec<String> {
     keys
 }
 
+/// How far the exact (float64) gradients move when the weights, running
+/// statistics and the pair are rounded to float32, the problem a float32
+/// run is given: the largest ‖∇rounded − ∇golden‖ / ‖∇golden‖ over the
+/// parameters. In training mode batch norm's backward cancels, so this is
+/// far above f32's 6e-8 (SPEC revision 2's draw: 5.9e-3): no float32
+/// implementation can be asked to come closer than that. Computed on the
+/// float64 path, itself checked against the file to 1e-8, so a wrong
+/// float32 kernel cannot widen it.
+fn f32_rounding_sensitivity(case: &Case) -> f64 {
+    let model = load_model(case, DType::F32);
+    model.to_dtype(DType::F64);
+    model.train();
+    let rounded = |n: &str| case.get(n, DType::F32).to_dtype(DType::F64);
+    let (left, right) = (
+        Var::constant(rounded("left")),
+        Var::constant(rounded("right")),
+    );
+    let out = model.forward(&left, &right);
+    let inputs = LossInputs {
+        left: left.value(),
+        right: right.value(),
+        labels: Some(case.get("labels", DType::F64)),
+    };
+    let (loss, _) = total_loss(&out, &inputs, &LossWeights::paper());
+    let params = model.named_params();
+    let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
+    let grads = grad(&loss, &loss.value().ones_like(), &refs);
+    params
+        .iter()
+        .zip(grads)
+        .filter_map(|((n, _), g)| {
+            let want = case.get(&format!("train.grad.{n}"), DType::F64);
+            let norm = want.to_vec_f64().iter().map(|v| v * v).sum::<f64>().sqrt();
+            // Vanishing gradients (cost.out.bias) are rounding on both sides.
+            let g = g?;
+            (norm > 1e-10).then(|| super::rel_err(&g, &want))
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The widest float32 gradient tolerance the rounding sensitivity may set:
+/// a file whose gradients move more than half of it under rounding cannot
+/// test float32 gradients, and fails instead of loosening further.
+const F32_GRAD_CAP: f64 = 2e-2;
+
 fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
-    let tol = model_tolerance(dtype);
+    let mut tol = model_tolerance(dtype);
     let model = load_model(case, dtype);
     let missing: Vec<Check> = model_io_keys(&model)
         .into_iter()
@@ -257,11 +302,27 @@ fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
     if !missing.is_empty() {
         return missing;
     }
+    let mut checks = Vec::new();
+    if dtype == DType::F32 {
+        // The README's 1e-3, or twice what rounding alone moves the exact
+        // gradients by, where that is more.
+        let k = f32_rounding_sensitivity(case);
+        println!(
+            "{}: f32 rounding moves the float64 gradients by up to {k:.2e}",
+            case.path.display()
+        );
+        checks.push(Check {
+            name: "train.grad.* sensitivity to f32 rounding (half the f32 gradient tolerance)"
+                .into(),
+            err: k,
+            tol: F32_GRAD_CAP / 2.0,
+        });
+        tol.grad = tol.grad.max(2.0 * k).min(F32_GRAD_CAP);
+    }
     let left = Var::constant(case.get("left", dtype));
     let right = Var::constant(case.get("right", dtype));
     let mut names: Vec<&String> = case.tensors.keys().collect();
     names.sort();
-    let mut checks = Vec::new();
 
     model.eval();
     let eval = no_grad(|| model.forward(&left, &right));

@@ -120,8 +120,10 @@ pub struct ClassD1 {
 }
 
 /// The first train id of the Cityscapes "things" (person, rider, car,
-/// truck, bus, train, motorcycle, bicycle: ids 11 to 18): KITTI's
-/// foreground, where D1-fg is measured.
+/// truck, bus, train, motorcycle, bicycle: ids 11 to 18): the foreground
+/// of D1-fg, an approximation of KITTI's (whose foreground is the cars'
+/// masks). Background is every other pixel with ground truth, unlabelled
+/// ones included, so the two split D1-all.
 pub const FIRST_THING: usize = 11;
 
 /// Everything `evaluate` measures.
@@ -203,7 +205,7 @@ pub fn evaluate(
                 };
                 let thing = |l: usize| (FIRST_THING..NUM_CLASSES).contains(&l);
                 foreground.merge(&kept(&thing));
-                background.merge(&kept(&|l| l < FIRST_THING));
+                background.merge(&kept(&|l| !thing(l)));
                 // Per class: ground truth kept only on that class's pixels.
                 for (c, errors) in per_class.iter_mut().enumerate() {
                     errors.merge(&kept(&|l| l == c));

@@ -278,7 +278,25 @@ fn eval_takes_train_data_names_the_split_and_gives_foreground_d1() {
 fn infer_postprocess_writes_the_post_processed_disparity() {
     let dir = temp_dir("infer-post");
     let data = dir.join("data");
-    let ckpt = train_two_steps(&dir.join("run"), &data, &[]);
+    let trained = train_two_steps(&dir.join("run"), &data, &[]);
+    // Two steps leave both views' disparities smooth and consistent, so the
+    // left-right check would pass everywhere: large random weights in the
+    // refinement's last layer make them disagree, and post-processing show.
+    let model = load_model(&trained, None).unwrap();
+    for (name, p) in model.named_params() {
+        if name == "refine.out.weight" {
+            let shape = p.value().shape().to_vec();
+            p.set_value(Tensor::randn(
+                &shape,
+                0.0,
+                20.0,
+                DType::F32,
+                &mut tensor::Rng::new(5),
+            ));
+        }
+    }
+    let ckpt = dir.join("noisy.safetensors");
+    layers::checkpoint::save(&ckpt, &model, None, &Default::default()).unwrap();
     let kitti = std::fs::read_dir(&data)
         .unwrap()
         .next()
@@ -324,9 +342,17 @@ fn infer_postprocess_writes_the_post_processed_disparity() {
         .collect();
     let expected = dir.join("expected.png");
     write_disparity_png(&expected, &post, pred.width, pred.height).unwrap();
+    let written = std::fs::read(out.join("disparity.png")).unwrap();
     assert!(
-        std::fs::read(out.join("disparity.png")).unwrap() == std::fs::read(&expected).unwrap(),
+        written == std::fs::read(&expected).unwrap(),
         "infer --postprocess wrote another disparity than the post-processed prediction"
+    );
+    // ... which is not the raw one (the flag is not ignored).
+    let raw: Vec<f32> = pred.disp.to_vec_f64().iter().map(|&v| v as f32).collect();
+    write_disparity_png(&expected, &raw, pred.width, pred.height).unwrap();
+    assert!(
+        written != std::fs::read(&expected).unwrap(),
+        "post-processing changed nothing"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -12,7 +12,7 @@ mod support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use dispsegnet::model::DispSegNet;
 use dispsegnet::train::checkpoints;
@@ -169,20 +169,35 @@ fn newest_step(out: &Path) -> u64 {
 
 /// Train `STEPS` steps straight, then again with `KILLS` kills, and
 /// compare the two.
-fn killed_run_resumes_to_the_uninterrupted_one(name: &str, more: &[&str]) {
+/// Returns how many steps of the uninterrupted run were skipped with a NaN
+/// loss.
+fn killed_run_resumes_to_the_uninterrupted_one(name: &str, more: &[&str]) -> usize {
     let dir = temp_dir(name);
     let data = tiny_kitti(&dir.join("data"), 5, 64, 128);
     let straight = dir.join("straight");
-    let t0 = Instant::now();
     let o = Command::new(exe("train"))
         .args(args(&data, &straight, None, more))
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
-    let step_ms = t0.elapsed().as_secs_f64() * 1e3 / STEPS as f64;
     let last = format!("checkpoints/step-{STEPS:07}.safetensors");
     let expected = tensor_bits(&straight.join(&last));
-    let expected_log = comparable(&read_log(&straight));
+    let records = read_log(&straight);
+    let expected_log = comparable(&records);
+    // One step's time as the log has it (start-up and validations apart).
+    let step_secs: Vec<f64> = records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Step(s) => Some(s.seconds),
+            _ => None,
+        })
+        .collect();
+    let step_ms = 1e3 * step_secs.iter().sum::<f64>() / step_secs.len() as f64;
+    let skipped = records
+        .iter()
+        .filter(|r| matches!(r, Record::Step(s) if s.skipped && s.loss.is_nan()))
+        .count();
+    eprintln!("{name}: {skipped} steps skipped with a NaN loss");
 
     let killed = dir.join("killed");
     let mut moments = Moments(SEED);
@@ -204,8 +219,8 @@ fn killed_run_resumes_to_the_uninterrupted_one(name: &str, more: &[&str]) {
             // anywhere in a step, its save included.
             let room = (STEPS - 2).saturating_sub(done);
             let share = room / (KILLS - kills.len()) as u64;
-            let target = done + 1 + (moments.unit() * share as f64) as u64;
-            let after_ms = (moments.unit() * step_ms) as u64;
+            let target = (done + 1 + (moments.unit() * share as f64) as u64).min(STEPS - 1);
+            let after_ms = (moments.unit() * 0.8 * step_ms) as u64;
             while newest_step(&killed) < target && child.try_wait().unwrap().is_none() {
                 std::thread::sleep(Duration::from_millis(2));
             }
@@ -246,16 +261,22 @@ fn killed_run_resumes_to_the_uninterrupted_one(name: &str, more: &[&str]) {
         partial_saves(&killed)
     );
     let _ = std::fs::remove_dir_all(&dir);
+    skipped
 }
 
 #[test]
 fn killed_runs_resume_to_the_weights_of_an_uninterrupted_run() {
-    killed_run_resumes_to_the_uninterrupted_one("kill", &[]);
+    assert_eq!(killed_run_resumes_to_the_uninterrupted_one("kill", &[]), 0);
 }
 
 /// A run that met a numeric fault: from step 2 on every loss is NaN and
 /// every batch skipped, and its log (NaN losses) must read back on resume.
 #[test]
 fn killed_runs_that_skip_nonfinite_steps_resume_too() {
-    killed_run_resumes_to_the_uninterrupted_one("kill-skip", &["--lr", "1e30", "--skip-nonfinite"]);
+    let skipped = killed_run_resumes_to_the_uninterrupted_one(
+        "kill-skip",
+        &["--lr", "1e30", "--skip-nonfinite"],
+    );
+    // Step 1 at a finite loss; every later one NaN, skipped.
+    assert_eq!(skipped, STEPS as usize - 1);
 }

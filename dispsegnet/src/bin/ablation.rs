@@ -5,7 +5,7 @@
 //! folder there: a killed ablation, started again, skips the finished runs
 //! and resumes a half-done one from its newest checkpoint.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -81,9 +81,43 @@ impl Args {
     }
 }
 
-/// A run is finished when `train` wrote its summary.
-fn finished(dir: &Path) -> bool {
-    dir.join("summary.json").is_file() && dir.join("validation.json").is_file()
+/// Whether the run folder holds a finished run (`train` wrote its summary)
+/// of these settings. A finished run of other settings (another --steps,
+/// --data, --crop, preset, or an earlier table's terms) is refused rather
+/// than mixed into this table.
+fn finished(cfg: &TrainConfig) -> Result<bool> {
+    let dir = &cfg.out;
+    if !(dir.join("summary.json").is_file() && dir.join("validation.json").is_file()) {
+        return Ok(false);
+    }
+    let newest = checkpoints::list(dir).pop().map(|(_, p)| p);
+    let saved = newest
+        .as_deref()
+        .and_then(|p| layers::checkpoint::Checkpoint::read(p).ok())
+        .and_then(|c| c.metadata().get(checkpoints::CONFIG_KEY).cloned())
+        .and_then(|c| serde_json::from_str::<serde_json::Value>(&c).ok());
+    let now = serde_json::to_value(cfg)?;
+    let differs: Vec<&str> = [
+        "steps",
+        "data",
+        "crop",
+        "preset",
+        "losses",
+        "seed",
+        "synth_count",
+        "synth_size",
+    ]
+    .into_iter()
+    .filter(|k| saved.as_ref().is_none_or(|s| s.get(*k) != now.get(*k)))
+    .collect();
+    if !differs.is_empty() {
+        anyhow::bail!(
+            "{}: holds a finished run with other settings ({}) than this ablation's; give another --out",
+            dir.display(),
+            differs.join(", ")
+        );
+    }
+    Ok(true)
 }
 
 fn main() -> ExitCode {
@@ -98,7 +132,13 @@ fn run(args: &Args) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("--device {}: {e}", args.device))?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("--out {}: cannot create", args.out.display()))?;
-    let seeds: Vec<u64> = (args.first_seed..args.first_seed + args.seeds).collect();
+    let last = args.first_seed.checked_add(args.seeds).with_context(|| {
+        format!(
+            "--first-seed {} --seeds {}: too large",
+            args.first_seed, args.seeds
+        )
+    })?;
+    let seeds: Vec<u64> = (args.first_seed..last).collect();
     let plan: Vec<(&Row, u64)> = seeds
         .iter()
         .flat_map(|&s| ROWS.iter().map(move |r| (r, s)))
@@ -114,7 +154,7 @@ fn run(args: &Args) -> Result<()> {
     for (k, &(row, seed)) in plan.iter().enumerate() {
         let cfg = args.run_config(row, seed);
         let done_before = k as u64 * args.steps;
-        if !finished(&cfg.out) {
+        if !finished(&cfg)? {
             let resume = checkpoints::list(&cfg.out).pop().map(|(_, p)| p);
             let label = format!(
                 "run {} of {}: row {} seed {seed}",

@@ -235,10 +235,11 @@ impl TrainConfig {
             return Err("--steps 0: nothing to train".into());
         }
         if self.losses.is_empty() {
-            return Err(
-                "--losses: no loss term left to train on (give at least one of init.p, init.c, init.r, ref.p, ref.c, ref.s, seg)"
-                    .into(),
-            );
+            let names: Vec<&str> = TableTerm::ALL.iter().map(|t| t.name()).collect();
+            return Err(format!(
+                "--losses: no loss term left to train on (give at least one of {})",
+                names.join(", ")
+            ));
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return Err(format!("--lr {}: must be a positive number", self.lr));

@@ -14,6 +14,7 @@ use serde::Serialize;
 use crate::data::synth::{write_dataset, SynthConfig};
 use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSample};
 use crate::evaluate::{evaluate, EvalReport, Prediction};
+use crate::loss::TableTerm;
 use crate::model::DispSegNet;
 use crate::output::{write_disparity_color_png, write_error_map_png, write_segmentation_png};
 use crate::plot::save_png;
@@ -183,6 +184,12 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
     std::fs::create_dir_all(&samples_dir)
         .with_context(|| format!("{}: cannot create", samples_dir.display()))?;
     let (train_set, val_set) = open_data(cfg, quiet)?;
+    if cfg.losses.iter().all(|t| t == TableTerm::Segmentation) && !train_set.has_labels() {
+        bail!(
+            "--losses {}: the training data has no semantic labels, so L_seg is 0 and there is nothing to train on",
+            cfg.losses
+        );
+    }
 
     let model =
         DispSegNet::new(cfg.model_config(), cfg.seed).map_err(|e| anyhow::anyhow!("{e}"))?;

@@ -269,15 +269,20 @@ fn f32_rounding_sensitivity(case: &Case) -> f64 {
     let params = model.named_params();
     let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
     let grads = grad(&loss, &loss.value().ones_like(), &refs);
-    params
+    let wanted: Vec<Tensor> = params
+        .iter()
+        .map(|(n, _)| case.get(&format!("train.grad.{n}"), DType::F64))
+        .collect();
+    let norm = |t: &Tensor| t.to_vec_f64().iter().map(|v| v * v).sum::<f64>().sqrt();
+    let whole = wanted.iter().map(|t| norm(t).powi(2)).sum::<f64>().sqrt();
+    wanted
         .iter()
         .zip(grads)
-        .filter_map(|((n, _), g)| {
-            let want = case.get(&format!("train.grad.{n}"), DType::F64);
-            let norm = want.to_vec_f64().iter().map(|v| v * v).sum::<f64>().sqrt();
-            // Vanishing gradients (cost.out.bias) are rounding on both sides.
+        .filter_map(|(want, g)| {
+            // Vanishing gradients (cost.out.bias) are rounding on both
+            // sides: left out, by `grad_check`'s rule.
             let g = g?;
-            (norm > 1e-10).then(|| super::rel_err(&g, &want))
+            (norm(want) >= 1e-10 * whole).then(|| super::rel_err(&g, want))
         })
         .fold(0.0, f64::max)
 }

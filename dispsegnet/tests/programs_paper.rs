@@ -356,3 +356,70 @@ fn infer_postprocess_writes_the_post_processed_disparity() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn ablation_trains_the_six_rows_writes_the_tables_and_skips_finished_runs() {
+    let dir = temp_dir("ablation");
+    let out = dir.join("out");
+    let args = |steps: &str| -> Vec<String> {
+        [
+            "--seeds",
+            "1",
+            "--steps",
+            steps,
+            "--crop",
+            "64x128",
+            "--synth-count",
+            "5",
+            "--synth-size",
+            "64x128",
+            "--synth-dir",
+            dir.join("data").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let o = run("ablation", &args("2"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("ablation.md")).unwrap();
+    for row in 1..=6 {
+        assert!(
+            md.contains(&format!("\n| {row} |")),
+            "row {row} missing: {md}"
+        );
+        assert!(out.join(format!("row{row}-seed0/summary.json")).is_file());
+    }
+    assert!(
+        md.contains("paper's NOC") && md.contains("| 5.93 | 6.32 |"),
+        "{md}"
+    );
+    let runs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ablation.json")).unwrap()).unwrap();
+    assert_eq!(runs.as_array().unwrap().len(), 6);
+    assert!(out.join("ablation.png").is_file());
+    // Rows 1 and 3 train no ref.* term: no refinement stage.
+    let (_, refine) = recorded(&out.join("row1-seed0/checkpoints/step-0000002.safetensors"));
+    assert!(!refine);
+    // Started again: every run is finished, nothing is trained again.
+    let before = std::fs::read(out.join("row6-seed0/log.jsonl")).unwrap();
+    let o = run("ablation", &args("2"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(out.join("row6-seed0/log.jsonl")).unwrap(),
+        before
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("ablation.md")).unwrap(),
+        md
+    );
+    // Finished runs of other settings are not mixed into another table.
+    let o = run("ablation", &args("3"));
+    let err = stderr(&o);
+    assert!(
+        !o.status.success() && err.contains("row1-seed0") && err.contains("steps"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -46,6 +46,11 @@ struct Args {
     /// Where generated data sets are kept (one per seed).
     #[arg(long, default_value = "runs/data")]
     synth_dir: PathBuf,
+    /// Generated sets: pairs per seed and their size HxW.
+    #[arg(long, default_value_t = TrainConfig::default().synth_count)]
+    synth_count: usize,
+    #[arg(long, default_value = "128x256", value_parser = parse_size)]
+    synth_size: (usize, usize),
 }
 
 impl Args {
@@ -54,6 +59,8 @@ impl Args {
             preset: self.preset,
             data: self.data.clone(),
             synth_dir: self.synth_dir.clone(),
+            synth_count: self.synth_count,
+            synth_size: self.synth_size,
             crop: self.crop,
             steps: self.steps,
             seed,
@@ -71,9 +78,7 @@ impl Args {
         match &self.data {
             DataSource::Synthetic => format!(
                 "generated scenes ({} pairs of {}x{} a seed)",
-                TrainConfig::default().synth_count,
-                TrainConfig::default().synth_size.0,
-                TrainConfig::default().synth_size.1
+                self.synth_count, self.synth_size.0, self.synth_size.1
             ),
             DataSource::Kitti(p) => format!("KITTI layout at {}", p.display()),
             DataSource::Cityscapes(p) => format!("Cityscapes at {}", p.display()),

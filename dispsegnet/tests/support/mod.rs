@@ -85,6 +85,7 @@ pub fn exe(bin: &str) -> &'static str {
         "eval" => env!("CARGO_BIN_EXE_eval"),
         "infer" => env!("CARGO_BIN_EXE_infer"),
         "synth" => env!("CARGO_BIN_EXE_synth"),
+        "ablation" => env!("CARGO_BIN_EXE_ablation"),
         other => panic!("no binary {other}"),
     }
 }

@@ -268,7 +268,7 @@ fn eval_takes_train_data_names_the_split_and_gives_foreground_d1() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(report["data"].as_str().unwrap().contains("split val"));
     assert!(
-        report["d1_fg"].is_number() || report["d1_bg"].is_number(),
+        report["d1_fg"].is_number() && report["d1_bg"].is_number(),
         "{report}"
     );
     let _ = std::fs::remove_dir_all(&dir);

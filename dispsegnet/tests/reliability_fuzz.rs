@@ -22,7 +22,7 @@ use layers::checkpoint::Checkpoint;
 use layers::{impl_module, Adam, BatchNorm2d, Conv2d, Module};
 use proptest::prelude::*;
 use proptest::sample::Index;
-use proptest::test_runner::{Config, RngSeed, TestRunner};
+use proptest::test_runner::TestRunner;
 use support::mutate::{apply, edit_header, edits, fix_png_crcs, header_edit, Edit};
 use support::{temp_dir, tiny_kitti};
 use tensor::{DType, Rng, Tensor};
@@ -30,12 +30,7 @@ use tensor::{DType, Rng, Tensor};
 const SEED: u64 = 0x0009_f022;
 
 fn runner(cases: u32) -> TestRunner {
-    TestRunner::new(Config {
-        cases,
-        rng_seed: RngSeed::Fixed(SEED),
-        failure_persistence: None,
-        ..Config::default()
-    })
+    support::mutate::runner(cases, SEED)
 }
 
 /// Outcomes by kind, printed and checked for variety (in a `RefCell`:

@@ -18,7 +18,7 @@ use dispsegnet::weights::{init_from, load_model};
 use layers::optim::Adam;
 use layers::{Buffer, Module};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed, TestRunner};
+use proptest::test_runner::TestRunner;
 use support::mutate::{apply, edit_header, edits, header_edit};
 use support::temp_dir;
 use tensor::Tensor;
@@ -26,12 +26,7 @@ use tensor::Tensor;
 const SEED: u64 = 0x0017_f033;
 
 fn runner(cases: u32) -> TestRunner {
-    TestRunner::new(Config {
-        cases,
-        rng_seed: RngSeed::Fixed(SEED),
-        failure_persistence: None,
-        ..Config::default()
-    })
+    support::mutate::runner(cases, SEED)
 }
 
 /// Every loader on the file at `path`; a refusal must name the file.

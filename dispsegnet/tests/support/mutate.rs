@@ -8,7 +8,19 @@
 use proptest::collection::vec;
 use proptest::prelude::*;
 use proptest::sample::Index;
+use proptest::test_runner::{Config, RngSeed, TestRunner};
 use serde_json::{json, Value};
+
+/// A proptest runner of `cases` cases from a fixed seed (a failure
+/// reproduces), without a persistence file.
+pub fn runner(cases: u32, seed: u64) -> TestRunner {
+    TestRunner::new(Config {
+        cases,
+        rng_seed: RngSeed::Fixed(seed),
+        failure_persistence: None,
+        ..Config::default()
+    })
+}
 
 #[derive(Debug, Clone)]
 pub enum Op {

@@ -190,8 +190,7 @@ fn load_model(case: &Case, dtype: DType) -> DispSegNet {
 /// gradient is 0 and the stored value is rounding noise), the error is
 /// taken relative to the norm of the whole gradient instead.
 fn grad_check(name: &str, got: &Tensor, want: &Tensor, whole: f64, tol: f64) -> Check {
-    let norm = want.to_vec_f64().iter().map(|v| v * v).sum::<f64>().sqrt();
-    if norm >= 1e-10 * whole {
+    if !vanishing(want, whole) {
         return check(name, got, want, tol);
     }
     let diff = got
@@ -206,6 +205,47 @@ fn grad_check(name: &str, got: &Tensor, want: &Tensor, whole: f64, tol: f64) -> 
         err: diff / whole,
         tol,
     }
+}
+
+fn norm(t: &Tensor) -> f64 {
+    t.to_vec_f64().iter().map(|v| v * v).sum::<f64>().sqrt()
+}
+
+/// A golden gradient that is rounding noise next to the whole gradient.
+fn vanishing(want: &Tensor, whole: f64) -> bool {
+    norm(want) < 1e-10 * whole
+}
+
+/// Norm of the whole golden gradient, the scale for vanishing parts.
+fn golden_grad_norm(case: &Case) -> f64 {
+    case.tensors
+        .iter()
+        .filter(|(n, _)| n.starts_with("train.grad."))
+        .map(|(_, t)| norm(t).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// One training-mode pass of `model` on the pair: the outputs, the loss of
+/// SPEC §4 and the gradient of every parameter (in `named_params` order).
+fn training_pass(
+    model: &DispSegNet,
+    left: &Tensor,
+    right: &Tensor,
+    labels: Tensor,
+) -> (Outputs, Var, Vec<Option<Tensor>>) {
+    model.train();
+    let out = model.forward(&Var::constant(left.clone()), &Var::constant(right.clone()));
+    let inputs = LossInputs {
+        left: left.clone(),
+        right: right.clone(),
+        labels: Some(labels),
+    };
+    let (loss, _) = total_loss(&out, &inputs, &LossWeights::paper());
+    let params = model.named_params();
+    let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
+    let grads = grad(&loss, &loss.value().ones_like(), &refs);
+    (out, loss, grads)
 }
 
 /// The outputs `model_io` compares in each mode (the generator's training
@@ -253,36 +293,19 @@ fn model_io_keys(model: &DispSegNet) -> Vec<String> {
 fn f32_rounding_sensitivity(case: &Case) -> f64 {
     let model = load_model(case, DType::F32);
     model.to_dtype(DType::F64);
-    model.train();
     let rounded = |n: &str| case.get(n, DType::F32).to_dtype(DType::F64);
-    let (left, right) = (
-        Var::constant(rounded("left")),
-        Var::constant(rounded("right")),
-    );
-    let out = model.forward(&left, &right);
-    let inputs = LossInputs {
-        left: left.value(),
-        right: right.value(),
-        labels: Some(case.get("labels", DType::F64)),
-    };
-    let (loss, _) = total_loss(&out, &inputs, &LossWeights::paper());
-    let params = model.named_params();
-    let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
-    let grads = grad(&loss, &loss.value().ones_like(), &refs);
-    let wanted: Vec<Tensor> = params
-        .iter()
-        .map(|(n, _)| case.get(&format!("train.grad.{n}"), DType::F64))
-        .collect();
-    let norm = |t: &Tensor| t.to_vec_f64().iter().map(|v| v * v).sum::<f64>().sqrt();
-    let whole = wanted.iter().map(|t| norm(t).powi(2)).sum::<f64>().sqrt();
-    wanted
+    let labels = case.get("labels", DType::F64);
+    let (_, _, grads) = training_pass(&model, &rounded("left"), &rounded("right"), labels);
+    let whole = golden_grad_norm(case);
+    model
+        .named_params()
         .iter()
         .zip(grads)
-        .filter_map(|(want, g)| {
-            // Vanishing gradients (cost.out.bias) are rounding on both
-            // sides: left out, by `grad_check`'s rule.
+        .filter_map(|((n, _), g)| {
+            let want = case.get(&format!("train.grad.{n}"), DType::F64);
+            // Vanishing gradients (cost.out.bias) are rounding on both sides.
             let g = g?;
-            (norm(want) >= 1e-10 * whole).then(|| super::rel_err(&g, want))
+            (!vanishing(&want, whole)).then(|| super::rel_err(&g, &want))
         })
         .fold(0.0, f64::max)
 }
@@ -324,13 +347,13 @@ fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
         });
         tol.grad = tol.grad.max(2.0 * k).min(F32_GRAD_CAP);
     }
-    let left = Var::constant(case.get("left", dtype));
-    let right = Var::constant(case.get("right", dtype));
+    let (left, right) = (case.get("left", dtype), case.get("right", dtype));
     let mut names: Vec<&String> = case.tensors.keys().collect();
     names.sort();
 
     model.eval();
-    let eval = no_grad(|| model.forward(&left, &right));
+    let eval =
+        no_grad(|| model.forward(&Var::constant(left.clone()), &Var::constant(right.clone())));
     for name in names.iter().filter_map(|n| n.strip_prefix("eval.")) {
         let got = output_named(&eval, name, case).value();
         checks.push(check(
@@ -341,17 +364,8 @@ fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
         ));
     }
 
-    model.train();
-    let train = model.forward(&left, &right);
-    let inputs = LossInputs {
-        left: left.value(),
-        right: right.value(),
-        labels: Some(case.get("labels", dtype)),
-    };
-    let (loss, _) = total_loss(&train, &inputs, &LossWeights::paper());
+    let (train, loss, grads) = training_pass(&model, &left, &right, case.get("labels", dtype));
     let params = model.named_params();
-    let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
-    let grads = grad(&loss, &loss.value().ones_like(), &refs);
     checks.push(check(
         "train.loss",
         &loss.value().reshape(&[1]),
@@ -359,19 +373,7 @@ fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
         tol.output,
     ));
     let buffers = model.named_buffers();
-    // Norm of the whole golden gradient, the scale for vanishing parts.
-    let grad_norm = names
-        .iter()
-        .filter(|n| n.starts_with("train.grad."))
-        .map(|n| {
-            case.get(n, DType::F64)
-                .to_vec_f64()
-                .iter()
-                .map(|v| v * v)
-                .sum::<f64>()
-        })
-        .sum::<f64>()
-        .sqrt();
+    let grad_norm = golden_grad_norm(case);
     for full in names.iter().filter(|n| n.starts_with("train.")) {
         let want = case.get(full, dtype);
         let name = &full["train.".len()..];

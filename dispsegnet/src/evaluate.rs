@@ -195,20 +195,21 @@ pub fn evaluate(
                 processed.add(&pred.postprocessed(), &gt_all, gt_noc.as_ref());
             }
             if let Some(labels) = &s.labels {
-                let kept = |keep: &dyn Fn(usize) -> bool| {
-                    let masked: Vec<f32> = all
-                        .iter()
-                        .zip(labels)
-                        .map(|(&g, &l)| if keep(l as usize) { g } else { 0.0 })
-                        .collect();
-                    DisparityErrors::measure(&pred.disp, &gt_tensor(&masked, h, w))
-                };
-                let thing = |l: usize| (FIRST_THING..NUM_CLASSES).contains(&l);
-                foreground.merge(&kept(&thing));
-                background.merge(&kept(&|l| !thing(l)));
-                // Per class: ground truth kept only on that class's pixels.
-                for (c, errors) in per_class.iter_mut().enumerate() {
-                    errors.merge(&kept(&|l| l == c));
+                // One pass: each labelled pixel goes to its class, and to
+                // the foreground or the background.
+                let d = pred.disp.to_vec_f64();
+                for ((&d, &g), &l) in d.iter().zip(all).zip(labels) {
+                    let l = l as usize;
+                    let thing = (FIRST_THING..NUM_CLASSES).contains(&l);
+                    let side = if thing {
+                        &mut foreground
+                    } else {
+                        &mut background
+                    };
+                    side.add(d, g as f64);
+                    if let Some(class) = per_class.get_mut(l) {
+                        class.add(d, g as f64);
+                    }
                 }
             }
         }

@@ -41,28 +41,34 @@ impl DisparityErrors {
         );
         let mut e = DisparityErrors::default();
         for (d, g) in pred.to_vec_f64().into_iter().zip(gt.to_vec_f64()) {
-            if g <= 0.0 {
-                continue;
-            }
-            e.pixels += 1;
-            if !d.is_finite() {
-                // `err > 3` is false for NaN: without this a diverged
-                // network would score 0 % outliers.
-                e.non_finite += 1;
-                e.d1_outliers += 1;
-                e.bad2 += 1;
-                continue;
-            }
-            let err = (d - g).abs();
-            e.abs_error_sum += err;
-            if err > 3.0 && err > 0.05 * g {
-                e.d1_outliers += 1;
-            }
-            if err > 2.0 {
-                e.bad2 += 1;
-            }
+            e.add(d, g);
         }
         e
+    }
+
+    /// Count one pixel: prediction `d` against ground truth `g` (`g <= 0`:
+    /// no ground truth, not counted).
+    pub fn add(&mut self, d: f64, g: f64) {
+        if g <= 0.0 {
+            return;
+        }
+        self.pixels += 1;
+        if !d.is_finite() {
+            // `err > 3` is false for NaN: without this a diverged network
+            // would score 0 % outliers.
+            self.non_finite += 1;
+            self.d1_outliers += 1;
+            self.bad2 += 1;
+            return;
+        }
+        let err = (d - g).abs();
+        self.abs_error_sum += err;
+        if err > 3.0 && err > 0.05 * g {
+            self.d1_outliers += 1;
+        }
+        if err > 2.0 {
+            self.bad2 += 1;
+        }
     }
 
     /// Add another image's counts.

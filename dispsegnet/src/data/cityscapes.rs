@@ -25,83 +25,7 @@ impl CityscapesDataset {
     /// fine labels (optional: without `gtFine/<split>` the set is unlabelled;
     /// with it, every image needs its label file).
     pub fn open(root: &Path, split: &str) -> Result<Self, DataError> {
-        let left_root = root.join("leftImg8bit").join(split);
-        if !left_root.is_dir() {
-            return Err(DataError::MissingDir {
-                path: left_root,
-                what: format!("Cityscapes left images (leftImg8bit/{split})"),
-            });
-        }
-        let right_root = root.join("rightImg8bit").join(split);
-        if !right_root.is_dir() {
-            return Err(DataError::MissingDir {
-                path: right_root,
-                what: format!("Cityscapes right images (rightImg8bit/{split})"),
-            });
-        }
-        let gt_root = root.join("gtFine").join(split);
-        let has_labels = gt_root.is_dir();
-        let mut cities: Vec<PathBuf> = std::fs::read_dir(&left_root)
-            .map_err(|e| DataError::io(&left_root, e))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_dir())
-            .collect();
-        cities.sort();
-        let mut pairs = Vec::new();
-        for city_dir in cities {
-            let Some(city) = city_dir.file_name().map(|c| c.to_os_string()) else {
-                continue;
-            };
-            for left in list_pngs(&city_dir)? {
-                let Some(fname) = left.file_name().and_then(|f| f.to_str()) else {
-                    continue;
-                };
-                let Some(stem) = fname.strip_suffix(LEFT_SUFFIX) else {
-                    continue;
-                };
-                let right = right_root
-                    .join(&city)
-                    .join(format!("{stem}_rightImg8bit.png"));
-                if !right.is_file() {
-                    return Err(DataError::MissingPair { left, right });
-                }
-                let labels = if has_labels {
-                    let p = gt_root
-                        .join(&city)
-                        .join(format!("{stem}_gtFine_labelIds.png"));
-                    if !p.is_file() {
-                        return Err(DataError::MissingFile {
-                            path: p,
-                            what: format!("fine labels for {}", left.display()),
-                        });
-                    }
-                    Some(p)
-                } else {
-                    None
-                };
-                pairs.push(PairFiles {
-                    name: stem.to_string(),
-                    left,
-                    right,
-                    disp_occ: None,
-                    disp_noc: None,
-                    labels,
-                });
-            }
-        }
-        if pairs.is_empty() {
-            return Err(DataError::Empty { path: left_root });
-        }
-        let source = format!(
-            "Cityscapes {}: leftImg8bit/{split}, {} pairs",
-            root.display(),
-            pairs.len()
-        );
-        Ok(CityscapesDataset {
-            pairs,
-            has_labels,
-            source,
-        })
+        CityscapesDataset::open_folders(root, &[split])
     }
 
     /// The pairs of several split folders (e.g. `train` and `val`), one
@@ -109,19 +33,21 @@ impl CityscapesDataset {
     pub fn open_folders(root: &Path, splits: &[&str]) -> Result<Self, DataError> {
         let parts = splits
             .iter()
-            .map(|s| CityscapesDataset::open(root, s))
+            .map(|s| folder_pairs(root, s))
             .collect::<Result<Vec<_>, _>>()?;
+        let has_labels = parts.iter().all(|(_, labelled)| *labelled);
+        let pairs: Vec<PairFiles> = parts
+            .into_iter()
+            .flat_map(|(pairs, _)| pairs)
+            .map(|p| {
+                if has_labels {
+                    p
+                } else {
+                    PairFiles { labels: None, ..p }
+                }
+            })
+            .collect();
         let folders: Vec<String> = splits.iter().map(|s| format!("leftImg8bit/{s}")).collect();
-        let pairs: Vec<PairFiles> = parts.iter().flat_map(|p| p.pairs.clone()).collect();
-        let has_labels = parts.iter().all(|p| p.has_labels);
-        let pairs = if has_labels {
-            pairs
-        } else {
-            pairs
-                .into_iter()
-                .map(|p| PairFiles { labels: None, ..p })
-                .collect()
-        };
         let source = format!(
             "Cityscapes {}: {}, {} pairs",
             root.display(),
@@ -134,6 +60,78 @@ impl CityscapesDataset {
             source,
         })
     }
+}
+
+/// The pairs of one split folder, and whether it has labels.
+fn folder_pairs(root: &Path, split: &str) -> Result<(Vec<PairFiles>, bool), DataError> {
+    let left_root = root.join("leftImg8bit").join(split);
+    if !left_root.is_dir() {
+        return Err(DataError::MissingDir {
+            path: left_root,
+            what: format!("Cityscapes left images (leftImg8bit/{split})"),
+        });
+    }
+    let right_root = root.join("rightImg8bit").join(split);
+    if !right_root.is_dir() {
+        return Err(DataError::MissingDir {
+            path: right_root,
+            what: format!("Cityscapes right images (rightImg8bit/{split})"),
+        });
+    }
+    let gt_root = root.join("gtFine").join(split);
+    let has_labels = gt_root.is_dir();
+    let mut cities: Vec<PathBuf> = std::fs::read_dir(&left_root)
+        .map_err(|e| DataError::io(&left_root, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    cities.sort();
+    let mut pairs = Vec::new();
+    for city_dir in cities {
+        let Some(city) = city_dir.file_name().map(|c| c.to_os_string()) else {
+            continue;
+        };
+        for left in list_pngs(&city_dir)? {
+            let Some(fname) = left.file_name().and_then(|f| f.to_str()) else {
+                continue;
+            };
+            let Some(stem) = fname.strip_suffix(LEFT_SUFFIX) else {
+                continue;
+            };
+            let right = right_root
+                .join(&city)
+                .join(format!("{stem}_rightImg8bit.png"));
+            if !right.is_file() {
+                return Err(DataError::MissingPair { left, right });
+            }
+            let labels = if has_labels {
+                let p = gt_root
+                    .join(&city)
+                    .join(format!("{stem}_gtFine_labelIds.png"));
+                if !p.is_file() {
+                    return Err(DataError::MissingFile {
+                        path: p,
+                        what: format!("fine labels for {}", left.display()),
+                    });
+                }
+                Some(p)
+            } else {
+                None
+            };
+            pairs.push(PairFiles {
+                name: stem.to_string(),
+                left,
+                right,
+                disp_occ: None,
+                disp_noc: None,
+                labels,
+            });
+        }
+    }
+    if pairs.is_empty() {
+        return Err(DataError::Empty { path: left_root });
+    }
+    Ok((pairs, has_labels))
 }
 
 impl Dataset for CityscapesDataset {

@@ -131,6 +131,17 @@ pub enum Split {
 }
 
 impl Split {
+    const ALL: [Split; 3] = [Split::All, Split::Train, Split::Val];
+
+    /// The name `--split` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::All => "all",
+            Split::Train => "train",
+            Split::Val => "val",
+        }
+    }
+
     /// The index range of this split among `n` sorted pairs.
     pub fn range(self, n: usize) -> std::ops::Range<usize> {
         let n_val = ((n as f64) * 0.2).round() as usize;
@@ -143,27 +154,13 @@ impl Split {
     }
 }
 
-impl Split {
-    pub fn name(self) -> &'static str {
-        match self {
-            Split::All => "all",
-            Split::Train => "train",
-            Split::Val => "val",
-        }
-    }
-}
-
 impl std::str::FromStr for Split {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "all" => Ok(Split::All),
-            "train" => Ok(Split::Train),
-            "val" => Ok(Split::Val),
-            other => Err(format!(
-                "unknown split '{other}' (expected all, train or val)"
-            )),
-        }
+        Split::ALL
+            .into_iter()
+            .find(|sp| sp.name() == s)
+            .ok_or_else(|| format!("unknown split '{s}' (expected all, train or val)"))
     }
 }
 

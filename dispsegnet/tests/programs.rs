@@ -95,13 +95,7 @@ fn train_resume_eval_infer() {
 
     // eval and infer on the checkpoint and the generated KITTI-layout folder.
     let ckpt = straight.join(last);
-    let kitti = std::fs::read_dir(&data)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path()
-        .join("training");
+    let kitti = support::generated_kitti(&data);
     let eval_json = dir.join("eval.json");
     let o = run(
         "eval",

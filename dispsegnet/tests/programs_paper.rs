@@ -13,7 +13,7 @@ use dispsegnet::data::{Loader, LoaderConfig};
 use dispsegnet::evaluate::{predict, sample_images};
 use dispsegnet::loss::{total_loss, LossInputs};
 use dispsegnet::output::write_disparity_png;
-use dispsegnet::train::log::Record;
+use dispsegnet::train::log::{Record, StepRecord};
 use dispsegnet::train::{open_data, TrainConfig};
 use dispsegnet::weights::load_model;
 use layers::checkpoint::Checkpoint;
@@ -26,6 +26,18 @@ fn train_two_steps(out: &Path, data: &Path, more: &[&str]) -> PathBuf {
     let o = run("train", &small_train(out, data, "2", ["2", "2"], more));
     assert!(o.status.success(), "train {more:?}: {}", stderr(&o));
     out.join("checkpoints/step-0000002.safetensors")
+}
+
+/// The first step record of a run's log.
+fn first_step(run: &Path) -> StepRecord {
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    log.lines()
+        .filter_map(|l| serde_json::from_str::<Record>(l).ok())
+        .find_map(|r| match r {
+            Record::Step(s) => Some(s),
+            _ => None,
+        })
+        .expect("a step in the log")
 }
 
 /// The `losses` a checkpoint's run recorded, and whether it has tensors
@@ -74,15 +86,7 @@ fn loss_terms_by_the_papers_names_and_their_shorthands() {
         assert_eq!(recorded(&ckpt), (losses.to_string(), refine), "{name}");
     }
     // The log holds exactly the terms asked for (both views of each).
-    let log = std::fs::read_to_string(dir.join("one-init/log.jsonl")).unwrap();
-    let first = log
-        .lines()
-        .filter_map(|l| serde_json::from_str::<Record>(l).ok())
-        .find_map(|r| match r {
-            Record::Step(s) => Some(s),
-            _ => None,
-        })
-        .unwrap();
+    let first = first_step(&dir.join("one-init"));
     let terms: Vec<&str> = first.terms.keys().map(|k| k.as_str()).collect();
     assert_eq!(terms, ["init.photometric.left", "init.photometric.right"]);
     // A resume with other terms warns; no terms at all is refused.
@@ -177,15 +181,7 @@ fn a_fine_tune_starts_from_the_checkpoints_weights_with_a_fresh_optimiser() {
         ),
     );
     assert!(o.status.success(), "{}", stderr(&o));
-    let log = std::fs::read_to_string(tune.join("log.jsonl")).unwrap();
-    let first = log
-        .lines()
-        .filter_map(|l| serde_json::from_str::<Record>(l).ok())
-        .find_map(|r| match r {
-            Record::Step(s) => Some(s),
-            _ => None,
-        })
-        .unwrap();
+    let first = first_step(&tune);
     assert_eq!(first.step, 1);
     let cfg = TrainConfig {
         synth_dir: data.clone(),
@@ -297,13 +293,7 @@ fn infer_postprocess_writes_the_post_processed_disparity() {
     }
     let ckpt = dir.join("noisy.safetensors");
     layers::checkpoint::save(&ckpt, &model, None, &Default::default()).unwrap();
-    let kitti = std::fs::read_dir(&data)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path()
-        .join("training");
+    let kitti = support::generated_kitti(&data);
     let (left, right) = (
         kitti.join("image_2/000000_10.png"),
         kitti.join("image_3/000000_10.png"),

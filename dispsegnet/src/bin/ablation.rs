@@ -179,15 +179,12 @@ fn run(args: &Args) -> Result<()> {
         }
         bar.set_position(done_before + args.steps);
         let figures = RunFigures::read(&cfg.out, row, seed)?;
+        let pct = |v: Option<f64>| v.map_or("—".into(), |v| format!("{:.2}%", 100.0 * v));
         bar.println(format!(
             "row {} seed {seed}: D1-all {}, D1-noc {}",
             row.number,
-            figures
-                .d1_all
-                .map_or("—".into(), |v| format!("{:.2}%", 100.0 * v)),
-            figures
-                .d1_noc
-                .map_or("—".into(), |v| format!("{:.2}%", 100.0 * v)),
+            pct(figures.d1_all),
+            pct(figures.d1_noc)
         ));
         runs.push(figures);
     }

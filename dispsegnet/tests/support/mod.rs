@@ -50,6 +50,18 @@ pub fn small_train(
     v.into_iter().map(String::from).collect()
 }
 
+/// The KITTI-layout folder (holding `image_2`) of the set `small_train`
+/// generated under `data`.
+pub fn generated_kitti(data: &Path) -> PathBuf {
+    let set = std::fs::read_dir(data)
+        .unwrap()
+        .next()
+        .expect("a generated set")
+        .unwrap()
+        .path();
+    set.join("training")
+}
+
 /// Assert that the checkpoint of a resumed run holds, bit for bit, the
 /// tensors of the uninterrupted run's; returns them.
 #[track_caller]

@@ -30,7 +30,7 @@ pub(crate) mod warp;
 
 pub use conv::{
     allow_tf32, conv_deterministic, cudnn_available, force_conv_fallback, set_allow_tf32,
-    set_conv_deterministic,
+    set_conv_deterministic, set_cudnn_log,
 };
 pub use device::{available, device_count, CudaDevice};
 pub(crate) use launch::{grid_1d, KernelSource, Launch};

@@ -19,11 +19,12 @@
 //! math are taken. With `set_allow_tf32(true)` the search starts from
 //! `CUDNN_DEFAULT_MATH` and takes whatever math the winner reports.
 //!
-//! `DISPSEGNET_CUDNN_LOG=1` in the environment prints each search's outcome
-//! (algorithm, math, workspace, time) on stderr.
+//! `set_cudnn_log(true)` prints each search's outcome (algorithm, math,
+//! workspace, time) on stderr.
 
 use std::collections::HashMap;
 use std::ffi::{c_int, c_void};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
 use cudarc::cudnn::{result, sys};
@@ -574,10 +575,16 @@ fn im2col_is_faster(
     faster
 }
 
-/// Whether `DISPSEGNET_CUDNN_LOG=1` asks for each search's outcome on stderr.
+static LOG_SEARCHES: AtomicBool = AtomicBool::new(false);
+
+/// Print each cuDNN algorithm search's outcome on stderr (off by default),
+/// process-wide.
+pub fn set_cudnn_log(on: bool) {
+    LOG_SEARCHES.store(on, Ordering::Relaxed);
+}
+
 fn log_searches() -> bool {
-    static LOG: OnceLock<bool> = OnceLock::new();
-    *LOG.get_or_init(|| std::env::var("DISPSEGNET_CUDNN_LOG").is_ok_and(|v| v == "1"))
+    LOG_SEARCHES.load(Ordering::Relaxed)
 }
 
 /// Queue direction `op` with the chosen algorithm. cuDNN accepted the

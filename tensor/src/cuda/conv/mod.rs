@@ -4,22 +4,23 @@
 //! - `cudnn.rs`: cuDNN where its library loads, algorithms measured once
 //!   per problem; for weight gradients the im2col path is timed against
 //!   the fastest algorithm on that first call and kept where it is at
-//!   least 10% faster (`DISPSEGNET_CUDNN_LOG=1` prints each decision);
+//!   least 10% faster (`set_cudnn_log(true)` prints each decision);
 //! - `fallback.rs`: im2col + cuBLAS otherwise, or for a problem cuDNN
 //!   cannot take, or when `force_conv_fallback(true)` asks for it, and
 //!   for every 1×1 convolution at stride 1 without padding (a plain GEMM);
 //! - `kernels/conv.cu`: the column kernels of the fallback and the bias
 //!   kernels both paths use.
 //!
-//! f32 is computed in strict FP32 unless `set_allow_tf32(true)` (or
-//! `DISPSEGNET_TF32=1` in the environment at the first convolution) lets
+//! f32 is computed in strict FP32 unless `set_allow_tf32(true)` lets
 //! cuDNN and cuBLAS use TF32 tensor cores: about 3 significant digits per
 //! product, several times the throughput on Ampere and later.
 
 mod cudnn;
+
+pub use cudnn::set_cudnn_log;
 mod fallback;
 
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::{CudaStorage, KernelSource, Launch};
 use crate::dtype::DType;
@@ -31,35 +32,20 @@ pub(crate) const SOURCE: KernelSource = KernelSource {
     code: include_str!("../kernels/conv.cu"),
 };
 
-/// TF32 switch: unset (read the environment), off, on.
-static TF32: AtomicU8 = AtomicU8::new(TF32_UNSET);
-const TF32_UNSET: u8 = 0;
-const TF32_OFF: u8 = 1;
-const TF32_ON: u8 = 2;
+static TF32: AtomicBool = AtomicBool::new(false);
 
 /// Let f32 convolutions use TF32 tensor cores (cuDNN's default math, and
 /// cuBLAS's TF32 compute type on the im2col path), for the whole process.
-/// Off by default; `DISPSEGNET_TF32=1` in the environment turns it on
-/// unless this was called first. Takes effect at the next convolution
-/// (algorithms are chosen and cached per setting).
+/// Off by default (the application decides, e.g. from its environment).
+/// Takes effect at the next convolution (algorithms are chosen and cached
+/// per setting).
 pub fn set_allow_tf32(allow: bool) {
-    TF32.store(if allow { TF32_ON } else { TF32_OFF }, Ordering::Relaxed);
+    TF32.store(allow, Ordering::Relaxed);
 }
 
 /// Whether f32 convolutions may use TF32 (see `set_allow_tf32`).
 pub fn allow_tf32() -> bool {
-    match TF32.load(Ordering::Relaxed) {
-        TF32_UNSET => {
-            let on = std::env::var("DISPSEGNET_TF32").is_ok_and(|v| v == "1");
-            let want = if on { TF32_ON } else { TF32_OFF };
-            // A concurrent `set_allow_tf32` wins over the environment.
-            match TF32.compare_exchange(TF32_UNSET, want, Ordering::Relaxed, Ordering::Relaxed) {
-                Ok(_) => on,
-                Err(now) => now == TF32_ON,
-            }
-        }
-        v => v == TF32_ON,
-    }
+    TF32.load(Ordering::Relaxed)
 }
 
 static DETERMINISTIC: AtomicBool = AtomicBool::new(false);

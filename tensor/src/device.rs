@@ -1,5 +1,7 @@
 //! Where a tensor's data lives.
 
+use crate::error::Error;
+
 /// A compute device. `Cuda` always exists as a value so that flags and
 /// configuration parse the same everywhere; creating a tensor on it fails
 /// with a clear message when the crate was built without the `cuda` feature
@@ -21,7 +23,7 @@ impl std::fmt::Display for Device {
 }
 
 impl std::str::FromStr for Device {
-    type Err = String;
+    type Err = Error;
     /// Parses `cpu`, `cuda` or `cuda:N`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
@@ -29,21 +31,19 @@ impl std::str::FromStr for Device {
             "cuda" | "gpu" => Ok(Device::Cuda(0)),
             _ => match s.strip_prefix("cuda:").map(str::parse::<usize>) {
                 Some(Ok(i)) => Ok(Device::Cuda(i)),
-                _ => Err(format!(
-                    "unknown device '{s}': expected 'cpu', 'cuda' or 'cuda:N'"
-                )),
+                _ => Err(Error::UnknownDevice(s.to_string())),
             },
         }
     }
 }
 
-/// The message for a CUDA request that cannot be served.
-pub fn cuda_unavailable_message() -> String {
+/// Why a CUDA request cannot be served without looking further: no CUDA
+/// in this build, or (with it) no driver.
+pub fn cuda_unavailable() -> Error {
     if cfg!(feature = "cuda") {
-        "CUDA device requested but no usable CUDA driver was found".to_string()
+        Error::NoDriver
     } else {
-        "CUDA device requested but this build has no CUDA support: rebuild with `--features cuda`"
-            .to_string()
+        Error::NoCudaSupport
     }
 }
 
@@ -58,7 +58,7 @@ pub struct MemoryStats {
 
 /// Wait until the work queued on `device` has finished (nothing to wait for
 /// on the CPU). For timing; values copied to the host wait by themselves.
-pub fn synchronize(device: Device) -> Result<(), String> {
+pub fn synchronize(device: Device) -> Result<(), Error> {
     match device {
         Device::Cpu => Ok(()),
         #[cfg(feature = "cuda")]
@@ -67,23 +67,23 @@ pub fn synchronize(device: Device) -> Result<(), String> {
             Ok(())
         }
         #[cfg(not(feature = "cuda"))]
-        Device::Cuda(_) => Err(cuda_unavailable_message()),
+        Device::Cuda(_) => Err(cuda_unavailable()),
     }
 }
 
 /// Memory statistics of a GPU (`None` for the CPU).
-pub fn memory_stats(device: Device) -> Result<Option<MemoryStats>, String> {
+pub fn memory_stats(device: Device) -> Result<Option<MemoryStats>, Error> {
     match device {
         Device::Cpu => Ok(None),
         #[cfg(feature = "cuda")]
         Device::Cuda(i) => Ok(Some(crate::cuda::CudaDevice::get(i)?.memory_stats())),
         #[cfg(not(feature = "cuda"))]
-        Device::Cuda(_) => Err(cuda_unavailable_message()),
+        Device::Cuda(_) => Err(cuda_unavailable()),
     }
 }
 
 /// Start a new peak-memory measurement on a GPU (nothing on the CPU).
-pub fn reset_peak_memory(device: Device) -> Result<(), String> {
+pub fn reset_peak_memory(device: Device) -> Result<(), Error> {
     match device {
         Device::Cpu => Ok(()),
         #[cfg(feature = "cuda")]
@@ -92,17 +92,17 @@ pub fn reset_peak_memory(device: Device) -> Result<(), String> {
             Ok(())
         }
         #[cfg(not(feature = "cuda"))]
-        Device::Cuda(_) => Err(cuda_unavailable_message()),
+        Device::Cuda(_) => Err(cuda_unavailable()),
     }
 }
 
 /// Whether `device` can be used by this build on this machine.
-pub fn check_available(device: Device) -> Result<(), String> {
+pub fn check_available(device: Device) -> Result<(), Error> {
     match device {
         Device::Cpu => Ok(()),
         #[cfg(feature = "cuda")]
         Device::Cuda(i) => crate::cuda::CudaDevice::get(i).map(|_| ()),
         #[cfg(not(feature = "cuda"))]
-        Device::Cuda(_) => Err(cuda_unavailable_message()),
+        Device::Cuda(_) => Err(cuda_unavailable()),
     }
 }

@@ -43,7 +43,7 @@ pub trait Element:
     + std::ops::AddAssign
     + std::ops::SubAssign
     + std::ops::MulAssign
-    + crate::simd::SimdElement
+    + crate::cpu::simd::SimdElement
     + 'static
 {
     const DTYPE: DType;

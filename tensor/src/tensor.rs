@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use crate::device::Device;
 use crate::dtype::{DType, Element};
+use crate::error::Error;
 use crate::rng::Rng;
 use crate::storage::{CpuStorage, Storage};
 
@@ -31,18 +32,6 @@ macro_rules! dispatch_dtype {
     };
 }
 
-/// Error for constructors fed with user data (shape and length disagree).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ShapeError(pub String);
-
-impl std::fmt::Display for ShapeError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for ShapeError {}
-
 impl Tensor {
     pub(crate) fn from_storage(storage: Storage, shape: Vec<usize>) -> Tensor {
         Tensor {
@@ -64,15 +53,14 @@ impl Tensor {
 
     /// Like `from_vec`, returning an error for a length that disagrees with
     /// the shape.
-    pub fn try_from_vec<T: Element>(data: Vec<T>, shape: &[usize]) -> Result<Tensor, ShapeError> {
+    pub fn try_from_vec<T: Element>(data: Vec<T>, shape: &[usize]) -> Result<Tensor, Error> {
         let n: usize = shape.iter().product();
         if n != data.len() {
-            return Err(ShapeError(format!(
-                "{} values do not fill shape {:?} ({} elements)",
-                data.len(),
-                shape,
-                n
-            )));
+            return Err(Error::ShapeMismatch {
+                values: data.len(),
+                shape: shape.to_vec(),
+                elements: n,
+            });
         }
         Ok(Tensor::from_cpu(T::into_storage(data), shape.to_vec()))
     }
@@ -119,12 +107,12 @@ impl Tensor {
                     crate::cuda::CudaDevice::get(i).unwrap_or_else(|e| panic!("full_on: {e}"));
                 let n = shape.iter().product();
                 Tensor::from_cuda(
-                    crate::cuda::elementwise::full(&dev, dtype, n, value),
+                    crate::ops::elementwise::cuda::full(&dev, dtype, n, value),
                     shape.to_vec(),
                 )
             }
             #[cfg(not(feature = "cuda"))]
-            Device::Cuda(_) => panic!("full_on: {}", crate::device::cuda_unavailable_message()),
+            Device::Cuda(_) => panic!("full_on: {}", Error::NoCudaSupport),
         }
     }
 
@@ -318,9 +306,10 @@ impl Tensor {
                 Tensor::from_cpu(out, self.shape.clone())
             }
             #[cfg(feature = "cuda")]
-            Storage::Cuda(s) => {
-                Tensor::from_cuda(crate::cuda::elementwise::cast(s, dtype), self.shape.clone())
-            }
+            Storage::Cuda(s) => Tensor::from_cuda(
+                crate::ops::elementwise::cuda::cast(s, dtype),
+                self.shape.clone(),
+            ),
         }
     }
 
@@ -337,7 +326,7 @@ impl Tensor {
     /// opened (no CUDA build, no driver, no such GPU).
     // Without the `cuda` feature the storage match below has one arm.
     #[allow(clippy::infallible_destructuring_match)]
-    pub fn try_to_device(&self, device: Device) -> Result<Tensor, String> {
+    pub fn try_to_device(&self, device: Device) -> Result<Tensor, Error> {
         if device == self.device() {
             return Ok(self.clone());
         }
@@ -362,7 +351,7 @@ impl Tensor {
             #[cfg(not(feature = "cuda"))]
             Device::Cuda(_) => {
                 let _ = host;
-                Err(crate::device::cuda_unavailable_message())
+                Err(Error::NoCudaSupport)
             }
         }
     }

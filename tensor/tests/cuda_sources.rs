@@ -6,13 +6,11 @@
 
 mod common;
 
-use tensor::cuda::KernelCheckError;
-
 #[test]
 fn every_kernel_source_compiles() {
-    match tensor::cuda::check_kernel_sources("compute_90") {
+    match tensor::ops::check_kernel_sources("compute_90") {
         Ok(n) => eprintln!("compiled {n} kernel modules"),
-        Err(KernelCheckError::NvrtcMissing) => common::skip_or_fail("NVRTC (libnvrtc) not found"),
+        Err(e @ tensor::Error::NvrtcMissing) => common::skip_or_fail(&e.to_string()),
         Err(e) => panic!("{e}"),
     }
 }

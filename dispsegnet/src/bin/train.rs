@@ -186,7 +186,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         let why = if cfg!(feature = "cuda") {
             "multi-GPU data parallelism needs a NCCL communicator, which this build does not have (--replicas N runs replicas on CPU threads)".to_string()
         } else {
-            tensor::device::cuda_unavailable_message()
+            tensor::device::cuda_unavailable().to_string()
         };
         anyhow::bail!("--devices {}: {why}", list.join(","));
     }

@@ -9,6 +9,7 @@ use cudarc::driver::{sys, CudaContext, CudaFunction, CudaModule, CudaStream};
 use super::launch::KernelSource;
 use crate::device::MemoryStats;
 use crate::dtype::DType;
+use crate::error::Error;
 
 /// A GPU opened for this process. Every tensor on it shares its one stream,
 /// so kernels run in the order they were queued and no event tracking is
@@ -52,7 +53,7 @@ static DEVICES: OnceLock<Mutex<HashMap<usize, Arc<CudaDevice>>>> = OnceLock::new
 
 impl CudaDevice {
     /// The device with this ordinal, opened on first use.
-    pub fn get(ordinal: usize) -> Result<Arc<CudaDevice>, String> {
+    pub fn get(ordinal: usize) -> Result<Arc<CudaDevice>, Error> {
         let mut map = DEVICES
             .get_or_init(Default::default)
             .lock()
@@ -65,26 +66,26 @@ impl CudaDevice {
         Ok(dev)
     }
 
-    fn open(ordinal: usize) -> Result<CudaDevice, String> {
+    fn open(ordinal: usize) -> Result<CudaDevice, Error> {
         if !driver_present() {
-            return Err(crate::device::cuda_unavailable_message());
+            return Err(Error::NoDriver);
         }
         let count = device_count();
         if ordinal >= count {
-            return Err(format!(
-                "cuda:{ordinal} requested but the driver reports {count} GPU(s)"
-            ));
+            return Err(Error::NoSuchDevice { ordinal, count });
         }
-        let ctx = CudaContext::new(ordinal).map_err(|e| format!("cuda:{ordinal}: {e}"))?;
+        let driver = |e: &dyn std::fmt::Display| Error::Driver {
+            ordinal,
+            detail: e.to_string(),
+        };
+        let ctx = CudaContext::new(ordinal).map_err(|e| driver(&e))?;
         // One stream per device: ordering is the stream's, so the per-buffer
         // events cudarc would record on every launch are not needed.
         // SAFETY: no buffer is ever used on another stream.
         unsafe { ctx.disable_event_tracking() };
         let stream = ctx.default_stream();
-        keep_freed_memory(&ctx)?;
-        let (major, minor) = ctx
-            .compute_capability()
-            .map_err(|e| format!("cuda:{ordinal}: {e}"))?;
+        keep_freed_memory(&ctx).map_err(|e| driver(&e))?;
+        let (major, minor) = ctx.compute_capability().map_err(|e| driver(&e))?;
         Ok(CudaDevice {
             ordinal,
             ctx,

@@ -6,6 +6,7 @@ use cudarc::nvrtc::{CompileOptions, Ptx};
 use super::device::CudaDevice;
 use super::storage::CudaStorage;
 use crate::dtype::DType;
+use crate::error::Error;
 
 /// CUDA C source of one op family; compiled once per element type with `T`
 /// defined as `float` or `double`.
@@ -25,7 +26,7 @@ __device__ __forceinline__ i64 grid_stride() { return (i64)gridDim.x * blockDim.
 
 /// PTX for `source` with `T` as `float` or `double`, for a virtual
 /// architecture such as `compute_90`.
-pub(crate) fn compile(source: &KernelSource, dtype: DType, arch: &str) -> Result<Ptx, String> {
+pub(crate) fn compile(source: &KernelSource, dtype: DType, arch: &str) -> Result<Ptx, Error> {
     let ty = match dtype {
         DType::F32 => "float",
         DType::F64 => "double",
@@ -36,16 +37,17 @@ pub(crate) fn compile(source: &KernelSource, dtype: DType, arch: &str) -> Result
         ..Default::default()
     };
     cudarc::nvrtc::compile_ptx_with_opts(&code, opts).map_err(|e| {
-        let detail = match e {
+        let log = match e {
             cudarc::nvrtc::CompileError::CompileError { log, .. } => {
                 log.to_string_lossy().into_owned()
             }
             other => format!("{other:?}"),
         };
-        format!(
-            "NVRTC: kernel source `{}` ({dtype}):\n{detail}",
-            source.name
-        )
+        Error::Compile {
+            source_name: source.name,
+            dtype,
+            log,
+        }
     })
 }
 

@@ -9,7 +9,7 @@ pub fn gpu() -> Option<Device> {
     match tensor::device::check_available(Device::Cuda(0)) {
         Ok(()) => Some(Device::Cuda(0)),
         Err(why) => {
-            skip_or_fail(&why);
+            skip_or_fail(&why.to_string());
             None
         }
     }

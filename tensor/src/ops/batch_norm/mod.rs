@@ -7,13 +7,12 @@
 //! a GPU they never travel to the host), in f64 whatever the input's type:
 //! the CPU kernels take them in f64, and the sums behind them are f64.
 
-mod sums;
+mod cpu;
+#[cfg(feature = "cuda")]
+pub(crate) mod cuda;
 
-use sums::F64Sums;
-
-use crate::dtype::{DType, Element};
-use crate::ops::avx2::avx2_dispatch;
-use crate::ops::par::build_channels;
+use crate::dtype::DType;
+use crate::ops::dispatch::{operands, Operands};
 use crate::tensor::Tensor;
 
 /// Per-channel statistics of a batch over the `count` values each channel
@@ -37,136 +36,6 @@ fn layout(shape: &[usize], op: &str) -> (usize, usize, usize) {
     (shape[0], shape[1], shape[2..].iter().product())
 }
 
-/// `(x − mean)·invstd·weight + bias` of one channel's planes.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn normalise<T: Element>(
-    x: &[T],
-    planes: &mut [&mut [T]],
-    c: usize,
-    s: usize,
-    ch: usize,
-    mean: f64,
-    invstd: f64,
-    weight: f64,
-    bias: f64,
-) {
-    let m = T::from_f64_lossy(mean);
-    let a = T::from_f64_lossy(weight * invstd);
-    let sh = T::from_f64_lossy(bias);
-    for (b, out) in planes.iter_mut().enumerate() {
-        let xp = &x[(b * c + ch) * s..(b * c + ch + 1) * s];
-        for (o, &v) in out.iter_mut().zip(xp) {
-            *o = (v - m) * a + sh;
-        }
-    }
-}
-
-/// Mean and biased variance of one channel: two passes within each plane
-/// (a plane stays in cache), planes merged with Chan's pairwise formula.
-#[inline(always)]
-fn channel_stats<T: F64Sums>(x: &[T], n: usize, c: usize, s: usize, ch: usize) -> (f64, f64) {
-    let (mut count, mut mean, mut m2) = (0f64, 0f64, 0f64);
-    for b in 0..n {
-        let plane = &x[(b * c + ch) * s..(b * c + ch + 1) * s];
-        let ns = s as f64;
-        let pm = T::sum_f64(plane) / ns;
-        let pm2 = T::sum_sq_dev(plane, pm);
-        let total = count + ns;
-        let delta = pm - mean;
-        mean += delta * ns / total;
-        m2 += pm2 + delta * delta * count * ns / total;
-        count = total;
-    }
-    (mean, m2 / count)
-}
-
-/// Statistics of channel `ch`, then its normalised planes.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn train_channel<T: F64Sums>(
-    x: &[T],
-    planes: &mut [&mut [T]],
-    c: usize,
-    s: usize,
-    ch: usize,
-    weight: f64,
-    bias: f64,
-    eps: f64,
-) -> (f64, f64) {
-    let (mean, var) = channel_stats(x, planes.len(), c, s, ch);
-    normalise(
-        x,
-        planes,
-        c,
-        s,
-        ch,
-        mean,
-        1.0 / (var + eps).sqrt(),
-        weight,
-        bias,
-    );
-    (mean, var)
-}
-
-/// The sums (Σ g, Σ g·(x − mean)) of channel `ch`, then its planes of the
-/// gradient to x: `A·g + B·(x − mean) + C`.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn backward_channel<T: F64Sums>(
-    x: &[T],
-    g: &[T],
-    planes: &mut [&mut [T]],
-    c: usize,
-    s: usize,
-    ch: usize,
-    mean: f64,
-    invstd: f64,
-    weight: f64,
-    batch_stats: bool,
-) -> (f64, f64) {
-    let n = planes.len();
-    let plane = |b: usize| (b * c + ch) * s..(b * c + ch + 1) * s;
-    // Plain loops (no iterator adaptors taking closures): they stay inside
-    // the AVX2 copy of this function.
-    let (mut sg, mut sgx) = (0.0, 0.0);
-    for b in 0..n {
-        let (a, d) = T::sums_g_gx(&g[plane(b)], &x[plane(b)], mean);
-        sg += a;
-        sgx += d;
-    }
-    let count = (n * s) as f64;
-    let a = weight * invstd;
-    let (bb, cc) = if batch_stats {
-        (-a * invstd * invstd * sgx / count, -a * sg / count)
-    } else {
-        (0.0, 0.0)
-    };
-    let (a, bb, cc, m) = (
-        T::from_f64_lossy(a),
-        T::from_f64_lossy(bb),
-        T::from_f64_lossy(cc),
-        T::from_f64_lossy(mean),
-    );
-    for (b, out) in planes.iter_mut().enumerate() {
-        let r = plane(b);
-        for ((o, &gv), &xv) in out.iter_mut().zip(&g[r.clone()]).zip(&x[r]) {
-            *o = a * gv + bb * (xv - m) + cc;
-        }
-    }
-    (sg, sgx)
-}
-
-avx2_dispatch! {
-    fn train_channel_fast<T: F64Sums>(x: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, weight: f64, bias: f64, eps: f64) -> (f64, f64) = train_channel;
-}
-avx2_dispatch! {
-    fn normalise_fast<T: Element>(x: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, mean: f64, invstd: f64, weight: f64, bias: f64) -> () = normalise;
-}
-avx2_dispatch! {
-    fn backward_channel_fast<T: F64Sums>(x: &[T], g: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, mean: f64, invstd: f64, weight: f64, batch_stats: bool) -> (f64, f64) = backward_channel;
-}
-
 impl Tensor {
     /// Batch normalisation by the batch's own statistics (training): per
     /// channel (dim 1) of an `N×C×…` tensor, the mean and biased variance
@@ -188,38 +57,38 @@ impl Tensor {
             "batch_norm: input of shape {:?} has no values per channel",
             self.shape()
         );
-        #[cfg(feature = "cuda")]
-        if let Some([x, w, b]) = crate::cuda::on_gpu("batch_norm", [self, weight, bias]) {
-            let [mean, var, invstd] = crate::cuda::batch_norm::stats(x, (n, c, s), eps);
-            let y = crate::cuda::batch_norm::apply(x, &mean, &invstd, w, b, (n, c, s));
-            let vector = |v| Tensor::from_cuda(v, vec![c]);
-            let stats = ChannelStats {
-                mean: vector(mean),
-                var: vector(var),
-                invstd: vector(invstd),
-                count: n * s,
-            };
-            return (Tensor::from_cuda(y, self.shape().to_vec()), stats);
+        match operands("batch_norm", [self, weight, bias]) {
+            Operands::Cpu([x, weight, bias]) => {
+                let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
+                let (y, stats) = cpu::train(x, (&w, &b), eps, (n, c, s));
+                let var: Vec<f64> = stats.iter().map(|p| p.1).collect();
+                let stats = ChannelStats {
+                    mean: Tensor::from_vec(stats.iter().map(|p| p.0).collect::<Vec<f64>>(), &[c]),
+                    invstd: Tensor::from_vec(
+                        var.iter()
+                            .map(|&v| cpu::invstd(v, eps))
+                            .collect::<Vec<f64>>(),
+                        &[c],
+                    ),
+                    var: Tensor::from_vec(var, &[c]),
+                    count: n * s,
+                };
+                (y, stats)
+            }
+            #[cfg(feature = "cuda")]
+            Operands::Cuda([x, w, b]) => {
+                let [mean, var, invstd] = cuda::stats(x, (n, c, s), eps);
+                let y = cuda::apply(x, &mean, &invstd, w, b, (n, c, s));
+                let vector = |v| Tensor::from_cuda(v, vec![c]);
+                let stats = ChannelStats {
+                    mean: vector(mean),
+                    var: vector(var),
+                    invstd: vector(invstd),
+                    count: n * s,
+                };
+                (Tensor::from_cuda(y, self.shape().to_vec()), stats)
+            }
         }
-        let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
-        let (y, stats) = crate::dispatch_dtype!(self.dtype(), T => {
-            let x = self.as_slice::<T>();
-            let (y, stats) = build_channels(n, c, s, 3 * x.len(), |ch, planes| {
-                train_channel_fast(x, planes, c, s, ch, w[ch], b[ch], eps)
-            });
-            (Tensor::from_vec(y, self.shape()), stats)
-        });
-        let var: Vec<f64> = stats.iter().map(|p| p.1).collect();
-        let stats = ChannelStats {
-            mean: Tensor::from_vec(stats.iter().map(|p| p.0).collect::<Vec<f64>>(), &[c]),
-            invstd: Tensor::from_vec(
-                var.iter().map(|&v| invstd(v, eps)).collect::<Vec<f64>>(),
-                &[c],
-            ),
-            var: Tensor::from_vec(var, &[c]),
-            count: n * s,
-        };
-        (y, stats)
     }
 
     /// `1 / sqrt(self + eps)` of a variance vector `[C]` (any element
@@ -231,13 +100,18 @@ impl Tensor {
             "batch_norm: variance of shape {:?} is not a vector [C]",
             self.shape()
         );
-        #[cfg(feature = "cuda")]
-        if let Some(v) = self.cuda_storage() {
-            let out = crate::cuda::batch_norm::invstd(v, eps);
-            return Tensor::from_cuda(out, self.shape().to_vec());
+        match operands("batch_norm_invstd", [self]) {
+            Operands::Cpu([var]) => {
+                let v: Vec<f64> = var
+                    .to_vec_f64()
+                    .iter()
+                    .map(|&v| cpu::invstd(v, eps))
+                    .collect();
+                Tensor::from_vec(v, var.shape())
+            }
+            #[cfg(feature = "cuda")]
+            Operands::Cuda([v]) => Tensor::from_cuda(cuda::invstd(v, eps), self.shape().to_vec()),
         }
-        let v: Vec<f64> = self.to_vec_f64().iter().map(|&v| invstd(v, eps)).collect();
-        Tensor::from_vec(v, self.shape())
     }
 
     /// `y = (x − mean)·invstd·weight + bias`, per channel, with given
@@ -255,22 +129,18 @@ impl Tensor {
         check_param("bias", bias, c, self);
         check_stat("mean", mean, c);
         check_stat("invstd", invstd, c);
-        #[cfg(feature = "cuda")]
-        if let Some([x, m, is, w, b]) =
-            crate::cuda::on_gpu("batch_norm", [self, mean, invstd, weight, bias])
-        {
-            let y = crate::cuda::batch_norm::apply(x, m, is, w, b, (n, c, s));
-            return Tensor::from_cuda(y, self.shape().to_vec());
+        match operands("batch_norm", [self, mean, invstd, weight, bias]) {
+            Operands::Cpu([x, mean, invstd, weight, bias]) => {
+                let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
+                let stats = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
+                cpu::apply(x, stats, (&w, &b), (n, c, s))
+            }
+            #[cfg(feature = "cuda")]
+            Operands::Cuda([x, m, is, w, b]) => Tensor::from_cuda(
+                cuda::apply(x, m, is, w, b, (n, c, s)),
+                self.shape().to_vec(),
+            ),
         }
-        let (w, b) = (weight.to_vec_f64(), bias.to_vec_f64());
-        let (mean, invstd) = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
-        crate::dispatch_dtype!(self.dtype(), T => {
-            let x = self.as_slice::<T>();
-            let (y, _) = build_channels(n, c, s, x.len(), |ch, planes| {
-                normalise_fast(x, planes, c, s, ch, mean[ch], invstd[ch], w[ch], b[ch])
-            });
-            Tensor::from_vec(y, self.shape())
-        })
     }
 
     /// Backward of batch normalisation at input `self`, upstream `g`:
@@ -299,41 +169,23 @@ impl Tensor {
         check_param("weight", weight, c, self);
         check_stat("mean", mean, c);
         check_stat("invstd", invstd, c);
-        #[cfg(feature = "cuda")]
-        if let Some([x, gs, m, is, w]) =
-            crate::cuda::on_gpu("batch_norm_backward", [self, g, mean, invstd, weight])
-        {
-            let [gx, gw, gb] =
-                crate::cuda::batch_norm::backward(x, gs, m, is, w, (n, c, s), batch_stats);
-            return (
-                Tensor::from_cuda(gx, self.shape().to_vec()),
-                Tensor::from_cuda(gw, vec![c]),
-                Tensor::from_cuda(gb, vec![c]),
-            );
+        match operands("batch_norm_backward", [self, g, mean, invstd, weight]) {
+            Operands::Cpu([x, g, mean, invstd, weight]) => {
+                let w = weight.to_vec_f64();
+                let stats = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
+                cpu::backward(x, g, stats, &w, (n, c, s), batch_stats)
+            }
+            #[cfg(feature = "cuda")]
+            Operands::Cuda([x, gs, m, is, w]) => {
+                let [gx, gw, gb] = cuda::backward(x, gs, m, is, w, (n, c, s), batch_stats);
+                (
+                    Tensor::from_cuda(gx, self.shape().to_vec()),
+                    Tensor::from_cuda(gw, vec![c]),
+                    Tensor::from_cuda(gb, vec![c]),
+                )
+            }
         }
-        let w = weight.to_vec_f64();
-        let (mean, invstd) = (mean.as_slice::<f64>(), invstd.as_slice::<f64>());
-        crate::dispatch_dtype!(self.dtype(), T => {
-            let x = self.as_slice::<T>();
-            let gs = g.as_slice::<T>();
-            let (gx, sums) = build_channels(n, c, s, 5 * x.len(), |ch, planes| {
-                backward_channel_fast(x, gs, planes, c, s, ch, mean[ch], invstd[ch], w[ch], batch_stats)
-            });
-            let gw: Vec<T> = (0..c)
-                .map(|ch| T::from_f64_lossy(sums[ch].1 * invstd[ch]))
-                .collect();
-            let gb: Vec<T> = sums.iter().map(|p| T::from_f64_lossy(p.0)).collect();
-            (
-                Tensor::from_vec(gx, self.shape()),
-                Tensor::from_vec(gw, &[c]),
-                Tensor::from_vec(gb, &[c]),
-            )
-        })
     }
-}
-
-fn invstd(var: f64, eps: f64) -> f64 {
-    1.0 / (var + eps).sqrt()
 }
 
 fn check_param(name: &str, p: &Tensor, c: usize, x: &Tensor) {
@@ -386,29 +238,22 @@ impl ChannelStats {
             self.count
         );
         let unbias = self.count as f64 / (self.count - 1) as f64;
-        #[cfg(feature = "cuda")]
-        if let Some([om, ov, m, v]) = crate::cuda::on_gpu(
+        match operands(
             "batch_norm: running statistics",
             [running_mean, running_var, &self.mean, &self.var],
         ) {
-            let (nm, nv) = crate::cuda::batch_norm::update_running(om, ov, m, v, momentum, unbias);
-            return (
-                Tensor::from_cuda(nm, vec![c]),
-                Tensor::from_cuda(nv, vec![c]),
-            );
+            Operands::Cpu([om, ov, m, v]) => (
+                cpu::blend_running(om, m, momentum, 1.0),
+                cpu::blend_running(ov, v, momentum, unbias),
+            ),
+            #[cfg(feature = "cuda")]
+            Operands::Cuda([om, ov, m, v]) => {
+                let (nm, nv) = cuda::update_running(om, ov, m, v, momentum, unbias);
+                (
+                    Tensor::from_cuda(nm, vec![c]),
+                    Tensor::from_cuda(nv, vec![c]),
+                )
+            }
         }
-        let blend = |old: &Tensor, new: &Tensor, scale: f64| {
-            let v: Vec<f64> = old
-                .to_vec_f64()
-                .iter()
-                .zip(new.as_slice::<f64>())
-                .map(|(o, b)| (1.0 - momentum) * o + momentum * b * scale)
-                .collect();
-            Tensor::from_vec(v, &[c]).to_dtype(old.dtype())
-        };
-        (
-            blend(running_mean, &self.mean, 1.0),
-            blend(running_var, &self.var, unbias),
-        )
     }
 }

@@ -1,7 +1,7 @@
 //! The tiled kernels against direct loops, on shapes that span several
 //! tiles (tile boundaries inside output rows, uneven channel groups).
 
-use super::{ConvParams, Geometry};
+use crate::descriptors::{ConvParams, Geometry};
 use crate::{DType, Rng, Tensor};
 
 /// Direct loops over one geometry: calls `f(x index, w index, y index)` for

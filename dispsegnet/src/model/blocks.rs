@@ -6,6 +6,7 @@ use layers::{BatchNorm2d, BatchNorm3d, Conv2d, Conv3d, ConvTranspose3d};
 use tensor::Rng;
 
 use super::config::LEAKY_SLOPE;
+use super::fold::{self, FoldCache};
 
 // Values are dropped as soon as the next layer has consumed them: Rust
 // keeps a statement's temporaries (and a shadowed `let`) alive to the end
@@ -26,6 +27,7 @@ pub struct Cba2d {
     pub conv: Conv2d,
     pub bn: BatchNorm2d,
     act: bool,
+    folded: FoldCache,
 }
 layers::impl_module!(Cba2d { conv, bn });
 
@@ -43,11 +45,24 @@ impl Cba2d {
             conv: Conv2d::new(cin, cout, k, s, d * (k / 2), d, false, rng),
             bn: BatchNorm2d::new(cout),
             act,
+            folded: FoldCache::default(),
         }
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = self.bn.forward(&self.conv.forward(x));
+        let y = if fold::applies(&self.bn) {
+            let (w, b) = self.folded.get(&self.conv.weight, &self.bn, 0);
+            let c = &self.conv;
+            x.conv2d(
+                &Var::constant(w),
+                Some(&Var::constant(b)),
+                c.stride,
+                c.padding,
+                c.dilation,
+            )
+        } else {
+            self.bn.forward(&self.conv.forward(x))
+        };
         if self.act {
             y.leaky_relu(LEAKY_SLOPE)
         } else {
@@ -61,6 +76,7 @@ pub struct Cba3d {
     pub conv: Conv3d,
     pub bn: BatchNorm3d,
     act: bool,
+    folded: FoldCache,
 }
 layers::impl_module!(Cba3d { conv, bn });
 
@@ -70,11 +86,24 @@ impl Cba3d {
             conv: Conv3d::new(cin, cout, k, s, k / 2, 1, false, rng),
             bn: BatchNorm3d::new(cout),
             act,
+            folded: FoldCache::default(),
         }
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = self.bn.forward(&self.conv.forward(x));
+        let y = if fold::applies(&self.bn) {
+            let (w, b) = self.folded.get(&self.conv.weight, &self.bn, 0);
+            let c = &self.conv;
+            x.conv3d(
+                &Var::constant(w),
+                Some(&Var::constant(b)),
+                c.stride,
+                c.padding,
+                c.dilation,
+            )
+        } else {
+            self.bn.forward(&self.conv.forward(x))
+        };
         if self.act {
             y.leaky_relu(LEAKY_SLOPE)
         } else {
@@ -169,6 +198,7 @@ impl Res2d {
 pub struct Deconv3d {
     pub conv: ConvTranspose3d,
     pub bn: BatchNorm3d,
+    folded: FoldCache,
 }
 layers::impl_module!(Deconv3d { conv, bn });
 
@@ -177,11 +207,20 @@ impl Deconv3d {
         Deconv3d {
             conv: ConvTranspose3d::new(cin, cout, 3, 2, 1, 1, false, rng),
             bn: BatchNorm3d::new(cout),
+            folded: FoldCache::default(),
         }
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = self.bn.forward(&self.conv.forward(x));
+        let y = if fold::applies(&self.bn) {
+            // A transposed convolution's weight is C_in × C_out × kernel.
+            let (w, b) = self.folded.get(&self.conv.weight, &self.bn, 1);
+            let c = &self.conv;
+            let (w, b) = (Var::constant(w), Var::constant(b));
+            x.conv_transpose3d(&w, Some(&b), c.stride, c.padding, c.output_padding)
+        } else {
+            self.bn.forward(&self.conv.forward(x))
+        };
         y.leaky_relu(LEAKY_SLOPE)
     }
 }

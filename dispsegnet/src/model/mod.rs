@@ -5,6 +5,7 @@
 mod blocks;
 mod config;
 mod cost;
+mod fold;
 mod heads;
 mod outputs;
 mod refine;

@@ -1,0 +1,117 @@
+//! Batch-norm folded into the convolution before it, for inference: in
+//! evaluation mode BN is the per-channel affine map `y·s + (β − μ·s)` with
+//! `s = γ / √(σ² + ε)`, so `bn(conv(x, W)) = conv(x, W·s) + (β − μ·s)`: one
+//! pass over the output instead of two, and no normalised copy. The folded
+//! weight and bias are made once per change of the weight or of the
+//! batch-norm's parameters and statistics (a change gives those tensors new
+//! storage, which is what the cache compares), not once per call.
+//!
+//! Only under `no_grad` with the batch-norm in evaluation mode: a forward
+//! that is differentiated keeps the two ops, so gradients reach γ and β.
+
+use std::sync::Mutex;
+
+use autograd::Var;
+use layers::BatchNorm;
+use tensor::{DType, Tensor};
+
+/// Whether a block should take its folded path now.
+pub(crate) fn applies<const D: usize>(bn: &BatchNorm<D>) -> bool {
+    !bn.is_training() && !autograd::is_grad_enabled()
+}
+
+/// The folded weight and bias of one conv → batch-norm pair, with the
+/// tensors they were made from.
+struct Folded {
+    from: [Tensor; 5],
+    weight: Tensor,
+    bias: Tensor,
+}
+
+/// One pair's folded parameters, remade when any input tensor changes.
+#[derive(Default)]
+pub(crate) struct FoldCache(Mutex<Option<Folded>>);
+
+impl FoldCache {
+    /// The weight and bias of the convolution equal to conv `weight` (no
+    /// bias) followed by `bn` in evaluation mode. `out_axis` is the weight's
+    /// output-channel axis (0 for a convolution, 1 for a transposed one).
+    pub(crate) fn get<const D: usize>(
+        &self,
+        weight: &Var,
+        bn: &BatchNorm<D>,
+        out_axis: usize,
+    ) -> (Tensor, Tensor) {
+        let from = [
+            weight.value(),
+            bn.weight.value(),
+            bn.bias.value(),
+            bn.running_mean.get(),
+            bn.running_var.get(),
+        ];
+        let mut cached = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(f) = cached.as_ref() {
+            if f.from.iter().zip(&from).all(|(a, b)| a.same_storage(b)) {
+                return (f.weight.clone(), f.bias.clone());
+            }
+        }
+        let (weight, bias) = fold(&from, bn.eps, out_axis);
+        *cached = Some(Folded {
+            from,
+            weight: weight.clone(),
+            bias: bias.clone(),
+        });
+        (weight, bias)
+    }
+}
+
+/// `W·s` and `β − μ·s`, computed in f64 and rounded once to the weight's
+/// element type.
+fn fold([w, gamma, beta, mean, var]: &[Tensor; 5], eps: f64, out_axis: usize) -> (Tensor, Tensor) {
+    let f64_of = |t: &Tensor| t.to_dtype(DType::F64);
+    let scale = f64_of(gamma).div(&f64_of(var).add_scalar(eps).sqrt());
+    let bias = f64_of(beta).sub(&f64_of(mean).mul(&scale));
+    let mut shape = vec![1; w.ndim()];
+    shape[out_axis] = scale.numel();
+    let weight = f64_of(w).mul(&scale.reshape(&shape));
+    (weight.to_dtype(w.dtype()), bias.to_dtype(w.dtype()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tensor::Rng;
+
+    #[test]
+    fn the_folded_convolution_is_the_convolution_then_batch_norm() {
+        let mut rng = Rng::new(5);
+        let x = Tensor::randn(&[2, 3, 6, 7], 0.0, 1.0, DType::F64, &mut rng);
+        let w = Tensor::randn(&[4, 3, 3, 3], 0.0, 1.0, DType::F64, &mut rng);
+        let stats: Vec<Tensor> = (0..4)
+            .map(|i| {
+                Tensor::rand_uniform(&[4], 0.5 + i as f64, 1.5 + i as f64, DType::F64, &mut rng)
+            })
+            .collect();
+        let (gamma, beta, mean, var) = (&stats[0], &stats[1], &stats[2], &stats[3]);
+        let p = tensor::ConvParams::new(&[1, 1], &[1, 1], &[1, 1]);
+        let want =
+            x.conv(&w, None, &p)
+                .batch_norm_apply(mean, &var.batch_norm_invstd(1e-5), gamma, beta);
+        let from = [
+            w.clone(),
+            gamma.clone(),
+            beta.clone(),
+            mean.clone(),
+            var.clone(),
+        ];
+        let (fw, fb) = fold(&from, 1e-5, 0);
+        let got = x.conv(&fw, Some(&fb), &p);
+        let err = got
+            .to_vec_f64()
+            .iter()
+            .zip(want.to_vec_f64())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-12, "folded differs by {err}");
+    }
+}

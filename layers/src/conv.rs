@@ -1,7 +1,8 @@
-//! Convolution modules: Conv2d, Conv3d and ConvTranspose3d, with PyTorch's
-//! layouts (`out × in × k…`; transposed: `in × out × k…`) and default
-//! initialisation (see `init`). Parameters are created in f32; convert a
-//! whole tree with `Module::to_dtype`.
+//! Convolution modules: `Conv<D>` over D = 2 or 3 spatial dims (`Conv2d`,
+//! `Conv3d`) and ConvTranspose3d, with PyTorch's layouts (`out × in × k…`;
+//! transposed: `in × out × k…`) and default initialisation (see `init`).
+//! Parameters are created in f32; convert a whole tree with
+//! `Module::to_dtype`.
 
 use autograd::Var;
 use tensor::{DType, Rng};
@@ -28,36 +29,40 @@ fn make_params(shape: &[usize], bias_len: usize, bias: bool, rng: &mut Rng) -> (
     (Var::param(w), b.map(Var::param))
 }
 
-/// 2-D convolution (PyTorch's `nn.Conv2d`, one group).
-pub struct Conv2d {
+/// Convolution over `D` spatial dims (PyTorch's `nn.Conv2d` and
+/// `nn.Conv3d`, one group): weight `out × in × k…`, bias `out`.
+pub struct Conv<const D: usize> {
     pub weight: Var,
     pub bias: Option<Var>,
-    pub stride: [usize; 2],
-    pub padding: [usize; 2],
-    pub dilation: [usize; 2],
+    pub stride: [usize; D],
+    pub padding: [usize; D],
+    pub dilation: [usize; D],
 }
 
-impl Conv2d {
+/// 2-D convolution (PyTorch's `nn.Conv2d`).
+pub type Conv2d = Conv<2>;
+/// 3-D convolution (PyTorch's `nn.Conv3d`).
+pub type Conv3d = Conv<3>;
+
+impl<const D: usize> Conv<D> {
     /// Arguments in the order of PyTorch's constructor.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         in_channels: usize,
         out_channels: usize,
-        kernel: impl Size<2>,
-        stride: impl Size<2>,
-        padding: impl Size<2>,
-        dilation: impl Size<2>,
+        kernel: impl Size<D>,
+        stride: impl Size<D>,
+        padding: impl Size<D>,
+        dilation: impl Size<D>,
         bias: bool,
         rng: &mut Rng,
-    ) -> Conv2d {
-        let k = kernel.dims();
-        let (weight, bias) = make_params(
-            &[out_channels, in_channels, k[0], k[1]],
-            out_channels,
-            bias,
-            rng,
-        );
-        Conv2d {
+    ) -> Conv<D> {
+        let shape: Vec<usize> = [out_channels, in_channels]
+            .into_iter()
+            .chain(kernel.dims())
+            .collect();
+        let (weight, bias) = make_params(&shape, out_channels, bias, rng);
+        Conv {
             weight,
             bias,
             stride: stride.dims(),
@@ -67,56 +72,7 @@ impl Conv2d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        x.conv2d(
-            &self.weight,
-            self.bias.as_ref(),
-            self.stride,
-            self.padding,
-            self.dilation,
-        )
-    }
-}
-
-/// 3-D convolution (PyTorch's `nn.Conv3d`, one group).
-pub struct Conv3d {
-    pub weight: Var,
-    pub bias: Option<Var>,
-    pub stride: [usize; 3],
-    pub padding: [usize; 3],
-    pub dilation: [usize; 3],
-}
-
-impl Conv3d {
-    /// Arguments in the order of PyTorch's constructor.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        in_channels: usize,
-        out_channels: usize,
-        kernel: impl Size<3>,
-        stride: impl Size<3>,
-        padding: impl Size<3>,
-        dilation: impl Size<3>,
-        bias: bool,
-        rng: &mut Rng,
-    ) -> Conv3d {
-        let k = kernel.dims();
-        let (weight, bias) = make_params(
-            &[out_channels, in_channels, k[0], k[1], k[2]],
-            out_channels,
-            bias,
-            rng,
-        );
-        Conv3d {
-            weight,
-            bias,
-            stride: stride.dims(),
-            padding: padding.dims(),
-            dilation: dilation.dims(),
-        }
-    }
-
-    pub fn forward(&self, x: &Var) -> Var {
-        x.conv3d(
+        x.conv(
             &self.weight,
             self.bias.as_ref(),
             self.stride,
@@ -183,24 +139,30 @@ impl ConvTranspose3d {
     }
 }
 
-macro_rules! conv_module {
-    ($ty:ty) => {
-        impl Module for $ty {
-            fn visit_params(&self, prefix: &str, f: &mut dyn FnMut(&str, &Var)) {
-                visit_weight_bias(&self.weight, &self.bias, prefix, f);
-            }
-            fn visit_buffers(&self, _prefix: &str, _f: &mut dyn FnMut(&str, &Buffer)) {}
-            fn set_training(&self, _training: bool) {}
-        }
-
-        impl Forward for $ty {
-            fn forward(&self, x: &Var) -> Var {
-                <$ty>::forward(self, x)
-            }
-        }
-    };
+impl<const D: usize> Module for Conv<D> {
+    fn visit_params(&self, prefix: &str, f: &mut dyn FnMut(&str, &Var)) {
+        visit_weight_bias(&self.weight, &self.bias, prefix, f);
+    }
+    fn visit_buffers(&self, _prefix: &str, _f: &mut dyn FnMut(&str, &Buffer)) {}
+    fn set_training(&self, _training: bool) {}
 }
 
-conv_module!(Conv2d);
-conv_module!(Conv3d);
-conv_module!(ConvTranspose3d);
+impl<const D: usize> Forward for Conv<D> {
+    fn forward(&self, x: &Var) -> Var {
+        Conv::forward(self, x)
+    }
+}
+
+impl Module for ConvTranspose3d {
+    fn visit_params(&self, prefix: &str, f: &mut dyn FnMut(&str, &Var)) {
+        visit_weight_bias(&self.weight, &self.bias, prefix, f);
+    }
+    fn visit_buffers(&self, _prefix: &str, _f: &mut dyn FnMut(&str, &Buffer)) {}
+    fn set_training(&self, _training: bool) {}
+}
+
+impl Forward for ConvTranspose3d {
+    fn forward(&self, x: &Var) -> Var {
+        ConvTranspose3d::forward(self, x)
+    }
+}

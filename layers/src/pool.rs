@@ -1,5 +1,5 @@
-//! Pooling and resizing modules (no parameters): MaxPool2d, AvgPool2d,
-//! ResizeBilinear and ResizeTrilinear.
+//! Pooling and resizing modules (no parameters): MaxPool2d, AvgPool2d and
+//! `ResizeLinear<D>` (ResizeBilinear, ResizeTrilinear).
 
 use autograd::Var;
 
@@ -58,45 +58,42 @@ impl AvgPool2d {
     }
 }
 
-/// Bilinear resize of `N×C×H×W` to `N×C×size` (PyTorch's
-/// `F.interpolate(mode="bilinear")`).
+/// Linear resize of `N×C×spatial…` (`D` = 2 or 3 spatial dims) to
+/// `N×C×size` (PyTorch's `F.interpolate(mode="bilinear")` and
+/// `mode="trilinear"`).
 #[derive(Copy, Clone, Debug)]
-pub struct ResizeBilinear {
-    pub size: [usize; 2],
+pub struct ResizeLinear<const D: usize> {
+    pub size: [usize; D],
     pub align_corners: bool,
 }
 
-impl ResizeBilinear {
-    pub fn new(size: [usize; 2], align_corners: bool) -> ResizeBilinear {
-        ResizeBilinear {
+/// Bilinear resize of `N×C×H×W`.
+pub type ResizeBilinear = ResizeLinear<2>;
+/// Trilinear resize of `N×C×D×H×W`.
+pub type ResizeTrilinear = ResizeLinear<3>;
+
+impl<const D: usize> ResizeLinear<D> {
+    pub fn new(size: [usize; D], align_corners: bool) -> ResizeLinear<D> {
+        ResizeLinear {
             size,
             align_corners,
         }
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        x.resize_bilinear(self.size, self.align_corners)
+        x.resize_linear(self.size, self.align_corners)
     }
 }
 
-/// Trilinear resize of `N×C×D×H×W` to `N×C×size` (PyTorch's
-/// `F.interpolate(mode="trilinear")`).
-#[derive(Copy, Clone, Debug)]
-pub struct ResizeTrilinear {
-    pub size: [usize; 3],
-    pub align_corners: bool,
+impl<const D: usize> Module for ResizeLinear<D> {
+    fn visit_params(&self, _prefix: &str, _f: &mut dyn FnMut(&str, &Var)) {}
+    fn visit_buffers(&self, _prefix: &str, _f: &mut dyn FnMut(&str, &Buffer)) {}
+    fn set_training(&self, _training: bool) {}
 }
 
-impl ResizeTrilinear {
-    pub fn new(size: [usize; 3], align_corners: bool) -> ResizeTrilinear {
-        ResizeTrilinear {
-            size,
-            align_corners,
-        }
-    }
-
-    pub fn forward(&self, x: &Var) -> Var {
-        x.resize_trilinear(self.size, self.align_corners)
+impl<const D: usize> Forward for ResizeLinear<D> {
+    fn forward(&self, x: &Var) -> Var {
+        ResizeLinear::forward(self, x)
     }
 }
 
@@ -115,4 +112,4 @@ macro_rules! stateless {
     )*};
 }
 
-stateless!(MaxPool2d, AvgPool2d, ResizeBilinear, ResizeTrilinear);
+stateless!(MaxPool2d, AvgPool2d);

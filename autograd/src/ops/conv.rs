@@ -14,7 +14,8 @@ fn parents<'a>(x: &'a Var, w: &'a Var, b: Option<&'a Var>) -> Vec<&'a Var> {
 }
 
 impl Var {
-    /// Convolution over 2 or 3 spatial axes (as given by `params`).
+    /// Convolution over 2 or 3 spatial axes (as given by `params`),
+    /// recorded as `name`.
     fn conv_nd(
         &self,
         name: &'static str,
@@ -51,6 +52,26 @@ impl Var {
         })
     }
 
+    /// Convolution over `D` spatial axes (2 or 3): `self` is
+    /// `N × C_in × spatial…`, `weight` is `C_out × C_in × kernel…`, `bias`
+    /// has `C_out` values. Recorded as `conv2d` or `conv3d`.
+    pub fn conv<const D: usize>(
+        &self,
+        weight: &Var,
+        bias: Option<&Var>,
+        stride: [usize; D],
+        padding: [usize; D],
+        dilation: [usize; D],
+    ) -> Var {
+        let name = match D {
+            2 => "conv2d",
+            3 => "conv3d",
+            _ => panic!("conv: {D} spatial axes; 2 or 3 are supported"),
+        };
+        let params = ConvParams::new(&stride, &padding, &dilation);
+        self.conv_nd(name, weight, bias, params)
+    }
+
     /// 2-D convolution: `self` is `N × C_in × H × W`, `weight` is
     /// `C_out × C_in × kH × kW`, `bias` has `C_out` values.
     pub fn conv2d(
@@ -61,8 +82,7 @@ impl Var {
         padding: [usize; 2],
         dilation: [usize; 2],
     ) -> Var {
-        let params = ConvParams::new(&stride, &padding, &dilation);
-        self.conv_nd("conv2d", weight, bias, params)
+        self.conv(weight, bias, stride, padding, dilation)
     }
 
     /// 3-D convolution: `self` is `N × C_in × D × H × W`, `weight` is
@@ -75,8 +95,7 @@ impl Var {
         padding: [usize; 3],
         dilation: [usize; 3],
     ) -> Var {
-        let params = ConvParams::new(&stride, &padding, &dilation);
-        self.conv_nd("conv3d", weight, bias, params)
+        self.conv(weight, bias, stride, padding, dilation)
     }
 
     /// 3-D transposed convolution: `self` is `N × C_in × D × H × W`,

@@ -2,7 +2,7 @@
 //! ResNet bottleneck, the 2-D and 3-D residual blocks and the 3-D deconv.
 
 use autograd::Var;
-use layers::{BatchNorm2d, BatchNorm3d, Conv2d, Conv3d, ConvTranspose3d};
+use layers::{BatchNorm, BatchNorm2d, BatchNorm3d, Conv, Conv2d, Conv3d, ConvTranspose3d};
 use tensor::Rng;
 
 use super::config::LEAKY_SLOPE;
@@ -20,14 +20,31 @@ fn residual(x: Var, y: Var) -> Var {
     sum.leaky_relu(LEAKY_SLOPE)
 }
 
-/// CBA (with `act`) or CB (without): conv k×k, stride s, dilation d,
-/// padding d·⌊k/2⌋, no bias → batch-norm (→ leaky ReLU 0.2).
-pub struct Cba2d {
-    pub conv: Conv2d,
-    pub bn: BatchNorm2d,
+/// CBA (with `act`) or CB (without) over `D` spatial dims: conv, no
+/// bias → batch-norm (→ leaky ReLU 0.2).
+pub struct Cba<const D: usize> {
+    pub conv: Conv<D>,
+    pub bn: BatchNorm<D>,
     act: bool,
 }
+
+/// The 2-D CBA / CB: conv k×k, stride s, dilation d, padding d·⌊k/2⌋.
+pub type Cba2d = Cba<2>;
+/// The 3-D CBA / CB: conv k×k×k, stride s, padding ⌊k/2⌋.
+pub type Cba3d = Cba<3>;
 layers::impl_module!(Cba2d { conv, bn });
+layers::impl_module!(Cba3d { conv, bn });
+
+impl<const D: usize> Cba<D> {
+    pub fn forward(&self, x: &Var) -> Var {
+        let y = self.bn.forward(&self.conv.forward(x));
+        if self.act {
+            y.leaky_relu(LEAKY_SLOPE)
+        } else {
+            y
+        }
+    }
+}
 
 impl Cba2d {
     pub fn new(
@@ -39,46 +56,20 @@ impl Cba2d {
         act: bool,
         rng: &mut Rng,
     ) -> Cba2d {
-        Cba2d {
+        Cba {
             conv: Conv2d::new(cin, cout, k, s, d * (k / 2), d, false, rng),
             bn: BatchNorm2d::new(cout),
             act,
         }
     }
-
-    pub fn forward(&self, x: &Var) -> Var {
-        let y = self.bn.forward(&self.conv.forward(x));
-        if self.act {
-            y.leaky_relu(LEAKY_SLOPE)
-        } else {
-            y
-        }
-    }
 }
-
-/// The 3-D CBA / CB: conv k×k×k, stride s, padding ⌊k/2⌋, no bias.
-pub struct Cba3d {
-    pub conv: Conv3d,
-    pub bn: BatchNorm3d,
-    act: bool,
-}
-layers::impl_module!(Cba3d { conv, bn });
 
 impl Cba3d {
     pub fn new(cin: usize, cout: usize, k: usize, s: usize, act: bool, rng: &mut Rng) -> Cba3d {
-        Cba3d {
+        Cba {
             conv: Conv3d::new(cin, cout, k, s, k / 2, 1, false, rng),
             bn: BatchNorm3d::new(cout),
             act,
-        }
-    }
-
-    pub fn forward(&self, x: &Var) -> Var {
-        let y = self.bn.forward(&self.conv.forward(x));
-        if self.act {
-            y.leaky_relu(LEAKY_SLOPE)
-        } else {
-            y
         }
     }
 }

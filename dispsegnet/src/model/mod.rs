@@ -14,7 +14,7 @@ mod trunk;
 use autograd::Var;
 use tensor::{PadMode, Rng, View};
 
-pub use blocks::{Bottleneck, Cba2d, Cba3d, Deconv3d, Res2d, Res3d};
+pub use blocks::{Bottleneck, Cba, Cba2d, Cba3d, Deconv3d, Res2d, Res3d};
 pub use config::{ConfigError, ModelConfig, Preset, LEAKY_SLOPE, SIZE_MULTIPLE};
 pub use cost::CostNet;
 pub use heads::{Psp, StereoHead};

@@ -274,13 +274,13 @@ pub fn save_png(panels: &[Panel], path: &Path) -> anyhow::Result<()> {
     write_png(&render(panels, 960, 320), path)
 }
 
-/// Write `img` as a PNG, atomically.
+/// Write `img` as a PNG, atomically (encoded in memory, then
+/// `layers::write_atomic`).
 pub fn write_png(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
-    let tmp = path.with_extension("png.tmp");
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| anyhow::anyhow!("{}: cannot write plot ({e})", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .map_err(|e| anyhow::anyhow!("{}: cannot write plot ({e})", path.display()))?;
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| anyhow::anyhow!("{}: cannot encode plot ({e})", path.display()))?;
+    layers::write_atomic(path, bytes.get_ref())?;
     Ok(())
 }
 

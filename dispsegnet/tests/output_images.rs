@@ -147,3 +147,28 @@ fn wrong_sizes_name_the_file_and_the_buffer() {
     assert!(!p.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_png_is_replaced_whole_or_not_at_all() {
+    let dir = temp("atomic");
+    let p = dir.join("d.png");
+    write_disparity_png(&p, &[1.0; 8], 4, 2).unwrap();
+    write_disparity_png(&p, &[2.0; 4], 2, 2).unwrap();
+    let back = read_gray16(&p).unwrap();
+    assert_eq!((back.width, back.height), (2, 2));
+    // A folder where the file should go: the write fails, naming the file,
+    // and leaves the folder as it was and no temporary file beside it.
+    let blocked = dir.join("blocked.png");
+    std::fs::create_dir(&blocked).unwrap();
+    let e = write_disparity_png(&blocked, &[1.0; 4], 2, 2).unwrap_err();
+    assert!(matches!(e, OutputError::Write(_)), "{e}");
+    assert!(e.to_string().contains("blocked.png"), "{e}");
+    assert!(blocked.is_dir());
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["blocked.png", "d.png"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

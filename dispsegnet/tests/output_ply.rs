@@ -257,7 +257,7 @@ fn bad_inputs_name_the_file_and_write_nothing() {
     let under = dir.join("file/c.ply");
     let e = write_point_cloud(&under, &src, PlyFormat::Ascii).unwrap_err();
     assert!(
-        matches!(e, OutputError::Write { .. }) && e.to_string().contains("file/c.ply"),
+        matches!(e, OutputError::Write(_)) && e.to_string().contains("file/c.ply"),
         "{e}"
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -6,8 +6,9 @@
 //! writes: f32 or f64 tensors (cast to the module's type), `num_batches_tracked`
 //! entries ignored. It is strict by default: every missing, unexpected,
 //! wrongly shaped or wrongly typed tensor is reported together in one error.
-//! Saving writes a temporary file beside the target, syncs it, and renames it
-//! over the target, so an interrupted save never leaves a broken checkpoint.
+//! Saving goes through [`write_atomic`](crate::write_atomic) (a temporary
+//! file beside the target, synced, renamed over it), so an interrupted save
+//! never leaves a broken checkpoint.
 
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
@@ -18,6 +19,7 @@ use autograd::Var;
 use safetensors::{Dtype, SafeTensors, View};
 use tensor::{CpuStorage, Tensor};
 
+use crate::atomic_file::write_atomic;
 use crate::module::{Buffer, Module};
 use crate::optim::{Adam, AdamState};
 
@@ -133,8 +135,12 @@ pub enum CheckpointError {
         path: PathBuf,
         error: std::io::Error,
     },
-    #[error("{}: cannot write: {reason}", path.display())]
-    Write { path: PathBuf, reason: String },
+    /// The file system refused the save (from `write_atomic`: the message
+    /// names the file and the stage that failed).
+    #[error("{0}")]
+    Write(std::io::Error),
+    #[error("{}: cannot serialise the tensors: {reason}", path.display())]
+    Serialize { path: PathBuf, reason: String },
     #[error("{}: not a valid safetensors file: {reason}", path.display())]
     Corrupt { path: PathBuf, reason: String },
     #[error("{}: metadata '{key}': {reason}", path.display())]
@@ -542,11 +548,11 @@ pub fn save(
         info.insert(ADAM_CONFIG_KEY.to_string(), config.to_string());
     }
     let bytes = safetensors::serialize(tensors.iter().map(|(n, r)| (n.as_str(), r)), Some(info))
-        .map_err(|e| CheckpointError::Write {
+        .map_err(|e| CheckpointError::Serialize {
             path: path.to_path_buf(),
             reason: e.to_string(),
         })?;
-    write_atomic(path, &bytes)
+    write_atomic(path, &bytes).map_err(CheckpointError::Write)
 }
 
 /// Read `path` and load it into `module` (strictly) and, when given, `adam`;
@@ -562,49 +568,4 @@ pub fn load(
         ckpt.load_optimizer(adam)?;
     }
     Ok(ckpt.metadata())
-}
-
-/// Write `bytes` to `path.tmp-<pid>` beside `path`, sync it, rename it over
-/// `path`, and sync the folder.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    use std::io::Write;
-    let err = |what: &str, e: std::io::Error| CheckpointError::Write {
-        path: path.to_path_buf(),
-        reason: format!("{what}: {e}"),
-    };
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| CheckpointError::Write {
-            path: path.to_path_buf(),
-            reason: "the path names no file".to_string(),
-        })?
-        .to_string_lossy();
-    let tmp = path.with_file_name(format!("{file_name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f =
-            std::fs::File::create(&tmp).map_err(|e| err("creating the temporary file", e))?;
-        f.write_all(bytes)
-            .map_err(|e| err("writing the temporary file", e))?;
-        f.sync_all()
-            .map_err(|e| err("syncing the temporary file", e))?;
-        std::fs::rename(&tmp, path).map_err(|e| err("renaming the temporary file", e))
-    })();
-    if result.is_err() {
-        // Best effort: the temporary file may not even exist.
-        let _ = std::fs::remove_file(&tmp);
-        return result;
-    }
-    // Make the rename itself durable (a folder opens read-only on Unix).
-    #[cfg(unix)]
-    if let Some(dir) = path.parent() {
-        let dir = if dir.as_os_str().is_empty() {
-            Path::new(".")
-        } else {
-            dir
-        };
-        std::fs::File::open(dir)
-            .and_then(|d| d.sync_all())
-            .map_err(|e| err("syncing the folder", e))?;
-    }
-    Ok(())
 }

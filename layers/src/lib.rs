@@ -1,8 +1,10 @@
 //! `layers`: neural-network modules with named parameters (dotted like
 //! PyTorch's), PyTorch's default initialisation, Adam with a step schedule,
-//! and safetensors checkpoints that load PyTorch state dicts.
+//! safetensors checkpoints that load PyTorch state dicts, and
+//! [`write_atomic`], through which every file written whole is written.
 
 pub mod activation;
+pub mod atomic_file;
 pub mod checkpoint;
 pub mod conv;
 pub mod init;
@@ -15,6 +17,7 @@ pub mod sequential;
 pub mod size;
 
 pub use activation::LeakyReLU;
+pub use atomic_file::write_atomic;
 pub use autograd::Var;
 pub use checkpoint::{Checkpoint, CheckpointError, Mismatch};
 pub use conv::{Conv, Conv2d, Conv3d, ConvTranspose3d};

@@ -483,7 +483,7 @@ fn bad_optimizer_state() {
 fn save_fails_cleanly_into_a_missing_folder() {
     let path = scratch("nofolder").join("absent").join("x.safetensors");
     let err = checkpoint::save(&path, &toy(1), None, &BTreeMap::new()).unwrap_err();
-    assert!(matches!(err, CheckpointError::Write { .. }));
+    assert!(matches!(err, CheckpointError::Write(_)), "{err}");
     assert!(err.to_string().contains(&path.display().to_string()));
 }
 

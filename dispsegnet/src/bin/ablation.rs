@@ -191,8 +191,7 @@ fn run(args: &Args) -> Result<()> {
     bar.finish_and_clear();
     let md = markdown(&runs, &seeds, &args.data_name(), args.steps);
     let write = |name: &str, bytes: &[u8]| {
-        layers::checkpoint::write_atomic(&args.out.join(name), bytes)
-            .with_context(|| format!("writing {name}"))
+        layers::write_atomic(&args.out.join(name), bytes).with_context(|| format!("writing {name}"))
     };
     write("ablation.md", md.as_bytes())?;
     write(

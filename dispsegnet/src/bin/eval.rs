@@ -169,8 +169,7 @@ fn run(args: &Args) -> Result<()> {
     bar.finish_and_clear();
     print_report(&report);
     let json = serde_json::to_string_pretty(&report)?;
-    layers::checkpoint::write_atomic(&args.out, json.as_bytes())
-        .with_context(|| "writing the figures")?;
+    layers::write_atomic(&args.out, json.as_bytes()).with_context(|| "writing the figures")?;
     println!("\nfigures written to {}", args.out.display());
     Ok(())
 }

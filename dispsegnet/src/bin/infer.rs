@@ -89,7 +89,7 @@ fn write_raw(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
         .collect();
     let data = safetensors::serialize(views, None)
         .with_context(|| format!("{}: cannot encode", path.display()))?;
-    layers::checkpoint::write_atomic(path, &data)?;
+    layers::write_atomic(path, &data)?;
     Ok(())
 }
 

@@ -6,10 +6,11 @@ use std::path::Path;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
 
-use super::{check_len, make_parent, OutputError};
+use super::{check_len, write_file, OutputError};
 use crate::data::labels::{IGNORE, NUM_CLASSES, PALETTE};
 
-/// Encodes in memory, then writes, so that every I/O error is reported.
+/// Encodes in memory, then writes atomically, so that every I/O error is
+/// reported and no reader sees half a file.
 fn save_png(
     path: &Path,
     buf: &[u8],
@@ -20,9 +21,8 @@ fn save_png(
     let mut bytes = Vec::new();
     PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Adaptive)
         .write_image(buf, width as u32, height as u32, color)
-        .map_err(|e| OutputError::write(path, e.to_string()))?;
-    make_parent(path)?;
-    std::fs::write(path, bytes).map_err(|e| OutputError::write(path, e.to_string()))
+        .map_err(|e| OutputError::input(path, format!("cannot encode the PNG: {e}")))?;
+    write_file(path, &bytes)
 }
 
 /// A usable disparity: finite and positive (0, negative, NaN: none).

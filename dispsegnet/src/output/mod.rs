@@ -25,21 +25,15 @@ pub enum OutputError {
     /// The inputs cannot make this file (sizes, values, camera).
     #[error("{path}: not written: {msg}")]
     Input { path: PathBuf, msg: String },
-    /// The file system refused.
-    #[error("{path}: cannot write ({msg})")]
-    Write { path: PathBuf, msg: String },
+    /// The file system refused; the message names the file (and, from
+    /// `layers::write_atomic`, the stage that failed).
+    #[error("{0}")]
+    Write(std::io::Error),
 }
 
 impl OutputError {
     fn input(path: &Path, msg: String) -> Self {
         OutputError::Input {
-            path: path.to_path_buf(),
-            msg,
-        }
-    }
-
-    fn write(path: &Path, msg: String) -> Self {
-        OutputError::Write {
             path: path.to_path_buf(),
             msg,
         }
@@ -72,12 +66,21 @@ fn check_len(
     Ok(())
 }
 
-/// Creates the parent folder of `path`.
-fn make_parent(path: &Path) -> Result<(), OutputError> {
-    match path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => {
-            std::fs::create_dir_all(dir).map_err(|e| OutputError::write(path, e.to_string()))
-        }
-        _ => Ok(()),
+/// Creates the parent folder of `path`, then writes `bytes` to it
+/// atomically (a reader never sees half a file, and a failed write leaves
+/// an earlier file whole).
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| {
+            OutputError::Write(std::io::Error::new(
+                e.kind(),
+                format!(
+                    "{}: cannot write: creating the folder {}: {e}",
+                    path.display(),
+                    dir.display()
+                ),
+            ))
+        })?;
     }
+    layers::write_atomic(path, bytes).map_err(OutputError::Write)
 }

@@ -9,7 +9,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::{check_len, make_parent, OutputError};
+use super::{check_len, write_file, OutputError};
 
 /// Pixels with disparity at or below this (far away, where depth is least
 /// certain) are left out, as in the paper's 3-D models.
@@ -144,7 +144,6 @@ pub fn write_point_cloud(
             }
         }
     }
-    make_parent(path)?;
-    std::fs::write(path, bytes).map_err(|e| OutputError::write(path, e.to_string()))?;
+    write_file(path, &bytes)?;
     Ok(points.len())
 }

@@ -57,7 +57,7 @@ pub fn refuse_existing_run(out: &Path) -> Result<()> {
 }
 
 /// Delete the temporary files of saves that a killed run left behind
-/// (`step-N.safetensors.tmp-PID`; see `layers::checkpoint::write_atomic`).
+/// (`step-N.safetensors.tmp-PID`; see `layers::write_atomic`).
 fn remove_partial_saves(dir: &Path) -> Result<()> {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return Ok(());

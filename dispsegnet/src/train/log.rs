@@ -164,7 +164,7 @@ impl Log {
                 file
             }
             None => {
-                layers::checkpoint::write_atomic(&path, b"")?;
+                layers::write_atomic(&path, b"")?;
                 OpenOptions::new()
                     .append(true)
                     .open(&path)

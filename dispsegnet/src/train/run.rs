@@ -90,7 +90,7 @@ fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
     );
     write_dataset(&dir, &synth, cfg.synth_count, cfg.seed, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    std::fs::write(&marker, b"").with_context(|| format!("{}: cannot write", marker.display()))?;
+    layers::write_atomic(&marker, b"")?;
     Ok(training)
 }
 
@@ -367,9 +367,9 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
         checkpoint: last_ckpt.expect("the last step writes a checkpoint"),
     };
     let path = cfg.out.join("summary.json");
-    layers::checkpoint::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    layers::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     let eval_path = cfg.out.join("validation.json");
-    layers::checkpoint::write_atomic(
+    layers::write_atomic(
         &eval_path,
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;

@@ -1,11 +1,11 @@
 //! Per-op time and memory profile of the ops recorded through `Var`.
 //!
-//! While a profile is on (`start`, or `DISPSEGNET_PROFILE=1` for a whole
-//! process), each forward op and each backward closure waits for its
-//! device, so the time between two marks is the op's own; the pool's bytes
-//! in use are read at each mark, so the report also names the op during
-//! which memory peaked. The waits make everything slower: profile a run
-//! apart from the one you time.
+//! While a profile is on (`start` on this thread, or `set_enabled(true)`
+//! for the first thread of the process that records an op), each forward
+//! op and each backward closure waits for its device, so the time between
+//! two marks is the op's own; the pool's bytes in use are read at each
+//! mark, so the report also names the op during which memory peaked. The
+//! waits make everything slower: profile a run apart from the one you time.
 //!
 //! A forward op is charged the time since the previous mark, which covers
 //! the kernels its caller queued to compute the value it records (and any
@@ -13,6 +13,7 @@
 
 use std::cell::RefCell;
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use tensor::{device, Device};
@@ -57,21 +58,26 @@ pub fn finish() -> Option<Report> {
     PROFILE.with(|p| p.borrow_mut().take()).map(Report::from)
 }
 
-/// Whether ops on this thread are being profiled.
-pub(crate) fn active() -> bool {
-    env_requested_once();
-    PROFILE.with(|p| p.borrow().is_some())
+/// A profile asked for the whole process, not yet started on a thread.
+static REQUESTED: AtomicBool = AtomicBool::new(false);
+
+/// Profile the process's ops (the application's switch, e.g. from its
+/// environment; off by default): after `set_enabled(true)`, the first
+/// thread that records an op starts its profile, as `start` would there.
+/// `set_enabled(false)` withdraws a request no thread has taken up yet; a
+/// profile already running goes on until `finish`.
+pub fn set_enabled(on: bool) {
+    REQUESTED.store(on, Ordering::Relaxed);
 }
 
-/// `DISPSEGNET_PROFILE=1` starts a profile on the first thread that asks.
-fn env_requested_once() {
-    use std::sync::Once;
-    static ENV: Once = Once::new();
-    ENV.call_once(|| {
-        if std::env::var("DISPSEGNET_PROFILE").is_ok_and(|v| v == "1") {
-            start();
-        }
-    });
+/// Whether ops on this thread are being profiled.
+pub(crate) fn active() -> bool {
+    // One thread takes the request (the load keeps the common case, no
+    // request, free of a read-modify-write).
+    if REQUESTED.load(Ordering::Relaxed) && REQUESTED.swap(false, Ordering::Relaxed) {
+        start();
+    }
+    PROFILE.with(|p| p.borrow().is_some())
 }
 
 /// Wait for `dev`, then charge the time since the last mark to `name`.

@@ -11,5 +11,6 @@ pub mod model;
 pub mod output;
 pub mod plot;
 pub mod postprocess;
+pub mod settings;
 pub mod train;
 pub mod weights;

@@ -126,6 +126,7 @@ fn finished(cfg: &TrainConfig) -> Result<bool> {
 }
 
 fn main() -> ExitCode {
+    dispsegnet::settings::apply_env();
     dispsegnet::cli::exit_code(run(&Args::parse()))
 }
 

@@ -175,5 +175,6 @@ fn run(args: &Args) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    dispsegnet::settings::apply_env();
     dispsegnet::cli::exit_code(run(&Args::parse()))
 }

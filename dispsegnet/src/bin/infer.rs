@@ -196,5 +196,6 @@ fn run(args: &Args) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    dispsegnet::settings::apply_env();
     dispsegnet::cli::exit_code(run(&Args::parse()))
 }

@@ -169,12 +169,12 @@ fn run(args: &Args) -> Result<()> {
     bar.finish_and_clear();
     print_report(&report);
     let json = serde_json::to_string_pretty(&report)?;
-    layers::checkpoint::write_atomic(&args.out, json.as_bytes())
-        .with_context(|| "writing the figures")?;
+    layers::write_atomic(&args.out, json.as_bytes()).with_context(|| "writing the figures")?;
     println!("\nfigures written to {}", args.out.display());
     Ok(())
 }
 
 fn main() -> ExitCode {
+    dispsegnet::settings::apply_env();
     dispsegnet::cli::exit_code(run(&Args::parse()))
 }

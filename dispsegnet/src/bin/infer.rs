@@ -89,7 +89,7 @@ fn write_raw(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
         .collect();
     let data = safetensors::serialize(views, None)
         .with_context(|| format!("{}: cannot encode", path.display()))?;
-    layers::checkpoint::write_atomic(path, &data)?;
+    layers::write_atomic(path, &data)?;
     Ok(())
 }
 
@@ -196,5 +196,6 @@ fn run(args: &Args) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    dispsegnet::settings::apply_env();
     dispsegnet::cli::exit_code(run(&Args::parse()))
 }

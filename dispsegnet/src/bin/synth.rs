@@ -10,23 +10,14 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Parser;
 use dispsegnet::data::synth::{generate, pair_name, write_dataset, SynthConfig};
+use dispsegnet::train::parse_size;
 use indicatif::{ProgressBar, ProgressStyle};
 
-fn parse_size(s: &str) -> Result<(usize, usize), String> {
-    let (h, w) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("'{s}' is not HxW (e.g. 256x512)"))?;
-    let h: usize = h
-        .trim()
-        .parse()
-        .map_err(|_| format!("height '{h}' in '{s}' is not a whole number"))?;
-    let w: usize = w
-        .trim()
-        .parse()
-        .map_err(|_| format!("width '{w}' in '{s}' is not a whole number"))?;
-    if h < 8 || w < 8 {
-        return Err(format!("size {h}x{w} is too small (at least 8x8)"));
-    }
+/// `--size`: HxW as every program reads it, and within the sizes the
+/// generator makes (8x8 at least).
+fn parse_image_size(s: &str) -> anyhow::Result<(usize, usize)> {
+    let (h, w) = parse_size(s)?;
+    SynthConfig::new(h, w).validate()?;
     Ok((h, w))
 }
 
@@ -60,7 +51,7 @@ struct Args {
     #[arg(long, value_name = "N", default_value_t = 200)]
     count: usize,
     /// Image size, height x width.
-    #[arg(long, value_name = "HxW", value_parser = parse_size, default_value = "256x512")]
+    #[arg(long, value_name = "HxW", value_parser = parse_image_size, default_value = "256x512")]
     size: (usize, usize),
     /// Seed; the same seed gives the same pairs.
     #[arg(long, value_name = "S", default_value_t = 0)]
@@ -147,11 +138,12 @@ mod tests {
 
     #[test]
     fn flags_are_checked() {
-        assert_eq!(parse_size("256x512"), Ok((256, 512)));
-        assert_eq!(parse_size("64X128"), Ok((64, 128)));
-        assert!(parse_size("256").unwrap_err().contains("not HxW"));
-        assert!(parse_size("4x4").unwrap_err().contains("too small"));
-        assert!(parse_size("ax4").unwrap_err().contains("height 'a'"));
+        let size = |s: &str| parse_image_size(s).map_err(|e| e.to_string());
+        assert_eq!(size("256x512"), Ok((256, 512)));
+        assert_eq!(size("64X128"), Ok((64, 128)));
+        assert!(size("256").unwrap_err().contains("'256' is not a size HxW"));
+        assert!(size("4x4").unwrap_err().contains("4x4 is too small"));
+        assert!(size("ax4").unwrap_err().contains("height 'a'"));
         assert_eq!(parse_max_disp("64"), Ok(64.0));
         assert!(parse_max_disp("300").is_err() && parse_max_disp("x").is_err());
         assert!(parse_positive("0").is_err() && parse_positive("-1").is_err());

@@ -308,17 +308,47 @@ mod preset_name {
     }
 }
 
-/// Parse `HxW` (e.g. `128x256`).
-pub fn parse_size(s: &str) -> Result<(usize, usize), String> {
+/// A value that is not a size `HxW`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SizeError {
+    /// No `x` between the height and the width.
+    #[error("'{0}' is not a size HxW (height x width in pixels, e.g. 128x256)")]
+    NotHxW(String),
+    /// The height or the width is empty.
+    #[error("'{value}' is not a size HxW (height x width in pixels, e.g. 128x256): the {side} is missing")]
+    Missing { value: String, side: &'static str },
+    /// The height or the width is not a whole number.
+    #[error("'{value}' is not a size HxW (height x width in pixels, e.g. 128x256): the {side} '{text}' is not a whole number")]
+    NotANumber {
+        value: String,
+        side: &'static str,
+        text: String,
+    },
+}
+
+/// Parses a size `HxW`, height then width in pixels: `128x256`, `64X128`,
+/// spaces around either number allowed (`128 x 256`). Every program's size
+/// flag reads it; 0 parses, and whoever uses the size says what is too
+/// small.
+pub fn parse_size(s: &str) -> Result<(usize, usize), SizeError> {
     let (h, w) = s
         .split_once(['x', 'X'])
-        .ok_or_else(|| format!("'{s}': expected a size HxW, e.g. 128x256"))?;
-    let num = |v: &str| {
-        v.trim()
-            .parse::<usize>()
-            .map_err(|_| format!("'{s}': expected a size HxW, e.g. 128x256"))
+        .ok_or_else(|| SizeError::NotHxW(s.to_string()))?;
+    let num = |text: &str, side| {
+        let text = text.trim();
+        if text.is_empty() {
+            return Err(SizeError::Missing {
+                value: s.to_string(),
+                side,
+            });
+        }
+        text.parse::<usize>().map_err(|_| SizeError::NotANumber {
+            value: s.to_string(),
+            side,
+            text: text.to_string(),
+        })
     };
-    Ok((num(h)?, num(w)?))
+    Ok((num(h, "height")?, num(w, "width")?))
 }
 
 #[cfg(test)]
@@ -342,9 +372,62 @@ mod tests {
 
     #[test]
     fn sizes_parse() {
+        // As train, eval, ablation and bench-model read them.
         assert_eq!(parse_size("128x256"), Ok((128, 256)));
-        assert!(parse_size("128").is_err());
-        assert!(parse_size("ax2").is_err());
+        assert_eq!(parse_size("0x64"), Ok((0, 64)));
+        // As synth read them: either case of x, spaces around the numbers.
+        assert_eq!(parse_size("256x512"), Ok((256, 512)));
+        assert_eq!(parse_size("64X128"), Ok((64, 128)));
+        assert_eq!(parse_size(" 32 x 64 "), Ok((32, 64)));
+        assert_eq!(parse_size("4x4"), Ok((4, 4)));
+    }
+
+    #[test]
+    fn bad_sizes_name_the_value_and_the_form() {
+        let message = |s: &str| parse_size(s).unwrap_err().to_string();
+        assert_eq!(parse_size("128"), Err(SizeError::NotHxW("128".into())));
+        assert_eq!(
+            message("128"),
+            "'128' is not a size HxW (height x width in pixels, e.g. 128x256)"
+        );
+        assert_eq!(
+            message("ax4"),
+            "'ax4' is not a size HxW (height x width in pixels, e.g. 128x256): \
+             the height 'a' is not a whole number"
+        );
+        assert_eq!(
+            message("64x"),
+            "'64x' is not a size HxW (height x width in pixels, e.g. 128x256): \
+             the width is missing"
+        );
+        for (bad, side) in [("x256", "height"), (" x 8", "height"), ("x", "height")] {
+            assert_eq!(
+                parse_size(bad),
+                Err(SizeError::Missing {
+                    value: bad.into(),
+                    side
+                }),
+                "{bad}"
+            );
+        }
+        for (bad, side, text) in [
+            ("64x-1", "width", "-1"),
+            ("1.5x8", "height", "1.5"),
+            ("8x8x8", "width", "8x8"),
+            ("a b x 8", "height", "a b"),
+        ] {
+            assert_eq!(
+                parse_size(bad),
+                Err(SizeError::NotANumber {
+                    value: bad.into(),
+                    side,
+                    text: text.into()
+                }),
+                "{bad}"
+            );
+            assert!(message(bad).contains(&format!("'{bad}'")), "{bad}");
+        }
+        assert!(message("").contains("not a size HxW"));
     }
 
     #[test]

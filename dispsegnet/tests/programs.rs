@@ -49,13 +49,23 @@ fn train_resume_eval_infer() {
             .unwrap();
     // The generated pairs have ground truth and labels: every figure is a
     // number (a `null` would be a figure that was not measured).
-    for key in ["steps", "seconds", "d1_all", "d1_noc", "epe", "miou"] {
+    for key in [
+        "steps",
+        "seconds",
+        "steps_per_second",
+        "d1_all",
+        "d1_noc",
+        "epe",
+        "miou",
+    ] {
         assert!(
             summary.get(key).is_some_and(|v| v.is_number()),
             "summary.json: {key} is {:?}, not a number",
             summary.get(key)
         );
     }
+    let speed = summary["steps_per_second"].as_f64().unwrap();
+    assert!(speed > 0.0, "summary.json: steps_per_second {speed}");
     assert!(std::fs::read_dir(straight.join("samples")).unwrap().count() > 0);
 
     // Two steps, then resume from that checkpoint for the other two.

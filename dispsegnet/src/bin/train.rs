@@ -195,9 +195,10 @@ fn run(args: &Args) -> anyhow::Result<()> {
     let s = train(&cfg, args.resume.as_deref(), args.quiet)?;
     let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
     println!(
-        "trained {} steps in {:.0} s: D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
+        "trained {} steps in {:.0} s ({:.2} steps/s): D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
         s.steps,
         s.seconds,
+        s.steps_per_second,
         pct(s.d1_all),
         pct(s.d1_noc),
         s.epe.map_or("n/a".into(), |e| format!("{e:.3} px")),

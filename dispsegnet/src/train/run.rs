@@ -31,6 +31,9 @@ use super::step::StepOutcome;
 pub struct Summary {
     pub steps: u64,
     pub seconds: f64,
+    /// Training speed of this process: its steps over the time they took
+    /// (data loading included; validation and checkpoints not).
+    pub steps_per_second: f64,
     pub d1_all: Option<f64>,
     pub d1_noc: Option<f64>,
     pub epe: Option<f64>,
@@ -283,6 +286,7 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
 
     model.train();
     let mut last_ckpt = resume.map(Path::to_path_buf);
+    let mut step_seconds = 0.0;
     for step in start + 1..=cfg.steps {
         let t0 = Instant::now();
         let samples = (0..replicas.count())
@@ -307,12 +311,14 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
             adam.step();
         }
         adam.zero_grad();
+        let seconds = t0.elapsed().as_secs_f64();
+        step_seconds += seconds;
         log.push(Record::Step(StepRecord {
             step,
             loss,
             terms: values.clone(),
             lr: adam.lr(),
-            seconds: t0.elapsed().as_secs_f64(),
+            seconds,
             skipped,
         }))?;
         let get = |kind: &str| {
@@ -359,6 +365,7 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
     let summary = Summary {
         steps: cfg.steps,
         seconds: start_time.elapsed().as_secs_f64(),
+        steps_per_second: (cfg.steps - start) as f64 / step_seconds.max(f64::MIN_POSITIVE),
         d1_all: report.raw.d1_all,
         d1_noc: report.raw.d1_noc,
         epe: report.raw.epe,

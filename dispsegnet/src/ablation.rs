@@ -231,7 +231,7 @@ pub fn markdown(runs: &[RunFigures], seeds: &[u64], data: &str, steps: u64) -> S
 
 /// `ablation.png`: D1-all per row, the bar at the mean over the seeds and
 /// the whisker from the lowest to the highest seed.
-pub fn write_chart(runs: &[RunFigures], path: &Path) -> Result<()> {
+pub fn write_chart(runs: &[RunFigures], path: &Path) -> Result<(), crate::Error> {
     let bars: Vec<Bar> = ROWS
         .iter()
         .map(|row| {

@@ -11,6 +11,10 @@
 //! must the inputs. Batch-norm runs in whatever mode the model is in; in
 //! training mode every evaluation updates the running statistics, so they
 //! are put back (with the parameters) when the audit ends.
+//!
+//! An audit fails with [`Error::AuditEmpty`], [`Error::AuditUnknownName`],
+//! [`Error::AuditNotFloat64`] or, where the gradients disagree,
+//! [`Error::AuditMismatch`].
 
 use autograd::{grad, gradcheck, no_grad, GradcheckError, GradcheckOptions, Var};
 use layers::Module;
@@ -18,24 +22,7 @@ use tensor::{DType, Tensor};
 
 use crate::loss::{Detached, LossInputs, LossTerms, LossWeights};
 use crate::model::{DispSegNet, Outputs, ViewOutputs};
-
-/// Why an audit failed.
-#[derive(Debug, thiserror::Error)]
-pub enum AuditError {
-    #[error("gradient audit: {0} is {1}; the audit needs float64")]
-    NotFloat64(String, DType),
-    #[error("gradient audit: no parameter or output named '{0}'")]
-    UnknownName(String),
-    #[error("gradient audit: nothing to check (no names given)")]
-    Empty,
-    /// The analytic and numeric gradients disagree. `location` names the
-    /// parameter or output (and element, in full mode).
-    #[error("gradient audit failed at {location}: {source}")]
-    Mismatch {
-        location: String,
-        source: GradcheckError,
-    },
-}
+use crate::Error;
 
 /// The output names an audit accepts: `<output>.<view>` with output
 /// `disp_init`, `disp`, `logits` or `embedding_lo` (the embedding at 1/8,
@@ -67,15 +54,15 @@ fn output_slot<'a>(o: &'a mut Outputs, name: &str) -> Option<&'a mut Var> {
     })
 }
 
-fn check_f64(what: &str, t: &Tensor) -> Result<(), AuditError> {
+fn check_f64(what: &str, t: &Tensor) -> Result<(), Error> {
     if t.dtype() == DType::F64 {
         Ok(())
     } else {
-        Err(AuditError::NotFloat64(what.to_string(), t.dtype()))
+        Err(Error::AuditNotFloat64(what.to_string(), t.dtype()))
     }
 }
 
-fn check_inputs(inputs: &LossInputs) -> Result<(), AuditError> {
+fn check_inputs(inputs: &LossInputs) -> Result<(), Error> {
     check_f64("the left image", &inputs.left)?;
     check_f64("the right image", &inputs.right)
 }
@@ -115,9 +102,9 @@ pub fn audit_params(
     weights: &LossWeights,
     names: &[&str],
     opts: &GradcheckOptions,
-) -> Result<(), AuditError> {
+) -> Result<(), Error> {
     if names.is_empty() {
-        return Err(AuditError::Empty);
+        return Err(Error::AuditEmpty);
     }
     check_inputs(inputs)?;
     let all = model.named_params();
@@ -127,7 +114,7 @@ pub fn audit_params(
             .iter()
             .find(|(n, _)| n == name)
             .map(|(_, p)| p.clone())
-            .ok_or_else(|| AuditError::UnknownName(name.to_string()))?;
+            .ok_or_else(|| Error::AuditUnknownName(name.to_string()))?;
         check_f64(name, &p.value())?;
         params.push(p);
     }
@@ -189,7 +176,7 @@ pub fn audit_params(
         b.set(t);
     }
     let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    result.map_err(|source| AuditError::Mismatch {
+    result.map_err(|source| Error::AuditMismatch {
         location: locate(&names, &shapes, &source),
         source,
     })
@@ -204,9 +191,9 @@ pub fn audit_outputs(
     weights: &LossWeights,
     names: &[&str],
     opts: &GradcheckOptions,
-) -> Result<(), AuditError> {
+) -> Result<(), Error> {
     if names.is_empty() {
-        return Err(AuditError::Empty);
+        return Err(Error::AuditEmpty);
     }
     check_inputs(inputs)?;
     let buffers: Vec<Tensor> = model.named_buffers().iter().map(|(_, b)| b.get()).collect();
@@ -223,7 +210,7 @@ pub fn audit_outputs(
     for &name in names {
         let mut probe = fixed.clone();
         let t = output_slot(&mut probe, name)
-            .ok_or_else(|| AuditError::UnknownName(name.to_string()))?
+            .ok_or_else(|| Error::AuditUnknownName(name.to_string()))?
             .value();
         check_f64(name, &t)?;
         start.push(t);
@@ -237,7 +224,7 @@ pub fn audit_outputs(
         }
         LossTerms::compute_with(&o, inputs, weights, &mut detached.clone()).total(weights)
     };
-    gradcheck(loss_of, &start, opts).map_err(|source| AuditError::Mismatch {
+    gradcheck(loss_of, &start, opts).map_err(|source| Error::AuditMismatch {
         location: match &source.input_index {
             Some(i) => format!("{}{i:?}", names[source.input]),
             None => format!("{} (a random projection)", names[source.input]),

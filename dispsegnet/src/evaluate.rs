@@ -9,10 +9,11 @@ use serde::Serialize;
 use tensor::{DType, Device, Tensor};
 
 use crate::data::labels::CLASS_NAMES;
-use crate::data::{DataError, Dataset, StereoSample};
+use crate::data::{Dataset, StereoSample};
 use crate::metrics::{ConfusionMatrix, DisparityErrors, StereoMetrics, NUM_CLASSES};
 use crate::model::DispSegNet;
 use crate::postprocess::postprocess;
+use crate::Error;
 
 /// What the network predicts for one pair, at the pair's resolution.
 pub struct Prediction {
@@ -170,8 +171,8 @@ pub fn evaluate(
     ds: &dyn Dataset,
     indices: impl IntoIterator<Item = usize>,
     post: bool,
-    mut on_pair: impl FnMut(&StereoSample, &Prediction) -> Result<(), DataError>,
-) -> Result<EvalReport, DataError> {
+    mut on_pair: impl FnMut(&StereoSample, &Prediction) -> Result<(), Error>,
+) -> Result<EvalReport, Error> {
     let dtype = model_dtype(model);
     let mut raw = StereoMetrics::default();
     let mut processed = StereoMetrics::default();

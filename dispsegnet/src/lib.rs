@@ -4,6 +4,7 @@ pub mod ablation;
 pub mod audit;
 pub mod cli;
 pub mod data;
+mod error;
 pub mod evaluate;
 pub mod loss;
 pub mod metrics;
@@ -14,3 +15,5 @@ pub mod postprocess;
 pub mod settings;
 pub mod train;
 pub mod weights;
+
+pub use error::Error;

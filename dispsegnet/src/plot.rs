@@ -8,6 +8,8 @@ use std::path::Path;
 use font8x8::legacy::BASIC_LEGACY;
 use image::{Rgb, RgbImage};
 
+use crate::Error;
+
 /// One named curve of (x, y) points.
 #[derive(Clone, Debug, Default)]
 pub struct Series {
@@ -270,18 +272,20 @@ pub fn render_bars(title: &str, bars: &[Bar], width: u32, height: u32) -> RgbIma
 }
 
 /// Render and write a PNG, atomically (a reader never sees half a file).
-pub fn save_png(panels: &[Panel], path: &Path) -> anyhow::Result<()> {
+pub fn save_png(panels: &[Panel], path: &Path) -> Result<(), Error> {
     write_png(&render(panels, 960, 320), path)
 }
 
 /// Write `img` as a PNG, atomically (encoded in memory, then
 /// `layers::write_atomic`).
-pub fn write_png(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
+pub fn write_png(img: &RgbImage, path: &Path) -> Result<(), Error> {
     let mut bytes = std::io::Cursor::new(Vec::new());
     img.write_to(&mut bytes, image::ImageFormat::Png)
-        .map_err(|e| anyhow::anyhow!("{}: cannot encode plot ({e})", path.display()))?;
-    layers::write_atomic(path, bytes.get_ref())?;
-    Ok(())
+        .map_err(|e| Error::NotWritten {
+            path: path.to_path_buf(),
+            msg: format!("cannot encode the plot: {e}"),
+        })?;
+    layers::write_atomic(path, bytes.get_ref()).map_err(Error::Write)
 }
 
 #[cfg(test)]

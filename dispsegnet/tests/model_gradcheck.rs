@@ -2,9 +2,10 @@
 //! respect to every parameter (in training mode) and to every output.
 
 use autograd::GradcheckOptions;
-use dispsegnet::audit::{audit_outputs, audit_params, AuditError, OUTPUT_NAMES};
+use dispsegnet::audit::{audit_outputs, audit_params, OUTPUT_NAMES};
 use dispsegnet::loss::{LossInputs, LossWeights};
 use dispsegnet::model::{DispSegNet, Preset};
+use dispsegnet::Error;
 use layers::Module;
 use tensor::{DType, Rng, Tensor};
 
@@ -91,19 +92,19 @@ fn audit_refuses_what_it_cannot_check() {
     let opts = GradcheckOptions::fast();
     assert!(matches!(
         audit_params(&model, &x, &w, &["trunk.nothing"], &opts),
-        Err(AuditError::UnknownName(n)) if n == "trunk.nothing"
+        Err(Error::AuditUnknownName(n)) if n == "trunk.nothing"
     ));
     assert!(matches!(
         audit_outputs(&model, &x, &w, &["disp.middle"], &opts),
-        Err(AuditError::UnknownName(_))
+        Err(Error::AuditUnknownName(_))
     ));
     assert!(matches!(
         audit_params(&model, &x, &w, &[], &opts),
-        Err(AuditError::Empty)
+        Err(Error::AuditEmpty)
     ));
     model.to_dtype(DType::F32);
     assert!(matches!(
         audit_params(&model, &x, &w, &["seg.classifier.bias"], &opts),
-        Err(AuditError::NotFloat64(..))
+        Err(Error::AuditNotFloat64(..))
     ));
 }

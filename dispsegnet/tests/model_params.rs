@@ -128,7 +128,11 @@ fn bad_configs_are_refused_with_the_field_named() {
         .err()
         .expect("an empty layer2 is refused");
     assert!(err.to_string().contains("layer2"), "{err}");
-    assert!("huge".parse::<Preset>().unwrap_err().contains("huge"));
+    assert!("huge"
+        .parse::<Preset>()
+        .unwrap_err()
+        .to_string()
+        .contains("huge"));
 }
 
 #[test]

@@ -6,8 +6,8 @@ use dispsegnet::data::labels::PALETTE;
 use dispsegnet::data::png_io::{read_disparity, read_gray16, read_rgb8};
 use dispsegnet::output::{
     write_disparity_color_png, write_disparity_png, write_error_map_png, write_segmentation_png,
-    OutputError,
 };
+use dispsegnet::Error;
 
 fn temp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("dispsegnet_out_{}_{name}", std::process::id()));
@@ -78,7 +78,7 @@ fn segmentation_uses_the_cityscapes_palette() {
     bad[7] = 19;
     let e = write_segmentation_png(&bad_path, &bad, 5, 4).unwrap_err();
     let s = e.to_string();
-    assert!(matches!(e, OutputError::Input { .. }), "{s}");
+    assert!(matches!(e, Error::NotWritten { .. }), "{s}");
     assert!(
         s.contains("bad.png") && s.contains("value 19 at (x 2, y 1)"),
         "{s}"
@@ -117,7 +117,7 @@ fn wrong_sizes_name_the_file_and_the_buffer() {
     let dir = temp("sizes");
     let p = dir.join("x.png");
     let d = [1.0f32; 6];
-    let checks: Vec<(Result<(), OutputError>, &str)> = vec![
+    let checks: Vec<(Result<(), Error>, &str)> = vec![
         (
             write_disparity_png(&p, &d, 4, 2),
             "disparity has 6 values, expected 8 for 4x2",
@@ -161,7 +161,7 @@ fn a_png_is_replaced_whole_or_not_at_all() {
     let blocked = dir.join("blocked.png");
     std::fs::create_dir(&blocked).unwrap();
     let e = write_disparity_png(&blocked, &[1.0; 4], 2, 2).unwrap_err();
-    assert!(matches!(e, OutputError::Write(_)), "{e}");
+    assert!(matches!(e, Error::Write(_)), "{e}");
     assert!(e.to_string().contains("blocked.png"), "{e}");
     assert!(blocked.is_dir());
     let mut names: Vec<String> = std::fs::read_dir(&dir)

@@ -2,7 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
-use dispsegnet::output::{write_point_cloud, CloudSource, OutputError, PlyFormat};
+use dispsegnet::output::{write_point_cloud, CloudSource, PlyFormat};
+use dispsegnet::Error;
 
 /// One vertex as read back: x, y, z, r, g, b, class.
 #[derive(Debug, Clone, PartialEq)]
@@ -248,7 +249,7 @@ fn bad_inputs_name_the_file_and_write_nothing() {
     for (bad, msg) in cases {
         let e = write_point_cloud(&path, &bad, PlyFormat::Ascii).unwrap_err();
         let s = e.to_string();
-        assert!(matches!(e, OutputError::Input { .. }), "{s}");
+        assert!(matches!(e, Error::NotWritten { .. }), "{s}");
         assert!(s.contains("x.ply") && s.contains(msg), "{s}");
         assert!(!path.exists());
     }
@@ -257,7 +258,7 @@ fn bad_inputs_name_the_file_and_write_nothing() {
     let under = dir.join("file/c.ply");
     let e = write_point_cloud(&under, &src, PlyFormat::Ascii).unwrap_err();
     assert!(
-        matches!(e, OutputError::Write(_)) && e.to_string().contains("file/c.ply"),
+        matches!(e, Error::Write(_)) && e.to_string().contains("file/c.ply"),
         "{e}"
     );
     let _ = std::fs::remove_dir_all(&dir);

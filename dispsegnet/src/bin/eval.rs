@@ -54,7 +54,7 @@ struct Args {
 }
 
 /// `train --data`'s forms, or a plain folder (its layout guessed).
-fn parse_data(s: &str) -> Result<DataSource, String> {
+fn parse_data(s: &str) -> Result<DataSource, dispsegnet::Error> {
     if s == "synthetic" || s.starts_with("kitti:") || s.starts_with("cityscapes:") {
         s.parse()
     } else if std::path::Path::new(s).join("leftImg8bit").is_dir() {

@@ -11,6 +11,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::{Stage, Term};
+use crate::Error;
 
 /// One column of the paper's loss table.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -46,6 +47,11 @@ impl TableTerm {
             TableTerm::RefSmoothness => "ref.s",
             TableTerm::Segmentation => "seg",
         }
+    }
+
+    /// Every term's name, in the paper's column order.
+    pub fn names() -> [&'static str; 7] {
+        TableTerm::ALL.map(TableTerm::name)
     }
 
     /// The stage and loss of a stage term; None for `seg`.
@@ -132,20 +138,14 @@ impl fmt::Display for LossSet {
 }
 
 impl FromStr for LossSet {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
         let mut set = BTreeSet::new();
         for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             let term = TableTerm::ALL
                 .into_iter()
                 .find(|t| t.name() == part)
-                .ok_or_else(|| {
-                    let names: Vec<&str> = TableTerm::ALL.iter().map(|t| t.name()).collect();
-                    format!(
-                        "unknown loss term '{part}' (the terms: {})",
-                        names.join(", ")
-                    )
-                })?;
+                .ok_or_else(|| Error::UnknownLossTerm(part.to_string()))?;
             set.insert(term);
         }
         Ok(LossSet(set))
@@ -179,7 +179,7 @@ mod tests {
             "init.p,init.c,init.r,ref.p,ref.c,ref.s,seg"
         );
         assert_eq!("".parse::<LossSet>().unwrap(), LossSet::of(&[]));
-        let e = "init.p,ref.x".parse::<LossSet>().unwrap_err();
+        let e = "init.p,ref.x".parse::<LossSet>().unwrap_err().to_string();
         assert!(e.contains("ref.x") && e.contains("ref.s"), "{e}");
     }
 

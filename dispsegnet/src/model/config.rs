@@ -4,6 +4,8 @@
 use std::fmt;
 use std::str::FromStr;
 
+use crate::Error;
+
 /// The two presets of SPEC §6.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
@@ -29,22 +31,15 @@ impl fmt::Display for Preset {
 }
 
 impl FromStr for Preset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Preset, String> {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Preset, Error> {
         match s {
             "paper" => Ok(Preset::Paper),
             "tiny" => Ok(Preset::Tiny),
-            other => Err(format!(
-                "unknown preset '{other}' (expected 'paper' or 'tiny')"
-            )),
+            other => Err(Error::UnknownPreset(other.to_string())),
         }
     }
 }
-
-/// A model configuration that cannot be built; the message names the field.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{0}")]
-pub struct ConfigError(pub String);
 
 /// Every size of the network. Build one from a preset and change fields to
 /// experiment; `validate` says what does not fit.
@@ -151,8 +146,9 @@ impl ModelConfig {
         })
     }
 
-    /// Is every size usable? The message names the field that is not.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    /// Is every size usable? The error ([`Error::ModelConfig`]) names the
+    /// field that is not.
+    pub fn validate(&self) -> Result<(), Error> {
         let positive = [
             ("width", self.width),
             ("features", self.features),
@@ -163,19 +159,17 @@ impl ModelConfig {
             ("classes", self.classes),
         ];
         if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
-            return Err(ConfigError(format!(
-                "model config: {name} must be positive"
-            )));
+            return Err(Error::ModelConfig(format!("{name} must be positive")));
         }
         if let Some(i) = self.blocks.iter().position(|&b| b == 0) {
-            return Err(ConfigError(format!(
-                "model config: layer{} needs at least one block",
+            return Err(Error::ModelConfig(format!(
+                "layer{} needs at least one block",
                 i + 1
             )));
         }
         if !self.maxdisp.is_multiple_of(SIZE_MULTIPLE) {
-            return Err(ConfigError(format!(
-                "model config: maxdisp {} is not a multiple of {SIZE_MULTIPLE}",
+            return Err(Error::ModelConfig(format!(
+                "maxdisp {} is not a multiple of {SIZE_MULTIPLE}",
                 self.maxdisp
             )));
         }

@@ -15,7 +15,7 @@ use autograd::Var;
 use tensor::{PadMode, Rng, View};
 
 pub use blocks::{Bottleneck, Cba, Cba2d, Cba3d, Deconv3d, Res2d, Res3d};
-pub use config::{ConfigError, ModelConfig, Preset, LEAKY_SLOPE, SIZE_MULTIPLE};
+pub use config::{ModelConfig, Preset, LEAKY_SLOPE, SIZE_MULTIPLE};
 pub use cost::CostNet;
 pub use heads::{Psp, StereoHead};
 pub use outputs::{Outputs, ViewOutputs};
@@ -50,7 +50,7 @@ impl DispSegNet {
     /// A network with PyTorch's default initialisation drawn from `seed`,
     /// in float32 and training mode (convert with `Module::to_dtype`,
     /// switch with `Module::eval`).
-    pub fn new(config: ModelConfig, seed: u64) -> Result<DispSegNet, ConfigError> {
+    pub fn new(config: ModelConfig, seed: u64) -> Result<DispSegNet, crate::Error> {
         config.validate()?;
         let mut rng = Rng::new(seed);
         let rng = &mut rng;

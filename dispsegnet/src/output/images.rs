@@ -6,8 +6,9 @@ use std::path::Path;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
 
-use super::{check_len, write_file, OutputError};
+use super::{check_len, not_written, write_file};
 use crate::data::labels::{IGNORE, NUM_CLASSES, PALETTE};
+use crate::Error;
 
 /// Encodes in memory, then writes atomically, so that every I/O error is
 /// reported and no reader sees half a file.
@@ -17,11 +18,11 @@ fn save_png(
     width: usize,
     height: usize,
     color: ExtendedColorType,
-) -> Result<(), OutputError> {
+) -> Result<(), Error> {
     let mut bytes = Vec::new();
     PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Adaptive)
         .write_image(buf, width as u32, height as u32, color)
-        .map_err(|e| OutputError::input(path, format!("cannot encode the PNG: {e}")))?;
+        .map_err(|e| not_written(path, format!("cannot encode the PNG: {e}")))?;
     write_file(path, &bytes)
 }
 
@@ -39,7 +40,7 @@ pub fn write_disparity_png(
     disp: &[f32],
     width: usize,
     height: usize,
-) -> Result<(), OutputError> {
+) -> Result<(), Error> {
     check_len(path, "disparity", disp.len(), 1, width, height)?;
     let bytes: Vec<u8> = disp
         .iter()
@@ -91,12 +92,12 @@ pub fn write_disparity_color_png(
     width: usize,
     height: usize,
     max_disp: Option<f32>,
-) -> Result<(), OutputError> {
+) -> Result<(), Error> {
     check_len(path, "disparity", disp.len(), 1, width, height)?;
     let max = match max_disp {
         Some(m) if m.is_finite() && m > 0.0 => m,
         Some(m) => {
-            return Err(OutputError::input(
+            return Err(not_written(
                 path,
                 format!("maximum disparity {m} must be positive"),
             ))
@@ -118,7 +119,7 @@ pub fn write_segmentation_png(
     train_ids: &[u8],
     width: usize,
     height: usize,
-) -> Result<(), OutputError> {
+) -> Result<(), Error> {
     check_len(path, "segmentation", train_ids.len(), 1, width, height)?;
     let mut rgb = Vec::with_capacity(3 * train_ids.len());
     for (i, &t) in train_ids.iter().enumerate() {
@@ -127,7 +128,7 @@ pub fn write_segmentation_png(
         } else if (t as usize) < NUM_CLASSES {
             rgb.extend(PALETTE[t as usize]);
         } else {
-            return Err(OutputError::input(
+            return Err(not_written(
                 path,
                 format!(
                     "value {t} at (x {}, y {}) is not a train id (0..=18, or 255)",
@@ -180,7 +181,7 @@ pub fn write_error_map_png(
     gt_noc: Option<&[f32]>,
     width: usize,
     height: usize,
-) -> Result<(), OutputError> {
+) -> Result<(), Error> {
     check_len(path, "disparity", disp.len(), 1, width, height)?;
     check_len(path, "ground truth (occ)", gt_occ.len(), 1, width, height)?;
     if let Some(noc) = gt_noc {

@@ -3,14 +3,18 @@
 //! palette, an error map against ground truth, and a PLY point cloud.
 //!
 //! Every function takes plain slices (row-major, `width × height`) and the
-//! path to write, creates missing parent folders, and returns an error that
-//! names the file: buffers of the wrong size or values that cannot be drawn
-//! are refused before anything is written.
+//! path to write, creates missing parent folders, writes the file
+//! atomically, and returns an error that names the file: buffers of the
+//! wrong size or values that cannot be drawn are refused before anything is
+//! written ([`Error::NotWritten`]); a file system that refuses gives
+//! [`Error::Write`].
 
 mod images;
 mod ply;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use crate::Error;
 
 pub use images::{
     write_disparity_color_png, write_disparity_png, write_error_map_png, write_segmentation_png,
@@ -19,24 +23,11 @@ pub use ply::{write_point_cloud, CloudSource, PlyFormat, MIN_DISPARITY};
 
 pub(crate) use images::false_color;
 
-/// Why an output file was not written.
-#[derive(Debug, thiserror::Error)]
-pub enum OutputError {
-    /// The inputs cannot make this file (sizes, values, camera).
-    #[error("{path}: not written: {msg}")]
-    Input { path: PathBuf, msg: String },
-    /// The file system refused; the message names the file (and, from
-    /// `layers::write_atomic`, the stage that failed).
-    #[error("{0}")]
-    Write(std::io::Error),
-}
-
-impl OutputError {
-    fn input(path: &Path, msg: String) -> Self {
-        OutputError::Input {
-            path: path.to_path_buf(),
-            msg,
-        }
+/// The inputs cannot make the file at `path` ([`Error::NotWritten`]).
+fn not_written(path: &Path, msg: String) -> Error {
+    Error::NotWritten {
+        path: path.to_path_buf(),
+        msg,
     }
 }
 
@@ -49,19 +40,16 @@ fn check_len(
     per_pixel: usize,
     width: usize,
     height: usize,
-) -> Result<(), OutputError> {
+) -> Result<(), Error> {
     let expected = width * height * per_pixel;
     if len != expected {
-        return Err(OutputError::input(
+        return Err(not_written(
             path,
             format!("{what} has {len} values, expected {expected} for {width}x{height} (WxH)"),
         ));
     }
     if width == 0 || height == 0 {
-        return Err(OutputError::input(
-            path,
-            format!("empty image ({width}x{height})"),
-        ));
+        return Err(not_written(path, format!("empty image ({width}x{height})")));
     }
     Ok(())
 }
@@ -69,10 +57,10 @@ fn check_len(
 /// Creates the parent folder of `path`, then writes `bytes` to it
 /// atomically (a reader never sees half a file, and a failed write leaves
 /// an earlier file whole).
-fn write_file(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), Error> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| {
-            OutputError::Write(std::io::Error::new(
+            Error::Write(std::io::Error::new(
                 e.kind(),
                 format!(
                     "{}: cannot write: creating the folder {}: {e}",
@@ -82,5 +70,5 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
             ))
         })?;
     }
-    layers::write_atomic(path, bytes).map_err(OutputError::Write)
+    layers::write_atomic(path, bytes).map_err(Error::Write)
 }

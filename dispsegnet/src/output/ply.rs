@@ -9,7 +9,8 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::{check_len, write_file, OutputError};
+use super::{check_len, not_written, write_file};
+use crate::Error;
 
 /// Pixels with disparity at or below this (far away, where depth is least
 /// certain) are left out, as in the paper's 3-D models.
@@ -47,7 +48,7 @@ struct Point {
 }
 
 impl CloudSource<'_> {
-    fn check(&self, path: &Path) -> Result<(), OutputError> {
+    fn check(&self, path: &Path) -> Result<(), Error> {
         let (w, h) = (self.width, self.height);
         check_len(path, "disparity", self.disparity.len(), 1, w, h)?;
         check_len(path, "colour image", self.rgb.len(), 3, w, h)?;
@@ -56,10 +57,7 @@ impl CloudSource<'_> {
         }
         for (what, v) in [("focal length", self.focal), ("baseline", self.baseline)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(OutputError::input(
-                    path,
-                    format!("{what} {v} must be positive"),
-                ));
+                return Err(not_written(path, format!("{what} {v} must be positive")));
             }
         }
         Ok(())
@@ -117,7 +115,7 @@ pub fn write_point_cloud(
     path: &Path,
     src: &CloudSource,
     format: PlyFormat,
-) -> Result<usize, OutputError> {
+) -> Result<usize, Error> {
     src.check(path)?;
     let points = src.points();
     let mut bytes = header(format, points.len(), src).into_bytes();

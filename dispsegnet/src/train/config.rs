@@ -9,6 +9,7 @@ use tensor::{Device, View};
 
 use crate::loss::{segmentation_name, term_name, LossSet, LossWeights, TableTerm};
 use crate::model::{ModelConfig, Preset};
+use crate::Error;
 
 use super::replicas::ParallelConfig;
 
@@ -25,11 +26,14 @@ pub enum DataSource {
 }
 
 impl FromStr for DataSource {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let path = |p: &str, kind: &str| {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        let path = |p: &str, kind: &'static str| {
             if p.is_empty() {
-                Err(format!("'{s}': give the folder after '{kind}:'"))
+                Err(Error::DataSourceWithoutFolder {
+                    given: s.to_string(),
+                    kind,
+                })
             } else {
                 Ok(PathBuf::from(p))
             }
@@ -38,10 +42,17 @@ impl FromStr for DataSource {
             None if s == "synthetic" => Ok(DataSource::Synthetic),
             Some(("kitti", p)) => path(p, "kitti").map(DataSource::Kitti),
             Some(("cityscapes", p)) => path(p, "cityscapes").map(DataSource::Cityscapes),
-            _ => Err(format!(
-                "unknown data source '{s}' (expected synthetic, kitti:PATH or cityscapes:PATH)"
-            )),
+            _ => Err(Error::UnknownDataSource(s.to_string())),
         }
+    }
+}
+
+/// A setting (a flag and its value, as `train` takes them) that cannot
+/// work, and why.
+fn setting(setting: impl Into<String>, problem: impl Into<String>) -> Error {
+    Error::Setting {
+        setting: setting.into(),
+        problem: problem.into(),
     }
 }
 
@@ -214,14 +225,16 @@ impl TrainConfig {
         out
     }
 
-    /// Sizes that cannot work, named by their flag.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Sizes that cannot work: an [`Error::Setting`] naming the flag
+    /// and its value.
+    pub fn validate(&self) -> Result<(), Error> {
         let (ch, cw) = self.crop;
+        let crop = format!("--crop {ch}x{cw}");
         if ch == 0 || cw == 0 {
-            return Err(format!("--crop {ch}x{cw}: both sides must be positive"));
+            return Err(setting(crop, "both sides must be positive"));
         }
         if let Some(why) = self.model_config().training_size_problem(ch, cw) {
-            return Err(format!("--crop {ch}x{cw}: too small to train on: {why}"));
+            return Err(setting(crop, format!("too small to train on: {why}")));
         }
         if let Some((flag, w)) = self
             .weights
@@ -229,47 +242,64 @@ impl TrainConfig {
             .into_iter()
             .find(|(_, w)| !(w.is_finite() && *w >= 0.0))
         {
-            return Err(format!("--{flag} {w}: a loss weight must be a number >= 0"));
+            return Err(setting(
+                format!("--{flag} {w}"),
+                "a loss weight must be a number >= 0",
+            ));
         }
         if self.steps == 0 {
-            return Err("--steps 0: nothing to train".into());
+            return Err(setting("--steps 0", "nothing to train"));
         }
         if self.losses.is_empty() {
-            let names: Vec<&str> = TableTerm::ALL.iter().map(|t| t.name()).collect();
-            return Err(format!(
-                "--losses: no loss term left to train on (give at least one of {})",
-                names.join(", ")
+            return Err(setting(
+                "--losses",
+                format!(
+                    "no loss term left to train on (give at least one of {})",
+                    TableTerm::names().join(", ")
+                ),
             ));
         }
         if !(self.lr.is_finite() && self.lr > 0.0) {
-            return Err(format!("--lr {}: must be a positive number", self.lr));
+            return Err(setting(
+                format!("--lr {}", self.lr),
+                "must be a positive number",
+            ));
         }
-        if self.checkpoint_every == 0 || self.validate_every == 0 {
-            return Err("--checkpoint-every and --validate-every must be at least 1".into());
+        for (flag, every) in [
+            ("--checkpoint-every", self.checkpoint_every),
+            ("--validate-every", self.validate_every),
+        ] {
+            if every == 0 {
+                return Err(setting(format!("{flag} 0"), "must be at least 1"));
+            }
         }
         if self.parallel.replicas == 0 {
-            return Err("--replicas 0: at least 1 replica".into());
+            return Err(setting("--replicas 0", "at least 1 replica"));
         }
         if self.parallel.replicas > 1 && self.device != Device::Cpu {
-            return Err(format!(
-                "--replicas {}: replicas run on CPU threads, not with --device {} (--devices is for several GPUs)",
-                self.parallel.replicas, self.device
+            return Err(setting(
+                format!("--replicas {}", self.parallel.replicas),
+                format!(
+                    "replicas run on CPU threads, not with --device {} (--devices is for several GPUs)",
+                    self.device
+                ),
             ));
         }
         if self.keep_checkpoints == 0 {
-            return Err("--keep-checkpoints must be at least 1".into());
+            return Err(setting("--keep-checkpoints 0", "must be at least 1"));
         }
         if self.data == DataSource::Synthetic {
             let (h, w) = self.synth_size;
             if h < ch || w < cw {
-                return Err(format!(
-                    "--crop {ch}x{cw} is larger than the synthetic images ({h}x{w}, --synth-size)"
+                return Err(setting(
+                    crop,
+                    format!("larger than the synthetic images ({h}x{w}, --synth-size)"),
                 ));
             }
             if self.synth_count < 5 {
-                return Err(format!(
-                    "--synth-count {}: at least 5 pairs (one fifth is the validation split)",
-                    self.synth_count
+                return Err(setting(
+                    format!("--synth-count {}", self.synth_count),
+                    "at least 5 pairs (one fifth is the validation split)",
                 ));
             }
         }
@@ -327,16 +357,17 @@ mod tests {
 
     #[test]
     fn data_sources_parse() {
-        assert_eq!("synthetic".parse(), Ok(DataSource::Synthetic));
-        assert_eq!("kitti:/d".parse(), Ok(DataSource::Kitti("/d".into())));
+        let parse = |s: &str| s.parse::<DataSource>();
+        assert_eq!(parse("synthetic").unwrap(), DataSource::Synthetic);
+        assert_eq!(parse("kitti:/d").unwrap(), DataSource::Kitti("/d".into()));
         assert_eq!(
-            "cityscapes:c".parse(),
-            Ok(DataSource::Cityscapes("c".into()))
+            parse("cityscapes:c").unwrap(),
+            DataSource::Cityscapes("c".into())
         );
-        assert!("kitti:".parse::<DataSource>().is_err());
-        assert!("imagenet:/x"
-            .parse::<DataSource>()
+        assert!(parse("kitti:").is_err());
+        assert!(parse("imagenet:/x")
             .unwrap_err()
+            .to_string()
             .contains("imagenet"));
     }
 
@@ -345,6 +376,37 @@ mod tests {
         assert_eq!(parse_size("128x256"), Ok((128, 256)));
         assert!(parse_size("128").is_err());
         assert!(parse_size("ax2").is_err());
+    }
+
+    #[test]
+    fn settings_that_cannot_work_name_their_flag_and_value() {
+        let problem = |cfg: TrainConfig| match cfg.validate() {
+            Err(Error::Setting { setting, problem }) => format!("{setting}: {problem}"),
+            other => panic!("{other:?}"),
+        };
+        let d = TrainConfig::default;
+        assert_eq!(
+            problem(TrainConfig {
+                checkpoint_every: 0,
+                ..d()
+            }),
+            "--checkpoint-every 0: must be at least 1"
+        );
+        assert_eq!(
+            problem(TrainConfig {
+                validate_every: 0,
+                ..d()
+            }),
+            "--validate-every 0: must be at least 1"
+        );
+        assert_eq!(
+            problem(TrainConfig {
+                crop: (0, 64),
+                ..d()
+            }),
+            "--crop 0x64: both sides must be positive"
+        );
+        assert!(d().validate().is_ok());
     }
 
     #[test]
@@ -384,6 +446,10 @@ mod tests {
             losses: LossSet::of(&[]),
             ..Default::default()
         };
-        assert!(empty.validate().unwrap_err().contains("--losses"));
+        assert!(empty
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("--losses"));
     }
 }

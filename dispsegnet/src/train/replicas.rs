@@ -233,7 +233,7 @@ impl Replicas {
             Some(p) => p.install(run),
             None => run(),
         };
-        outcome.map_err(anyhow::Error::msg)
+        Ok(outcome?)
     }
 }
 

@@ -100,7 +100,7 @@ fn write_samples(
     s: &StereoSample,
     p: &Prediction,
     maxdisp: f32,
-) -> Result<()> {
+) -> Result<(), crate::Error> {
     let (w, h) = (s.width, s.height);
     let stem = dir.join(format!("step-{step:07}-{}", s.name));
     let disp: Vec<f32> = p.disp.to_vec_f64().into_iter().map(|v| v as f32).collect();
@@ -120,7 +120,7 @@ fn write_samples(
 }
 
 fn plot(out: &Path, log: &Log) -> Result<()> {
-    save_png(&log.curves.panels(), &out.join("curves.png"))
+    Ok(save_png(&log.curves.panels(), &out.join("curves.png"))?)
 }
 
 fn validation_record(step: u64, r: &EvalReport) -> ValidationRecord {
@@ -173,7 +173,7 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
 /// As [`train`], showing progress as `progress` says.
 pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) -> Result<Summary> {
     let quiet = !matches!(progress, Progress::Bar);
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     if resume.is_none() {
         checkpoints::refuse_existing_run(&cfg.out)?;
     }
@@ -191,8 +191,7 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
         );
     }
 
-    let model =
-        DispSegNet::new(cfg.model_config(), cfg.seed).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model = DispSegNet::new(cfg.model_config(), cfg.seed)?;
     tensor::device::check_available(cfg.device)
         .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
     model.to_device(cfg.device);
@@ -265,8 +264,7 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
         let report = evaluate(&model, val_set.as_ref(), 0..n, post, |s, p| {
             if first {
                 first = false;
-                write_samples(&samples_dir, step, s, p, maxdisp)
-                    .map_err(|e| crate::data::DataError::Invalid(e.to_string()))?;
+                write_samples(&samples_dir, step, s, p, maxdisp)?;
             }
             Ok(())
         })?;

@@ -14,6 +14,7 @@ use crate::data::StereoSample;
 use crate::evaluate::sample_images;
 use crate::loss::{total_loss, LossInputs, LossWeights};
 use crate::model::DispSegNet;
+use crate::Error;
 
 /// What a step gives every replica: the loss and its terms, means over
 /// the replicas' pairs, and a reason not to take the optimiser step.
@@ -76,9 +77,10 @@ fn non_finite_grad(model: &DispSegNet) -> Option<String> {
 impl Replica<'_> {
     /// Forward, loss and backward on `sample`, leaving on the model the
     /// gradients averaged over all replicas. Every replica of `comm` calls
-    /// it at the same time. An error (the same on every replica) means the
-    /// step cannot be taken at all.
-    pub fn step(&self, sample: &StereoSample) -> Result<StepOutcome, String> {
+    /// it at the same time. An error (the same on every replica:
+    /// [`Error::SyncBnLabels`], or [`Error::Backward`]) means the step
+    /// cannot be taken at all.
+    pub fn step(&self, sample: &StereoSample) -> Result<StepOutcome, Error> {
         let world = self.comm.world_size();
         let (left, right) = sample_images(sample, self.dtype);
         let labels = labels_tensor(sample, &left).map(|l| l.to_device(self.device));
@@ -92,9 +94,7 @@ impl Replica<'_> {
                 .all_reduce_sum(&Tensor::scalar(labels.is_some() as u8 as f64, DType::F64))
                 .item() as usize;
             if with != 0 && with != world {
-                return Err(format!(
-                    "--sync-bn: {with} of the {world} pairs of this step have segmentation labels; synchronised batch norm needs all or none of them to"
-                ));
+                return Err(Error::SyncBnLabels { with, world });
             }
         } else {
             broadcast_buffers(self.model, self.comm.as_ref());
@@ -153,7 +153,7 @@ impl Replica<'_> {
             _ => None,
         };
         if problem.is_none() {
-            self.grads.backward(&total).map_err(|e| e.to_string())?;
+            self.grads.backward(&total)?;
             // The averaged gradients are the same on every replica.
             problem =
                 non_finite_grad(self.model).map(|p| format!("gradient of '{p}' is not finite"));

@@ -1,0 +1,71 @@
+//! The one error type of the library's fallible calls. Every message names
+//! what it is about: the file, the flag and its value, the field, the
+//! parameter or output.
+
+use std::path::PathBuf;
+
+use autograd::{BackwardError, GradcheckError};
+use tensor::DType;
+
+use crate::data::DataError;
+use crate::loss::TableTerm;
+
+/// Why a call of the library failed.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A data set cannot be read (the data module's own error).
+    #[error(transparent)]
+    Data(#[from] DataError),
+
+    /// A model configuration that cannot be built; the message names the
+    /// field.
+    #[error("model config: {0}")]
+    ModelConfig(String),
+    #[error("unknown preset '{0}' (expected 'paper' or 'tiny')")]
+    UnknownPreset(String),
+
+    /// A training setting that cannot work: `setting` is the flag with its
+    /// value as given (`--crop 0x64`), `problem` says why.
+    #[error("{setting}: {problem}")]
+    Setting { setting: String, problem: String },
+    #[error("unknown data source '{0}' (expected synthetic, kitti:PATH or cityscapes:PATH)")]
+    UnknownDataSource(String),
+    /// `kitti:` or `cityscapes:` without a folder; `given` is the whole
+    /// argument.
+    #[error("'{given}': give the folder after '{kind}:'")]
+    DataSourceWithoutFolder { given: String, kind: &'static str },
+    #[error("unknown loss term '{0}' (the terms: {names})", names = TableTerm::names().join(", "))]
+    UnknownLossTerm(String),
+
+    /// `--sync-bn` on a step where some replicas' pairs have labels and
+    /// others do not.
+    #[error("--sync-bn: {with} of the {world} pairs of this step have segmentation labels; synchronised batch norm needs all or none of them to")]
+    SyncBnLabels { with: usize, world: usize },
+    #[error(transparent)]
+    Backward(#[from] BackwardError),
+
+    /// Gradient audit: a parameter, output or input (`0`, named) is not
+    /// in float64.
+    #[error("gradient audit: {0} is {1}; the audit needs float64")]
+    AuditNotFloat64(String, DType),
+    #[error("gradient audit: no parameter or output named '{0}'")]
+    AuditUnknownName(String),
+    #[error("gradient audit: nothing to check (no names given)")]
+    AuditEmpty,
+    /// The analytic and numeric gradients disagree. `location` names the
+    /// parameter or output (and element, in full mode).
+    #[error("gradient audit failed at {location}: {source}")]
+    AuditMismatch {
+        location: String,
+        source: GradcheckError,
+    },
+
+    /// An output file cannot be made from its inputs (sizes, values,
+    /// camera); nothing was written.
+    #[error("{}: not written: {msg}", path.display())]
+    NotWritten { path: PathBuf, msg: String },
+    /// The file system refused a write; the message names the file (and,
+    /// from `layers::write_atomic`, the stage that failed).
+    #[error("{0}")]
+    Write(std::io::Error),
+}

@@ -55,6 +55,43 @@ impl Settings {
     }
 }
 
+/// The arithmetic of f32 convolutions and matrix products on a GPU, as
+/// the programs' `--precision` flag chooses it (given, it overrides
+/// `DISPSEGNET_TF32`). The CPU always computes in strict FP32.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    /// Strict IEEE FP32 (the default).
+    Fp32,
+    /// TF32 tensor cores for convolutions: about 3 significant digits per
+    /// product, f32 accumulation.
+    Tf32,
+}
+
+impl Precision {
+    /// The precision the process computes in now.
+    pub fn current() -> Precision {
+        #[cfg(feature = "cuda")]
+        if tensor::cuda::allow_tf32() {
+            return Precision::Tf32;
+        }
+        Precision::Fp32
+    }
+
+    /// Compute in this precision from now on, for the whole process.
+    pub fn apply(self) {
+        #[cfg(feature = "cuda")]
+        tensor::cuda::set_allow_tf32(self == Precision::Tf32);
+    }
+
+    /// The flag's spelling (`fp32`, `tf32`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::Fp32 => "fp32",
+            Precision::Tf32 => "tf32",
+        }
+    }
+}
+
 /// Read the environment and apply it: the first thing each program does.
 pub fn apply_env() -> Settings {
     let s = Settings::from_env();
@@ -98,6 +135,15 @@ mod tests {
                 Settings::default(),
                 "{off:?}"
             );
+        }
+    }
+
+    #[cfg(feature = "cuda")]
+    #[test]
+    fn a_precision_applies_for_the_process_and_reads_back() {
+        for p in [Precision::Tf32, Precision::Fp32] {
+            p.apply();
+            assert_eq!(Precision::current(), p);
         }
     }
 

@@ -18,6 +18,7 @@ use autograd::{no_grad, Var};
 use clap::Parser;
 use dispsegnet::loss::{total_loss, LossInputs, LossWeights};
 use dispsegnet::model::{DispSegNet, Preset};
+use dispsegnet::settings::Precision;
 use dispsegnet::train::{parse_size, resources};
 use layers::{Adam, Module};
 use serde_json::json;
@@ -62,6 +63,10 @@ struct Args {
     /// op, on stderr (every op waits for the device, so it runs slower).
     #[arg(long)]
     profile: bool,
+    /// GPU arithmetic of f32 convolutions: fp32 (strict IEEE, the
+    /// default) or tf32 (tensor cores); overrides DISPSEGNET_TF32.
+    #[arg(long, value_enum)]
+    precision: Option<dispsegnet::settings::Precision>,
 }
 
 /// What one measurement saw: the median time, and the peak device memory
@@ -80,6 +85,7 @@ impl Measured {
         println!(
             "{}",
             json!({"what": what, "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
+                   "precision": Precision::current().name(),
                    "median_s": self.median_s, "peak_mib": self.peak_mib,
                    "warmup_peak_mib": self.warmup_peak_mib, "peak_rss_mib": self.peak_rss_mib})
         );
@@ -151,6 +157,9 @@ fn labels(h: usize, w: usize, rng: &mut Rng) -> Tensor {
 }
 
 fn run(args: &Args) -> Result<()> {
+    if let Some(p) = args.precision {
+        p.apply();
+    }
     let dev = args.device;
     device::check_available(dev).map_err(|e| anyhow!("--device {dev}: {e}"))?;
     let model = DispSegNet::preset(args.preset, 0);

@@ -51,6 +51,10 @@ struct Args {
     /// Where to write the figures as JSON.
     #[arg(long, default_value = "eval.json")]
     out: PathBuf,
+    /// GPU arithmetic of f32 convolutions: fp32 (strict IEEE, the
+    /// default) or tf32 (tensor cores); overrides DISPSEGNET_TF32.
+    #[arg(long, value_enum)]
+    precision: Option<dispsegnet::settings::Precision>,
 }
 
 /// `train --data`'s forms, or a plain folder (its layout guessed).
@@ -126,6 +130,9 @@ fn check_parent(path: &std::path::Path, flag: &str) -> Result<()> {
 }
 
 fn run(args: &Args) -> Result<()> {
+    if let Some(p) = args.precision {
+        p.apply();
+    }
     if args.out.is_dir() {
         bail!(
             "--out {}: is a folder; give a file name for the JSON",

@@ -54,6 +54,10 @@ struct Args {
     /// disparity PNGs, the error map and the point cloud show it.
     #[arg(long)]
     postprocess: bool,
+    /// GPU arithmetic of f32 convolutions: fp32 (strict IEEE, the
+    /// default) or tf32 (tensor cores); overrides DISPSEGNET_TF32.
+    #[arg(long, value_enum)]
+    precision: Option<dispsegnet::settings::Precision>,
 }
 
 fn positive(s: &str) -> Result<f64, String> {
@@ -94,6 +98,9 @@ fn write_raw(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
 }
 
 fn run(args: &Args) -> Result<()> {
+    if let Some(p) = args.precision {
+        p.apply();
+    }
     if args.out.exists() && !args.out.is_dir() {
         bail!("--out {}: exists and is not a folder", args.out.display());
     }

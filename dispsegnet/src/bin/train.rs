@@ -125,6 +125,10 @@ struct Args {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// GPU arithmetic of f32 convolutions: fp32 (strict IEEE, the
+    /// default) or tf32 (tensor cores); overrides DISPSEGNET_TF32.
+    #[arg(long, value_enum)]
+    precision: Option<dispsegnet::settings::Precision>,
 }
 
 impl Args {
@@ -180,6 +184,9 @@ fn main() -> ExitCode {
 }
 
 fn run(args: &Args) -> anyhow::Result<()> {
+    if let Some(p) = args.precision {
+        p.apply();
+    }
     tensor::device::check_available(args.device)
         .map_err(|e| anyhow::anyhow!("--device {}: {e}", args.device))?;
     if !args.devices.is_empty() {

@@ -112,10 +112,20 @@ fn grey(p: &SynthPair, right: bool) -> Vec<f64> {
 #[test]
 fn spectrum_estimate_is_flat_for_white_noise() {
     // The estimator itself: white noise has the same power in every band.
-    let mut rng = dispsegnet::data::rng::Rng::new(5);
+    // The lowest band holds few frequencies, so one image's first slope
+    // lies anywhere in about ±1.5 depending on the seed (3 seeds in 30 had
+    // every slope within 0.2); the power averaged over 128 images keeps
+    // them within about ±0.15.
+    let mut rng = tensor::Rng::new(5);
     let n = 256;
-    let img: Vec<f64> = (0..n * n).map(|_| rng.f64()).collect();
-    let s = slopes(&octave_power(&img, n, n));
+    let mut power = Vec::new();
+    for _ in 0..128 {
+        let img: Vec<f64> = (0..n * n).map(|_| rng.next_f64()).collect();
+        let p = octave_power(&img, n, n);
+        power.resize(p.len(), 0.0);
+        power.iter_mut().zip(&p).for_each(|(sum, v)| *sum += v);
+    }
+    let s = slopes(&power);
     eprintln!("white noise: power slopes {s:.2?}");
     assert!(s.iter().all(|v| v.abs() < 0.2), "{s:.2?}");
 }

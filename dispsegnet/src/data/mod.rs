@@ -16,7 +16,6 @@ pub mod kitti;
 pub mod labels;
 pub mod pipeline;
 pub mod png_io;
-pub mod rng;
 pub mod synth;
 
 use std::path::{Path, PathBuf};

@@ -14,7 +14,8 @@ use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use super::rng::Rng;
+use tensor::Rng;
+
 use super::{DataError, Dataset, StereoSample};
 
 /// How a [`Loader`] draws samples.

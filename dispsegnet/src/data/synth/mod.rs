@@ -23,11 +23,11 @@ pub mod scene;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
+use tensor::Rng;
 
 use super::kitti::Calib;
 use super::labels::map_label_ids;
 use super::png_io::{write_disparity, write_gray8, write_rgb8};
-use super::rng::Rng;
 use super::{rgb8_to_chw, DataError, Dataset, Split, StereoSample};
 
 /// Image size, disparity range and camera of generated pairs.

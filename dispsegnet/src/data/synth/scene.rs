@@ -4,11 +4,12 @@
 //! at infinity. Coordinates: X right, Y down, Z forward; the road surface is
 //! the plane Y = camera height.
 
+use tensor::Rng;
+
 use super::geom::{Mat3, Shape, V3};
 use super::material::{Line, Material, Patch, Pattern, Rgb, RoadMarks};
 use super::SynthConfig;
 use crate::data::labels::id;
-use crate::data::rng::Rng;
 
 /// A rectified pinhole pair: the right camera sits `baseline` metres along
 /// the left camera's X axis; both share the orientation `rot`.
@@ -868,7 +869,7 @@ impl Builder<'_> {
             let lane = self.rng.below(lanes);
             let xc = -road_half + lane_w * (lane as f64 + 0.5) + self.rng.range(-0.3, 0.3);
             let z0 = self.rng.range(z_near + 4.0, 70.0);
-            let r = self.rng.f64();
+            let r = self.rng.next_f64();
             let kind = if r < 0.7 {
                 Vehicle::Car
             } else if r < 0.85 {

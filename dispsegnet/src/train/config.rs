@@ -168,10 +168,11 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     /// The embedded default: the tiny preset on generated scenes, sized to
     /// finish within 15 minutes on 2 CPU cores, building and generating the
-    /// data included. 1600 steps at 1e-3, halved at step 800: on its 40
-    /// validation pairs D1-all fell from 17.7 % at step 600 to 6.4 % at
-    /// 800 with the rate still at 1e-3, then to 5.1 % by 1600 (the old
-    /// default, 600 steps halved every 200, ended at 15.1 %).
+    /// data included. 1600 steps at 1e-3, halved at step 800 (chosen on
+    /// the previous data generator, where D1-all on the 40 validation pairs
+    /// fell from 17.7 % at step 600 to 6.4 % at 800 with the rate still at
+    /// 1e-3; the old default, 600 steps halved every 200, ended at 15.1 %).
+    /// README.md gives today's figures.
     fn default() -> Self {
         TrainConfig {
             preset: Preset::Tiny,

@@ -6,7 +6,7 @@ use layers::{BatchNorm, BatchNorm2d, BatchNorm3d, Conv, Conv2d, Conv3d, ConvTran
 use tensor::Rng;
 
 use super::config::LEAKY_SLOPE;
-use super::fold::{self, FoldCache};
+use super::fold::FoldCache;
 
 // Values are dropped as soon as the next layer has consumed them: Rust
 // keeps a statement's temporaries (and a shadowed `let`) alive to the end
@@ -39,14 +39,11 @@ layers::impl_module!(Cba3d { conv, bn });
 
 impl<const D: usize> Cba<D> {
     pub fn forward(&self, x: &Var) -> Var {
-        let y = if fold::applies(&self.bn) {
-            let (w, b) = self.folded.get(&self.conv.weight, &self.bn, 0);
-            let c = &self.conv;
-            let (w, b) = (Var::constant(w), Var::constant(b));
-            x.conv(&w, Some(&b), c.stride, c.padding, c.dilation)
-        } else {
-            self.bn.forward(&self.conv.forward(x))
-        };
+        // Built with bias = false, so the convolution's own bias is None.
+        let c = &self.conv;
+        let y = self.folded.conv_then_bn(&c.weight, &self.bn, 0, |w, b| {
+            x.conv(w, b, c.stride, c.padding, c.dilation)
+        });
         if self.act {
             y.leaky_relu(LEAKY_SLOPE)
         } else {
@@ -185,15 +182,12 @@ impl Deconv3d {
     }
 
     pub fn forward(&self, x: &Var) -> Var {
-        let y = if fold::applies(&self.bn) {
-            // A transposed convolution's weight is C_in × C_out × kernel.
-            let (w, b) = self.folded.get(&self.conv.weight, &self.bn, 1);
-            let c = &self.conv;
-            let (w, b) = (Var::constant(w), Var::constant(b));
-            x.conv_transpose3d(&w, Some(&b), c.stride, c.padding, c.output_padding)
-        } else {
-            self.bn.forward(&self.conv.forward(x))
-        };
+        // Built without bias; a transposed convolution's weight is
+        // C_in × C_out × kernel, so its output channels are axis 1.
+        let c = &self.conv;
+        let y = self.folded.conv_then_bn(&c.weight, &self.bn, 1, |w, b| {
+            x.conv_transpose3d(w, b, c.stride, c.padding, c.output_padding)
+        });
         y.leaky_relu(LEAKY_SLOPE)
     }
 }

@@ -16,7 +16,7 @@ use layers::BatchNorm;
 use tensor::{DType, Tensor};
 
 /// Whether a block should take its folded path now.
-pub(crate) fn applies<const D: usize>(bn: &BatchNorm<D>) -> bool {
+fn applies<const D: usize>(bn: &BatchNorm<D>) -> bool {
     !bn.is_training() && !autograd::is_grad_enabled()
 }
 
@@ -33,10 +33,32 @@ struct Folded {
 pub(crate) struct FoldCache(Mutex<Option<Folded>>);
 
 impl FoldCache {
+    /// `bn(conv(x))` for a convolution without bias: `conv(weight, bias)`
+    /// runs the caller's convolution. Folded where that applies; otherwise
+    /// the two ops, and in training the cache is dropped (its tensors go
+    /// stale at the next optimiser step and would only keep the old weights
+    /// alive).
+    pub(crate) fn conv_then_bn<const D: usize>(
+        &self,
+        weight: &Var,
+        bn: &BatchNorm<D>,
+        out_axis: usize,
+        conv: impl FnOnce(&Var, Option<&Var>) -> Var,
+    ) -> Var {
+        if applies(bn) {
+            let (w, b) = self.get(weight, bn, out_axis);
+            return conv(&Var::constant(w), Some(&Var::constant(b)));
+        }
+        if bn.is_training() {
+            *self.0.lock().unwrap_or_else(|p| p.into_inner()) = None;
+        }
+        bn.forward(&conv(weight, None))
+    }
+
     /// The weight and bias of the convolution equal to conv `weight` (no
     /// bias) followed by `bn` in evaluation mode. `out_axis` is the weight's
     /// output-channel axis (0 for a convolution, 1 for a transposed one).
-    pub(crate) fn get<const D: usize>(
+    fn get<const D: usize>(
         &self,
         weight: &Var,
         bn: &BatchNorm<D>,

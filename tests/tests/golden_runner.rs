@@ -59,10 +59,18 @@ fn a_model_io_file_without_a_key_fails() {
     let dir = copy_of_golden("no-key");
     rewrite(
         &dir.join("tiny_model-io.safetensors"),
-        &["eval.embed_lo.left", "train.grad.refine.out.bias"],
+        &[
+            "eval.embed_lo.left",
+            "train.grad.refine.out.bias",
+            "train32.grad.trunk.stem.conv.weight",
+        ],
         |_| {},
     );
     let f = failures_of(&dir);
+    assert!(
+        f.contains("train32.grad.trunk.stem.conv.weight (missing from the file)"),
+        "{f}"
+    );
     assert!(
         f.contains("eval.embed_lo.left (missing from the file)"),
         "{f}"
@@ -71,6 +79,38 @@ fn a_model_io_file_without_a_key_fails() {
         f.contains("train.grad.refine.out.bias (missing from the file)"),
         "{f}"
     );
+}
+
+/// The float32 gradient rule reads its reference from the file: were
+/// PyTorch's float32 pass exact (its gradients those of float64), the
+/// tolerance falls to the README's 1e-3, which our float32 pass (worst
+/// parameter about 5e-3 on the shipped file) cannot meet.
+#[test]
+fn the_f32_gradient_rule_follows_pytorchs_float32_error() {
+    let dir = copy_of_golden("exact-torch32");
+    let path = dir.join("tiny_model-io.safetensors");
+    let bytes = std::fs::read(&path).unwrap();
+    let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
+    let info = meta.metadata().clone();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let tensors: Vec<_> = st
+        .names()
+        .into_iter()
+        .map(|n| {
+            let source = match n.strip_prefix("train32.") {
+                Some(rest) => format!("train.{rest}"),
+                None => n.to_string(),
+            };
+            (n.to_string(), st.tensor(&source).unwrap())
+        })
+        .collect();
+    std::fs::write(&path, safetensors::serialize(tensors, info).unwrap()).unwrap();
+    let f = failures_of(&dir);
+    assert!(
+        f.contains("tiny_model-io.safetensors [f32]") && f.contains("train.grad."),
+        "{f}"
+    );
+    assert!(!f.contains("[f64]"), "{f}");
 }
 
 #[test]

@@ -79,12 +79,12 @@ pub fn run_folder(dir: &Path) -> FolderReport {
                     for c in checks {
                         let status = if c.passed() { "ok  " } else { "FAIL" };
                         r.lines.push(format!(
-                            "{status} {file} [{dtype}] {}: rel err {:.2e} (tol {:.0e})",
+                            "{status} {file} [{dtype}] {}: rel err {:.2e} (tol {:.2e})",
                             c.name, c.err, c.tol
                         ));
                         if !c.passed() {
                             r.failures.push(format!(
-                                "{file} [{dtype}] {}: {:.3e} > {:.0e}",
+                                "{file} [{dtype}] {}: {:.3e} > {:.2e}",
                                 c.name, c.err, c.tol
                             ));
                         }

@@ -255,7 +255,8 @@ const TRAIN_OUTPUTS: [&str; 2] = ["disp_init", "disp"];
 
 /// Every key a `model_io` file must hold: the outputs of both views in
 /// each mode, the loss, every parameter's gradient and every running
-/// statistic after the training pass. A file with one deleted would
+/// statistic after the training pass, and PyTorch's float32 gradient of
+/// every parameter (the float32 rule's reference). A file with one deleted would
 /// otherwise check less and still pass.
 fn model_io_keys(model: &DispSegNet) -> Vec<String> {
     let mut keys = Vec::new();
@@ -271,7 +272,7 @@ fn model_io_keys(model: &DispSegNet) -> Vec<String> {
         model
             .named_params()
             .into_iter()
-            .map(|(n, _)| format!("train.grad.{n}")),
+            .flat_map(|(n, _)| [format!("train.grad.{n}"), format!("train32.grad.{n}")]),
     );
     keys.extend(
         model
@@ -282,38 +283,64 @@ fn model_io_keys(model: &DispSegNet) -> Vec<String> {
     keys
 }
 
-/// How far the exact (float64) gradients move when the weights, running
-/// statistics and the pair are rounded to float32, the problem a float32
-/// run is given: the largest ‖∇rounded − ∇golden‖ / ‖∇golden‖ over the
-/// parameters. In training mode batch norm's backward cancels, so this is
-/// far above f32's 6e-8 (SPEC revision 2's draw: 5.9e-3): no float32
-/// implementation can be asked to come closer than that. Computed on the
-/// float64 path, itself checked against the file to 1e-8, so a wrong
-/// float32 kernel cannot widen it.
-fn f32_rounding_sensitivity(case: &Case) -> f64 {
-    let model = load_model(case, DType::F32);
-    model.to_dtype(DType::F64);
-    let rounded = |n: &str| case.get(n, DType::F32).to_dtype(DType::F64);
-    let labels = case.get("labels", DType::F64);
-    let (_, _, grads) = training_pass(&model, &rounded("left"), &rounded("right"), labels);
+/// PyTorch's own float32 error on this file: for every parameter whose
+/// golden gradient does not vanish, ‖train32.grad − train.grad‖ /
+/// ‖train.grad‖. In training mode batch norm's backward cancels, so a
+/// float32 pass lies 1e-3 to 1e-2 from float64 whatever the
+/// implementation; the golden README takes PyTorch's float32 pass on the
+/// same weights and pair as the measure of what float32 can reach.
+fn pytorch_f32_grad_errors(case: &Case, model: &DispSegNet) -> Vec<f64> {
     let whole = golden_grad_norm(case);
     model
         .named_params()
         .iter()
-        .zip(grads)
-        .filter_map(|((n, _), g)| {
+        .filter_map(|(n, _)| {
             let want = case.get(&format!("train.grad.{n}"), DType::F64);
-            // Vanishing gradients (cost.out.bias) are rounding on both sides.
-            let g = g?;
-            (!vanishing(&want, whole)).then(|| super::rel_err(&g, &want))
+            let torch32 = case.get(&format!("train32.grad.{n}"), DType::F64);
+            (!vanishing(&want, whole)).then(|| super::rel_err(&torch32, &want))
         })
-        .fold(0.0, f64::max)
+        .collect()
 }
 
-/// The widest float32 gradient tolerance the rounding sensitivity may set:
-/// a file whose gradients move more than half of it under rounding cannot
-/// test float32 gradients, and fails instead of loosening further.
-const F32_GRAD_CAP: f64 = 2e-2;
+/// The worst and the median of a set of relative errors (the median of an
+/// even count is the mean of the middle two).
+pub fn worst_and_median(errors: &[f64]) -> (f64, f64) {
+    let mut sorted = errors.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let n = sorted.len();
+    if n == 0 {
+        return (0.0, 0.0);
+    }
+    let median = if n % 2 == 1 {
+        sorted[n / 2]
+    } else {
+        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+    };
+    (sorted[n - 1], median)
+}
+
+/// The golden README's float32 rule for the training-mode parameter
+/// gradients, from PyTorch's worst (W) and median (M) float32 errors on the
+/// file: every parameter within max(1e-3, 2W), the median within
+/// max(1e-3, 2M).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct F32GradRule {
+    pub pytorch_worst: f64,
+    pub pytorch_median: f64,
+}
+
+impl F32GradRule {
+    /// The floor of both tolerances: the README's whole-model 1e-3.
+    const FLOOR: f64 = 1e-3;
+
+    pub fn each(&self) -> f64 {
+        Self::FLOOR.max(2.0 * self.pytorch_worst)
+    }
+
+    pub fn median(&self) -> f64 {
+        Self::FLOOR.max(2.0 * self.pytorch_median)
+    }
+}
 
 fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
     let mut tol = model_tolerance(dtype);
@@ -331,21 +358,19 @@ fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
         return missing;
     }
     let mut checks = Vec::new();
-    if dtype == DType::F32 {
-        // The README's 1e-3, or twice what rounding alone moves the exact
-        // gradients by, where that is more.
-        let k = f32_rounding_sensitivity(case);
+    let rule = (dtype == DType::F32).then(|| {
+        let (worst, median) = worst_and_median(&pytorch_f32_grad_errors(case, &model));
         println!(
-            "{}: f32 rounding moves the float64 gradients by up to {k:.2e}",
+            "{}: PyTorch's float32 training gradients lie {median:.2e} (median) to {worst:.2e} (worst) from float64",
             case.path.display()
         );
-        checks.push(Check {
-            name: "train.grad.* sensitivity to f32 rounding (half the f32 gradient tolerance)"
-                .into(),
-            err: k,
-            tol: F32_GRAD_CAP / 2.0,
-        });
-        tol.grad = tol.grad.max(2.0 * k).min(F32_GRAD_CAP);
+        F32GradRule {
+            pytorch_worst: worst,
+            pytorch_median: median,
+        }
+    });
+    if let Some(rule) = rule {
+        tol.grad = rule.each();
     }
     let (left, right) = (case.get("left", dtype), case.get("right", dtype));
     let mut names: Vec<&String> = case.tensors.keys().collect();
@@ -374,6 +399,8 @@ fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
     ));
     let buffers = model.named_buffers();
     let grad_norm = golden_grad_norm(case);
+    // Relative errors of the non-vanishing parameter gradients.
+    let mut ours = Vec::new();
     for full in names.iter().filter(|n| n.starts_with("train.")) {
         let want = case.get(full, dtype);
         let name = &full["train.".len()..];
@@ -396,10 +423,54 @@ fn model_io_case(case: &Case, dtype: DType) -> Vec<Check> {
             output_named(&train, name, case).value()
         };
         if name.starts_with("grad.") {
-            checks.push(grad_check(full, &got, &want, grad_norm, tol.grad));
+            let c = grad_check(full, &got, &want, grad_norm, tol.grad);
+            if !vanishing(&want, grad_norm) {
+                ours.push(c.err);
+            }
+            checks.push(c);
         } else {
             checks.push(check(full, &got, &want, tol.output));
         }
     }
+    if let Some(rule) = rule {
+        let (worst, median) = worst_and_median(&ours);
+        println!(
+            "{}: ours lie {median:.2e} (median) to {worst:.2e} (worst); allowed {:.2e} and {:.2e}",
+            case.path.display(),
+            rule.median(),
+            rule.each()
+        );
+        checks.push(Check {
+            name: format!(
+                "train.grad.* median relative error (PyTorch's float32: median {:.2e})",
+                rule.pytorch_median
+            ),
+            err: median,
+            tol: rule.median(),
+        });
+    }
     checks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{worst_and_median, F32GradRule};
+
+    #[test]
+    fn worst_and_median_of_odd_and_even_counts() {
+        assert_eq!(worst_and_median(&[3e-3, 1e-3, 2e-3]), (3e-3, 2e-3));
+        assert_eq!(worst_and_median(&[4.0, 1.0, 3.0, 2.0]), (4.0, 2.5));
+        assert_eq!(worst_and_median(&[]), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_rule_is_twice_pytorchs_error_above_the_floor() {
+        let rule = F32GradRule {
+            pytorch_worst: 5.75e-3,
+            pytorch_median: 2e-4,
+        };
+        assert_eq!(rule.each(), 1.15e-2);
+        // Twice the median is under the floor: the floor holds.
+        assert_eq!(rule.median(), 1e-3);
+    }
 }

@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# The GPU verification job, in one device call (each part time-boxed so the
+# call ends inside its 10-minute limit; every log under $OUT):
+#   1. every CUDA test binary with DISPSEGNET_REQUIRE_CUDA=1 (a skip fails);
+#   2. bench-model --device cuda for both presets, fp32 and tf32, each
+#      beside the PyTorch peer's bench_ref.py (cudnn.benchmark on and off);
+#   3. the default `train --device cuda` run, its D1 and steps/s.
+#
+# Here (no GPU needed):
+#     scripts/cuda-build.sh
+#     mkdir -p .device-carry/peers && cp ../shared/peers/*.py .device-carry/peers/
+#     tar -C .device-carry -cJf .device-carry.tar.xz bin peers
+# then a device call carrying `.device-carry.tar.xz`, running
+#     bash scripts/gpu-verify.sh
+# Budgets (seconds) may be set: TESTS_S, BENCH_S, TRAIN_S.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-/tmp/gpu-verify}
+mkdir -p "$OUT"
+if [ -f .device-carry.tar.xz ]; then
+    mkdir -p .device-carry && tar -C .device-carry -xJf .device-carry.tar.xz
+fi
+bin=.device-carry/bin
+peers=.device-carry/peers
+{ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv; date; } >"$OUT/device.txt" 2>&1
+
+# 1. CUDA tests.
+export DISPSEGNET_REQUIRE_CUDA=1
+deadline=$((SECONDS + ${TESTS_S:-200}))
+: >"$OUT/tests.log"
+for t in "$bin"/cuda_*; do
+    left=$((deadline - SECONDS))
+    if [ "$left" -le 5 ]; then
+        echo "=== $(basename "$t"): NOT RUN (time box)" >>"$OUT/tests.log"
+        continue
+    fi
+    echo "=== $(basename "$t")" >>"$OUT/tests.log"
+    timeout "$left" "$t" --test-threads=1 >>"$OUT/tests.log" 2>&1
+    echo "=== $(basename "$t") exit $?" >>"$OUT/tests.log"
+done
+grep -E "^=== .* exit|^test result|NOT RUN" "$OUT/tests.log" >"$OUT/tests-summary.txt"
+
+# 2. Benchmarks, ours and PyTorch's interleaved.
+deadline=$((SECONDS + ${BENCH_S:-240}))
+: >"$OUT/bench.jsonl"
+run_box() { # label, command...
+    local label=$1 left=$((deadline - SECONDS))
+    shift
+    [ "$left" -le 5 ] && { echo "{\"label\":\"$label\",\"skipped\":\"time box\"}" >>"$OUT/bench.jsonl"; return; }
+    timeout "$left" "$@" 2>>"$OUT/bench.err" | sed "s/^{/{\"label\":\"$label\",/" >>"$OUT/bench.jsonl"
+}
+for preset in paper tiny; do
+    for prec in fp32 tf32; do
+        tf=""
+        [ "$prec" = tf32 ] && tf="--tf32"
+        run_box "ours $preset $prec" "$bin/bench-model" --device cuda --preset "$preset" --precision "$prec"
+        run_box "torch $preset $prec bench" python3 "$peers/bench_ref.py" --device cuda --preset "$preset" $tf
+        run_box "torch $preset $prec nobench" python3 "$peers/bench_ref.py" --device cuda --preset "$preset" $tf --no-cudnn-bench
+    done
+done
+
+# 3. The default training run on the GPU.
+timeout "${TRAIN_S:-150}" "$bin/train" --device cuda --out /tmp/train-cuda >"$OUT/train.log" 2>&1
+echo "train exit $?" >>"$OUT/train.log"
+cp /tmp/train-cuda/summary.json "$OUT/train-summary.json" 2>/dev/null
+cp /tmp/train-cuda/validation.json "$OUT/train-validation.json" 2>/dev/null
+tail -c 3000 "$OUT/train.log"
+cat "$OUT/tests-summary.txt"

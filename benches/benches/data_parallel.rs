@@ -16,6 +16,7 @@ use std::time::Instant;
 use criterion::{criterion_group, criterion_main, Criterion, SamplingMode, Throughput};
 use dispsegnet::data::synth::{generate, SynthConfig};
 use dispsegnet::data::StereoSample;
+use dispsegnet::loss::Loss;
 use dispsegnet::model::DispSegNet;
 use dispsegnet::train::replicas::optimizer;
 use dispsegnet::train::{ParallelConfig, Replicas, TrainConfig};
@@ -70,7 +71,8 @@ fn measure(c: &mut Criterion, replicas: usize, threads: usize) -> Option<(f64, f
             let model = DispSegNet::new(cfg.model_config(), 0).unwrap();
             model.train();
             let mut adam = optimizer(&cfg, &model);
-            let reps = Replicas::start(&cfg, &model, &mut adam, threads).unwrap();
+            let loss = Loss::builtin(&cfg.loss_weights()).unwrap();
+            let reps = Replicas::start(&cfg, &loss, &model, &mut adam, threads).unwrap();
             (model, adam, reps, pairs(replicas))
         });
         b.iter_custom(|iters| {

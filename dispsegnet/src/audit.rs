@@ -20,7 +20,7 @@ use autograd::{grad, gradcheck, no_grad, GradcheckError, GradcheckOptions, Var};
 use layers::Module;
 use tensor::{DType, Tensor};
 
-use crate::loss::{Detached, LossInputs, LossTerms, LossWeights};
+use crate::loss::{Loss, LossCache, LossInputs};
 use crate::model::{DispSegNet, Outputs, ViewOutputs};
 use crate::Error;
 
@@ -99,7 +99,7 @@ fn locate(names: &[String], sizes: &[Vec<usize>], e: &GradcheckError) -> String 
 pub fn audit_params(
     model: &DispSegNet,
     inputs: &LossInputs,
-    weights: &LossWeights,
+    loss: &Loss,
     names: &[&str],
     opts: &GradcheckOptions,
 ) -> Result<(), Error> {
@@ -132,11 +132,12 @@ pub fn audit_params(
     );
     let left = Var::constant(inputs.left.clone());
     let right = Var::constant(inputs.right.clone());
-    let mut detached = Detached::default();
+    let mut cache = LossCache::default();
     no_grad(|| {
         let outputs = model.forward(&left, &right);
-        LossTerms::compute_with(&outputs, inputs, weights, &mut detached)
+        loss.compute_with(&outputs, inputs, &mut cache)
     });
+    let weights = loss.weights();
 
     let loss_of = |x: &[Var]| -> Var {
         let v = x[0].value();
@@ -147,15 +148,16 @@ pub fn audit_params(
             start += n;
         }
         let outputs = model.forward(&left, &right);
-        let loss = LossTerms::compute_with(&outputs, inputs, weights, &mut detached.clone())
-            .total(weights);
-        let value = loss.value();
+        let total = loss
+            .compute_with(&outputs, inputs, &mut cache.constants_only())
+            .total(&weights);
+        let value = total.value();
         let wrt = params.clone();
         // Link the flat input to the model's own parameters: the backward
         // of this op is the backward of the whole network.
         Var::from_op("audit_params", value, &[&x[0]], move |g| {
             let refs: Vec<&Var> = wrt.iter().collect();
-            let gs = grad(&loss, g, &refs);
+            let gs = grad(&total, g, &refs);
             let parts: Vec<Tensor> = gs
                 .into_iter()
                 .zip(&wrt)
@@ -188,7 +190,7 @@ pub fn audit_params(
 pub fn audit_outputs(
     model: &DispSegNet,
     inputs: &LossInputs,
-    weights: &LossWeights,
+    loss: &Loss,
     names: &[&str],
     opts: &GradcheckOptions,
 ) -> Result<(), Error> {
@@ -215,14 +217,16 @@ pub fn audit_outputs(
         check_f64(name, &t)?;
         start.push(t);
     }
-    let mut detached = Detached::default();
-    no_grad(|| LossTerms::compute_with(&fixed, inputs, weights, &mut detached));
+    let mut cache = LossCache::default();
+    no_grad(|| loss.compute_with(&fixed, inputs, &mut cache));
+    let weights = loss.weights();
     let loss_of = |x: &[Var]| -> Var {
         let mut o = fixed.clone();
         for (&name, v) in names.iter().zip(x) {
             *output_slot(&mut o, name).expect("names checked above") = v.clone();
         }
-        LossTerms::compute_with(&o, inputs, weights, &mut detached.clone()).total(weights)
+        loss.compute_with(&o, inputs, &mut cache.constants_only())
+            .total(&weights)
     };
     gradcheck(loss_of, &start, opts).map_err(|source| Error::AuditMismatch {
         location: match &source.input_index {

@@ -36,6 +36,10 @@ pub enum Error {
     DataSourceWithoutFolder { given: String, kind: &'static str },
     #[error("unknown loss term '{0}' (the terms: {names})", names = TableTerm::names().join(", "))]
     UnknownLossTerm(String),
+    /// A term that cannot join a loss (`dispsegnet::loss::Loss`): `name`
+    /// is the term's name, `problem` says why.
+    #[error("loss term '{name}': {problem}")]
+    LossTerm { name: String, problem: String },
 
     /// `--sync-bn` on a step where some replicas' pairs have labels and
     /// others do not.

@@ -3,7 +3,7 @@
 
 use autograd::GradcheckOptions;
 use dispsegnet::audit::{audit_outputs, audit_params, OUTPUT_NAMES};
-use dispsegnet::loss::{LossInputs, LossWeights};
+use dispsegnet::loss::{Loss, LossInputs};
 use dispsegnet::model::{DispSegNet, Preset};
 use dispsegnet::Error;
 use layers::Module;
@@ -44,13 +44,7 @@ fn whole_loss_wrt_every_parameter() {
     let names: Vec<String> = model.named_params().into_iter().map(|(n, _)| n).collect();
     let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
     let before = model.state_dict();
-    let r = audit_params(
-        &model,
-        &inputs(64, 128),
-        &LossWeights::paper(),
-        &refs,
-        &tight(),
-    );
+    let r = audit_params(&model, &inputs(64, 128), &Loss::paper(), &refs, &tight());
     assert!(r.is_ok(), "{}", r.unwrap_err());
     // The audit puts parameters and running statistics back.
     let after = model.state_dict();
@@ -77,7 +71,7 @@ fn whole_loss_wrt_every_output() {
     let r = audit_outputs(
         &model,
         &inputs(64, 128),
-        &LossWeights::paper(),
+        &Loss::paper(),
         &OUTPUT_NAMES,
         &tight(),
     );
@@ -88,7 +82,7 @@ fn whole_loss_wrt_every_output() {
 fn audit_refuses_what_it_cannot_check() {
     let model = tiny_f64(3);
     let x = inputs(64, 128);
-    let w = LossWeights::paper();
+    let w = Loss::paper();
     let opts = GradcheckOptions::fast();
     assert!(matches!(
         audit_params(&model, &x, &w, &["trunk.nothing"], &opts),

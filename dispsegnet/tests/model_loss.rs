@@ -3,8 +3,8 @@
 
 use autograd::Var;
 use dispsegnet::loss::{
-    regularisation, segmentation_name, term_name, total_loss, LossInputs, LossTerms, LossWeights,
-    Stage, Term,
+    regularisation, segmentation_name, term_name, total_loss, Loss, LossCache, LossInputs,
+    LossTerm, LossTerms, LossWeights, Stage, Term,
 };
 use dispsegnet::model::{Outputs, ViewOutputs};
 use tensor::{DType, Rng, Tensor, View};
@@ -185,4 +185,65 @@ fn without_labels_segmentation_is_zero() {
     let total = terms.total(&LossWeights::paper());
     let g = autograd::grad(&total, &total.value().ones_like(), &[&o.left.logits]);
     assert!(g[0].is_none());
+}
+
+/// Σ of the refined left disparity's squares: a term of one's own.
+struct SquaredDisp;
+
+impl LossTerm for SquaredDisp {
+    fn name(&self) -> &str {
+        "squared_disp"
+    }
+    fn compute(&self, out: &Outputs, _: &LossInputs, _: &mut LossCache) -> Var {
+        out.left.disp.square().sum_all()
+    }
+}
+
+#[test]
+fn a_term_of_ones_own_is_weighted_and_differentiated_like_the_built_ins() {
+    let mut rng = Rng::new(6);
+    let (o, x) = (outputs(&mut rng), inputs(&mut rng, true));
+    let paper = Loss::paper();
+    let mine = Loss::paper().with(SquaredDisp, 0.25).unwrap();
+    assert_eq!(mine.names().last(), Some("squared_disp"));
+    // The built-in terms through the loss are those of LossTerms::compute.
+    let (base, terms) = paper.total(&o, &x);
+    assert_eq!(
+        terms.values(),
+        LossTerms::compute(&o, &x, &LossWeights::paper()).values()
+    );
+    let (total, terms) = mine.total(&o, &x);
+    let d = o.left.disp.value();
+    let squares = d.square().sum_all().item();
+    assert_eq!(terms.get("squared_disp").unwrap().value().item(), squares);
+    let want = base.value().item() + 0.25 * squares;
+    assert!((total.value().item() - want).abs() < 1e-12);
+    // Its gradient adds 0.25 · 2·D to the paper loss's.
+    let g = |t: &Var| {
+        autograd::grad(t, &t.value().ones_like(), &[&o.left.disp])[0]
+            .clone()
+            .unwrap()
+    };
+    let (with, without) = (g(&total), g(&base));
+    let extra = with
+        .sub(&without)
+        .sub(&d.mul_scalar(0.5))
+        .to_vec_f64()
+        .into_iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(extra < 1e-12, "{extra}");
+    // One term alone, by name; an unknown name is refused, naming it.
+    assert_eq!(mine.only(&["squared_disp"]).unwrap().names().count(), 1);
+    let e = mine.only(&["nope"]).err().unwrap().to_string();
+    assert!(
+        e.starts_with("loss term 'nope': not a term of this loss"),
+        "{e}"
+    );
+    let mut w = LossWeights::paper();
+    w.set("ref.photometric.middle", 1.0);
+    let e = Loss::builtin(&w).err().unwrap().to_string();
+    assert!(
+        e.contains("'ref.photometric.middle': not a built-in term"),
+        "{e}"
+    );
 }

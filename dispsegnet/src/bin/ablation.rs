@@ -12,6 +12,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Parser;
 use dispsegnet::ablation::{markdown, write_chart, Row, RunFigures, ROWS};
+use dispsegnet::loss::Loss;
 use dispsegnet::model::Preset;
 use dispsegnet::train::{checkpoints, parse_size, train_with, DataSource, Progress, TrainConfig};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -174,9 +175,13 @@ fn run(args: &Args) -> Result<()> {
                 bar.set_message(format!("{label} step {step}/{}", args.steps));
                 bar.set_position(done_before + step);
             };
-            train_with(&cfg, resume.as_deref(), Progress::Steps(&on_step)).with_context(|| {
-                format!("row {} seed {seed} ({})", row.number, cfg.out.display())
-            })?;
+            train_with(
+                &cfg,
+                resume.as_deref(),
+                Progress::Steps(&on_step),
+                &Loss::default(),
+            )
+            .with_context(|| format!("row {} seed {seed} ({})", row.number, cfg.out.display()))?;
         }
         bar.set_position(done_before + args.steps);
         let figures = RunFigures::read(&cfg.out, row, seed)?;

@@ -1,36 +1,62 @@
-//! The losses of SPEC §4, as named terms with weights.
+//! The losses of SPEC §4, as named terms with weights, and the API for
+//! terms of your own.
 //!
-//! Every term is one view's part of one loss of one stage, named
-//! `<stage>.<loss>.<view>`: stage `init` (on D_init) or `ref` (on the
-//! refined D), loss `photometric`, `consistency`, `regularisation` or
-//! `smoothness`, view `left` or `right`; plus `segmentation.left`
-//! (CE of the left logits) and `segmentation.right` (CE of the right logits
-//! warped into the left view). [`LossWeights`] maps names to weights (the
-//! paper's by default: stage weight × loss weight), [`LossTerms::compute`]
-//! computes the built-in terms a set of weights names, and
-//! [`LossTerms::total`] sums them. Research code may change or drop a
-//! weight, insert a term of its own (with a weight), or differentiate a
-//! single term.
+//! A [`Loss`] is a list of [`LossTerm`]s with weights: `Σ weight · term`.
+//! The built-in terms are each one view's part of one loss of one stage,
+//! named `<stage>.<loss>.<view>`: stage `init` (on D_init) or `ref` (on
+//! the refined D), loss `photometric`, `consistency`, `regularisation` or
+//! `smoothness`, view `left` or `right`; plus `segmentation.left` (CE of
+//! the left logits) and `segmentation.right` (CE of the right logits
+//! warped into the left view). [`Loss::paper`] is the paper's loss;
+//! [`LossWeights`] maps names to weights, and [`Loss::builtin`] makes the
+//! built-in terms a set of weights names.
+//!
+//! A term of your own implements [`LossTerm`] (a name and a scalar
+//! function of the [`Outputs`] and the batch, [`LossInputs`]) and joins a
+//! loss with [`Loss::with`]; `dispsegnet::train::train_with` trains the
+//! run's built-in terms plus such extra terms, and logs, plots,
+//! checkpoints and audits them alike. [`LossTerms`] holds one
+//! evaluation's values by name: its total, its values for the log, or the
+//! gradient of one term.
+//!
+//! ```
+//! use dispsegnet::loss::{Loss, LossInputs};
+//! use dispsegnet::model::{DispSegNet, Preset};
+//! use autograd::Var;
+//! use tensor::{DType, Rng, Tensor};
+//!
+//! let model = DispSegNet::preset(Preset::Tiny, 0);
+//! let mut rng = Rng::new(0);
+//! let mut image = || Tensor::rand_uniform(&[1, 3, 64, 128], -1.0, 1.0, DType::F32, &mut rng);
+//! let batch = LossInputs { left: image(), right: image(), labels: None };
+//! let out = model.forward(&Var::constant(batch.left.clone()), &Var::constant(batch.right.clone()));
+//! let (total, terms) = Loss::paper().total(&out, &batch);
+//! assert_eq!(terms.names().count(), 14);
+//! assert!(total.value().item() > 0.0);
+//! ```
 
+mod builtin;
 mod diff;
 mod ssim;
 mod table;
+mod term;
 mod terms;
 
 use std::collections::BTreeMap;
 
-use autograd::{grad, no_grad, Var};
+use autograd::{grad, Var};
 use tensor::{Tensor, View};
 
 pub use diff::{diff1, diff2, interior, Axis};
 pub use ssim::ssim_dist;
 pub use table::{LossSet, TableTerm};
+pub use term::{Loss, LossCache, LossTerm};
 pub use terms::{
     consistency, photometric, regularisation, segmentation, smoothness, smoothness_weight,
     SMOOTHNESS_CAP,
 };
 
-use crate::model::{Outputs, ViewOutputs};
+use crate::model::Outputs;
 
 /// The two disparity stages the losses apply to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,6 +68,7 @@ pub enum Stage {
 }
 
 impl Stage {
+    /// The stage's part of a term name: `init` or `ref`.
     pub fn name(self) -> &'static str {
         match self {
             Stage::Init => "init",
@@ -53,13 +80,21 @@ impl Stage {
 /// The unsupervised losses computed at each stage.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Term {
+    /// L_p: SSIM and L1 of the image against its reconstruction from the
+    /// other view ([`photometric`]).
     Photometric,
+    /// L_c: L1 of the image against its reconstruction warped there and
+    /// back ([`consistency`]).
     Consistency,
+    /// L_r: edge-aware second differences of D_init ([`regularisation`]).
     Regularisation,
+    /// L_s: second differences of the refined D weighted by semantic and
+    /// left-right edges ([`smoothness`]).
     Smoothness,
 }
 
 impl Term {
+    /// The four, in the order of SPEC §4.
     pub const ALL: [Term; 4] = [
         Term::Photometric,
         Term::Consistency,
@@ -67,6 +102,7 @@ impl Term {
         Term::Smoothness,
     ];
 
+    /// The loss's part of a term name, e.g. `photometric`.
     pub fn name(self) -> &'static str {
         match self {
             Term::Photometric => "photometric",
@@ -150,6 +186,7 @@ impl LossWeights {
         w
     }
 
+    /// The weight of a term, if it has one.
     pub fn get(&self, name: &str) -> Option<f64> {
         self.0.get(name).copied()
     }
@@ -172,10 +209,12 @@ impl LossWeights {
         }
     }
 
+    /// Whether a term has a weight.
     pub fn contains(&self, name: &str) -> bool {
         self.0.contains_key(name)
     }
 
+    /// Each name with its weight, in name order.
     pub fn iter(&self) -> impl Iterator<Item = (&str, f64)> {
         self.0.iter().map(|(n, w)| (n.as_str(), *w))
     }
@@ -186,38 +225,12 @@ impl LossWeights {
 /// (`N×H×W` train ids, 255 unlabelled).
 #[derive(Clone)]
 pub struct LossInputs {
+    /// The left view, `N×3×H×W`.
     pub left: Tensor,
+    /// The right view, `N×3×H×W`.
     pub right: Tensor,
+    /// The left view's train ids, `N×H×W`, if the data set has labels.
     pub labels: Option<Tensor>,
-}
-
-/// The reconstructions of one stage (SPEC §3), computed once and shared by
-/// the photometric and consistency terms.
-struct Reconstructions {
-    /// I_L' = warp(I_R, D_L, −1), I_R' = warp(I_L, D_R, +1).
-    once: [Var; 2],
-    /// I_L'' = warp(I_R', D_L, −1), I_R'' = warp(I_L', D_R, +1).
-    twice: Option<[Var; 2]>,
-}
-
-fn stage_disp(v: &ViewOutputs, stage: Stage) -> &Var {
-    match stage {
-        Stage::Init => &v.disp_init,
-        Stage::Refined => &v.disp,
-    }
-}
-
-/// The values the losses treat as constants (the smoothness terms'
-/// left-right weights), by term name. `LossTerms::compute_with` computes
-/// the missing ones from the outputs and uses those present, so that a
-/// numeric audit can hold them at the point it checks.
-#[derive(Clone, Default)]
-pub struct Detached(BTreeMap<String, Tensor>);
-
-impl Detached {
-    pub fn get(&self, name: &str) -> Option<&Tensor> {
-        self.0.get(name)
-    }
 }
 
 /// Loss terms by name.
@@ -225,101 +238,23 @@ impl Detached {
 pub struct LossTerms(BTreeMap<String, Var>);
 
 impl LossTerms {
-    /// The built-in terms named in `weights`, on the network's outputs.
-    /// Without labels both segmentation parts are 0.
+    /// The built-in terms named in `weights` (other names are left out),
+    /// on the network's outputs. Without labels both segmentation parts
+    /// are 0.
     pub fn compute(outputs: &Outputs, inputs: &LossInputs, weights: &LossWeights) -> LossTerms {
-        LossTerms::compute_with(outputs, inputs, weights, &mut Detached::default())
+        let mut known = LossWeights::empty();
+        for (n, w) in weights
+            .iter()
+            .filter(|(n, _)| builtin::Builtin::named(n).is_some())
+        {
+            known.set(n, w);
+        }
+        Loss::builtin(&known)
+            .expect("only built-in names")
+            .compute(outputs, inputs)
     }
 
-    /// As `compute`, taking the constants of the losses from `detached`
-    /// where it has them and storing those it computes there.
-    pub fn compute_with(
-        outputs: &Outputs,
-        inputs: &LossInputs,
-        weights: &LossWeights,
-        detached: &mut Detached,
-    ) -> LossTerms {
-        let images = [
-            Var::constant(inputs.left.clone()),
-            Var::constant(inputs.right.clone()),
-        ];
-        let views = [&outputs.left, &outputs.right];
-        let mut terms = LossTerms::default();
-        for stage in [Stage::Init, Stage::Refined] {
-            let wanted = |t: Term| {
-                [View::Left, View::Right]
-                    .iter()
-                    .any(|&v| weights.contains(&term_name(stage, t, v)))
-            };
-            let d = [stage_disp(views[0], stage), stage_disp(views[1], stage)];
-            let mut rec: Option<Reconstructions> = None;
-            if wanted(Term::Photometric) || wanted(Term::Consistency) {
-                let once = [images[1].warp(d[0], -1.0), images[0].warp(d[1], 1.0)];
-                let twice = wanted(Term::Consistency)
-                    .then(|| [once[1].warp(d[0], -1.0), once[0].warp(d[1], 1.0)]);
-                rec = Some(Reconstructions { once, twice });
-            }
-            for (i, view) in [View::Left, View::Right].into_iter().enumerate() {
-                let other = 1 - i;
-                // The sign of the warp that brings the other view into this one.
-                let sign = if i == 0 { -1.0 } else { 1.0 };
-                for term in Term::ALL {
-                    let name = term_name(stage, term, view);
-                    if !weights.contains(&name) {
-                        continue;
-                    }
-                    let value = match term {
-                        Term::Photometric => {
-                            let r = rec.as_ref().expect("reconstructions computed");
-                            photometric(&images[i], &r.once[i])
-                        }
-                        Term::Consistency => {
-                            let r = rec.as_ref().expect("reconstructions computed");
-                            let twice = r.twice.as_ref().expect("second warps computed");
-                            consistency(&images[i], &twice[i])
-                        }
-                        Term::Regularisation => regularisation(d[i], &images[i]),
-                        Term::Smoothness => {
-                            let w = detached.0.entry(name.clone()).or_insert_with(|| {
-                                no_grad(|| smoothness_weight(d[i], &d[other].warp(d[i], sign)))
-                            });
-                            smoothness(d[i], w, &views[i].embedding_lo)
-                        }
-                    };
-                    terms.insert(&name, value);
-                }
-            }
-        }
-        let seg = [
-            segmentation_name(View::Left),
-            segmentation_name(View::Right),
-        ];
-        if seg.iter().any(|n| weights.contains(n)) {
-            let parts = match &inputs.labels {
-                Some(labels) => {
-                    let (l, r) = segmentation(
-                        &outputs.left.logits,
-                        &outputs.right.logits,
-                        &outputs.left.disp,
-                        labels,
-                    );
-                    [l, r]
-                }
-                None => {
-                    let like = outputs.left.logits.value();
-                    let zero = Var::constant(Tensor::zeros_on(&[], like.dtype(), like.device()));
-                    [zero.clone(), zero]
-                }
-            };
-            for (name, value) in seg.iter().zip(parts) {
-                if weights.contains(name) {
-                    terms.insert(name, value);
-                }
-            }
-        }
-        terms
-    }
-
+    /// The term of this name.
     pub fn get(&self, name: &str) -> Option<&Var> {
         self.0.get(name)
     }
@@ -329,14 +264,17 @@ impl LossTerms {
         self.0.insert(name.to_string(), value);
     }
 
+    /// Drop a term (give `total` weights without it).
     pub fn remove(&mut self, name: &str) -> Option<Var> {
         self.0.remove(name)
     }
 
+    /// The terms' names, in name order.
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.0.keys().map(|s| s.as_str())
     }
 
+    /// Each term by name, in name order.
     pub fn iter(&self) -> impl Iterator<Item = (&str, &Var)> {
         self.0.iter().map(|(n, v)| (n.as_str(), v))
     }
@@ -382,7 +320,8 @@ impl LossTerms {
     }
 }
 
-/// The paper's total loss and its terms (SPEC §4).
+/// The total loss of the built-in terms `weights` names, and the terms
+/// (SPEC §4 with [`LossWeights::paper`]).
 pub fn total_loss(
     outputs: &Outputs,
     inputs: &LossInputs,

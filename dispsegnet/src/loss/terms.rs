@@ -3,7 +3,7 @@
 //! embedding `N×E×h×w` at its own resolution (1/8).
 
 use autograd::Var;
-use tensor::Tensor;
+use tensor::{Tensor, View};
 
 use super::diff::{diff1, diff2, interior, Axis};
 use super::ssim::ssim_dist;
@@ -91,9 +91,22 @@ pub fn segmentation(
     disp_left: &Var,
     labels: &Tensor,
 ) -> (Var, Var) {
-    let warped = logits_right.warp(disp_left, -1.0);
-    (
-        logits_left.cross_entropy(labels, IGNORE_LABEL),
-        warped.cross_entropy(labels, IGNORE_LABEL),
-    )
+    let part = |v| segmentation_part(v, logits_left, logits_right, disp_left, labels);
+    (part(View::Left), part(View::Right))
+}
+
+/// One part of L_seg: that of the left logits or of the right ones warped
+/// into the left view.
+pub(super) fn segmentation_part(
+    view: View,
+    logits_left: &Var,
+    logits_right: &Var,
+    disp_left: &Var,
+    labels: &Tensor,
+) -> Var {
+    let logits = match view {
+        View::Left => logits_left.clone(),
+        View::Right => logits_right.warp(disp_left, -1.0),
+    };
+    logits.cross_entropy(labels, IGNORE_LABEL)
 }

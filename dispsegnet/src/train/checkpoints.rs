@@ -9,6 +9,7 @@ use anyhow::{bail, Context, Result};
 use layers::checkpoint::{self, Checkpoint};
 use layers::optim::Adam;
 
+use crate::loss::LossWeights;
 use crate::model::DispSegNet;
 
 use super::config::TrainConfig;
@@ -16,6 +17,9 @@ use super::config::TrainConfig;
 pub const STEP_KEY: &str = "step";
 pub const CONFIG_KEY: &str = "train_config";
 pub const PRESET_KEY: &str = "preset";
+/// The extra loss terms of the run (those given to `train_with` beside
+/// the built-in ones) and their weights, as a JSON object.
+pub const EXTRA_TERMS_KEY: &str = "extra_loss_terms";
 
 fn folder(out: &Path) -> PathBuf {
     out.join("checkpoints")
@@ -75,13 +79,15 @@ fn remove_partial_saves(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Save after `step` steps; then delete all but the newest `keep` (and
+/// Save after `step` steps, recording `extra_terms` (the run's extra loss
+/// terms and their weights); then delete all but the newest `keep` (and
 /// what killed saves left behind).
 pub fn save(
     out: &Path,
     model: &DispSegNet,
     adam: &Adam,
     cfg: &TrainConfig,
+    extra_terms: &LossWeights,
     step: u64,
 ) -> Result<PathBuf> {
     let dir = folder(out);
@@ -92,6 +98,8 @@ pub fn save(
     meta.insert(STEP_KEY.to_string(), step.to_string());
     meta.insert(PRESET_KEY.to_string(), cfg.preset.to_string());
     meta.insert(CONFIG_KEY.to_string(), serde_json::to_string(cfg)?);
+    let extra: BTreeMap<&str, f64> = extra_terms.iter().collect();
+    meta.insert(EXTRA_TERMS_KEY.to_string(), serde_json::to_string(&extra)?);
     checkpoint::save(&path, model, Some(adam), &meta)?;
     remove_partial_saves(&dir)?;
     let all = list(out);
@@ -113,6 +121,9 @@ pub struct Resumed {
     /// checkpoint's ("lr: 0.5 here, 0.0001 in the checkpoint"); allowed
     /// (one may lower the rate on purpose), but worth saying.
     pub changed: Vec<String>,
+    /// The extra loss terms the checkpoint's run trained with (none for a
+    /// checkpoint that does not record them).
+    pub extra_terms: LossWeights,
 }
 
 /// The configuration keys whose change alters what a resumed run learns
@@ -181,9 +192,25 @@ pub fn resume(
     let changed = meta
         .get(CONFIG_KEY)
         .map_or_else(Vec::new, |saved| changed_settings(saved, cfg));
+    let mut extra_terms = LossWeights::empty();
+    if let Some(json) = meta.get(EXTRA_TERMS_KEY) {
+        let recorded: BTreeMap<String, f64> = serde_json::from_str(json).with_context(|| {
+            format!(
+                "{}: its '{EXTRA_TERMS_KEY}' is not an object of weights",
+                path.display()
+            )
+        })?;
+        for (name, w) in recorded {
+            extra_terms.set(&name, w);
+        }
+    }
     ckpt.load_module(model, true)?;
     ckpt.load_optimizer(adam)?;
-    Ok(Resumed { step, changed })
+    Ok(Resumed {
+        step,
+        changed,
+        extra_terms,
+    })
 }
 
 #[cfg(test)]

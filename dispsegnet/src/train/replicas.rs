@@ -33,7 +33,7 @@ use tensor::{DType, Device};
 
 use crate::data::StereoSample;
 use crate::evaluate::{model_device, model_dtype};
-use crate::loss::LossWeights;
+use crate::loss::Loss;
 use crate::model::DispSegNet;
 
 use super::config::TrainConfig;
@@ -86,7 +86,7 @@ pub struct Replicas {
     pool: Option<rayon::ThreadPool>,
     jobs: Vec<Sender<StereoSample>>,
     workers: Vec<JoinHandle<()>>,
-    weights: LossWeights,
+    loss: Loss,
     dtype: DType,
     device: Device,
     sync_bn: bool,
@@ -102,10 +102,11 @@ fn pool(threads: usize) -> Result<rayon::ThreadPool> {
 impl Replicas {
     /// Start `cfg.parallel.replicas` replicas of `model` (rank 0's, with
     /// `adam` its optimiser, both possibly resumed), each computing with
-    /// `threads` threads (see [`default_threads`]); the others get rank 0's
-    /// state before this returns.
+    /// `threads` threads (see [`default_threads`]) and training on `loss`;
+    /// the others get rank 0's state before this returns.
     pub fn start(
         cfg: &TrainConfig,
+        loss: &Loss,
         model: &DispSegNet,
         adam: &mut Adam,
         threads: usize,
@@ -119,7 +120,6 @@ impl Replicas {
         if n > 1 && device != Device::Cpu {
             bail!("--replicas {n}: replicas run on CPU threads, the model is on {device}");
         }
-        let weights = cfg.loss_weights();
         let sync_bn = cfg.parallel.sync_bn;
         let (comm, grad_comm, others): (Arc<dyn Communicator>, Box<dyn Communicator>, Vec<_>) =
             if n == 1 {
@@ -137,7 +137,7 @@ impl Replicas {
         for (rank, (comm, grad_comm)) in (1..).zip(others) {
             let (job, next) = channel::<StereoSample>();
             let pool = pool(threads)?;
-            let (cfg, weights) = (cfg.clone(), weights.clone());
+            let (cfg, loss) = (cfg.clone(), loss.clone());
             let worker = std::thread::Builder::new()
                 .name(format!("replica-{rank}"))
                 .spawn(move || {
@@ -157,7 +157,7 @@ impl Replicas {
                         model.train();
                         let replica = Replica {
                             model: &model,
-                            weights: &weights,
+                            loss: &loss,
                             dtype,
                             device: Device::Cpu,
                             comm: &comm,
@@ -191,7 +191,7 @@ impl Replicas {
                 .transpose()?,
             jobs,
             workers,
-            weights,
+            loss: loss.clone(),
             dtype,
             device,
             sync_bn,
@@ -221,7 +221,7 @@ impl Replicas {
         }
         let replica = Replica {
             model,
-            weights: &self.weights,
+            loss: &self.loss,
             dtype: self.dtype,
             device: self.device,
             comm: self.comm.as_ref().expect("present until dropped"),

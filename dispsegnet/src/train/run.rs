@@ -14,7 +14,7 @@ use serde::Serialize;
 use crate::data::synth::{write_dataset, SynthConfig};
 use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSample};
 use crate::evaluate::{evaluate, EvalReport, Prediction};
-use crate::loss::TableTerm;
+use crate::loss::{Loss, LossWeights, TableTerm};
 use crate::model::DispSegNet;
 use crate::output::{write_disparity_color_png, write_error_map_png, write_segmentation_png};
 use crate::plot::save_png;
@@ -152,6 +152,60 @@ fn describe(r: &ValidationRecord) -> String {
     )
 }
 
+/// What a resumed run says when its extra loss terms (`here`) are not
+/// those the checkpoint records (`saved`).
+fn extra_terms_change(here: &LossWeights, saved: &LossWeights) -> Option<String> {
+    (here != saved).then(|| {
+        format!(
+            "extra loss terms: {} here, {} in the checkpoint",
+            describe_terms(here),
+            describe_terms(saved)
+        )
+    })
+}
+
+/// `name=weight, …`, or `none`.
+fn describe_terms(w: &LossWeights) -> String {
+    let parts: Vec<String> = w.iter().map(|(n, w)| format!("{n}={w}")).collect();
+    if parts.is_empty() {
+        "none".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+/// The progress bar's message: the loss, the built-in terms summed by
+/// kind, and each extra term by name.
+fn progress_message(
+    loss: f64,
+    values: &std::collections::BTreeMap<String, f64>,
+    extra: &Loss,
+) -> String {
+    let is_extra = |n: &str| extra.names().any(|e| e == n);
+    let kind = |kind: &str| {
+        values
+            .iter()
+            .filter(|(n, _)| !is_extra(n) && n.contains(kind))
+            .map(|(_, v)| v)
+            .sum::<f64>()
+    };
+    let mut msg = format!(
+        "loss {loss:.4} (photo {:.3} cons {:.3} reg {:.4} smooth {:.4} seg {:.3}",
+        kind("photometric"),
+        kind("consistency"),
+        kind("regularisation"),
+        kind("smoothness"),
+        kind("segmentation")
+    );
+    for name in extra.names() {
+        if let Some(v) = values.get(name) {
+            msg.push_str(&format!(" {name} {v:.4}"));
+        }
+    }
+    msg.push(')');
+    msg
+}
+
 /// How a run shows its progress.
 pub enum Progress<'a> {
     /// A progress bar (and the validations) on the terminal.
@@ -170,13 +224,27 @@ pub fn train(cfg: &TrainConfig, resume: Option<&Path>, quiet: bool) -> Result<Su
     } else {
         Progress::Bar
     };
-    train_with(cfg, resume, progress)
+    train_with(cfg, resume, progress, &Loss::default())
 }
 
-/// As [`train`], showing progress as `progress` says.
-pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) -> Result<Summary> {
+/// As [`train`], showing progress as `progress` says, and training on the
+/// terms of `extra` (at their weights) beside the built-in terms `cfg`
+/// gives: each is computed on every step, added to the total loss with its
+/// weight, written to `log.jsonl` under its name, shown on the progress
+/// bar and in `curves.png`, and recorded (name and weight) in the
+/// checkpoints; resuming with other extra terms than the checkpoint's
+/// warns, as other changed settings do. A name clash with a built-in term
+/// is an error.
+pub fn train_with(
+    cfg: &TrainConfig,
+    resume: Option<&Path>,
+    progress: Progress,
+    extra: &Loss,
+) -> Result<Summary> {
     let quiet = !matches!(progress, Progress::Bar);
     cfg.validate()?;
+    let loss = Loss::builtin(&cfg.loss_weights())?.extended(extra)?;
+    let extra_weights = extra.weights();
     if resume.is_none() {
         checkpoints::refuse_existing_run(&cfg.out)?;
     }
@@ -187,7 +255,10 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
     std::fs::create_dir_all(&samples_dir)
         .with_context(|| format!("{}: cannot create", samples_dir.display()))?;
     let (train_set, val_set) = open_data(cfg, quiet)?;
-    if cfg.losses.iter().all(|t| t == TableTerm::Segmentation) && !train_set.has_labels() {
+    if cfg.losses.iter().all(|t| t == TableTerm::Segmentation)
+        && extra.is_empty()
+        && !train_set.has_labels()
+    {
         bail!(
             "--losses {}: the training data has no semantic labels, so L_seg is 0 and there is nothing to train on",
             cfg.losses
@@ -204,7 +275,9 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
     let mut adam = optimizer(cfg, &model);
     let start = match resume {
         Some(p) => {
-            let r = checkpoints::resume(p, &model, &mut adam, cfg)?;
+            let mut r = checkpoints::resume(p, &model, &mut adam, cfg)?;
+            r.changed
+                .extend(extra_terms_change(&extra_weights, &r.extra_terms));
             if !r.changed.is_empty() {
                 eprintln!(
                     "warning: {}: resuming with other settings than the checkpoint's run: {}",
@@ -227,6 +300,7 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
     }
     let replicas = Replicas::start(
         cfg,
+        &loss,
         &model,
         &mut adam,
         default_threads(cfg.parallel.replicas),
@@ -319,21 +393,7 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
             seconds,
             skipped,
         }))?;
-        let get = |kind: &str| {
-            values
-                .iter()
-                .filter(|(n, _)| n.contains(kind))
-                .map(|(_, v)| v)
-                .sum::<f64>()
-        };
-        bar.set_message(format!(
-            "loss {loss:.4} (photo {:.3} cons {:.3} reg {:.4} smooth {:.4} seg {:.3})",
-            get("photometric"),
-            get("consistency"),
-            get("regularisation"),
-            get("smoothness"),
-            get("segmentation")
-        ));
+        bar.set_message(progress_message(loss, &values, extra));
         bar.set_position(step);
         if let Progress::Steps(f) = &progress {
             f(step);
@@ -348,7 +408,14 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
             validate(step, cfg.val_pairs, false, &mut log)?;
         }
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
-            last_ckpt = Some(checkpoints::save(&cfg.out, &model, &adam, cfg, step)?);
+            last_ckpt = Some(checkpoints::save(
+                &cfg.out,
+                &model,
+                &adam,
+                cfg,
+                &extra_weights,
+                step,
+            )?);
         }
     }
     bar.finish_and_clear();
@@ -379,4 +446,26 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn other_extra_terms_than_the_checkpoints_are_named() {
+        let mut census = LossWeights::empty();
+        census.set("census", 0.01);
+        let none = LossWeights::empty();
+        assert_eq!(extra_terms_change(&census, &census), None);
+        assert_eq!(
+            extra_terms_change(&none, &census).unwrap(),
+            "extra loss terms: none here, census=0.01 in the checkpoint"
+        );
+        let mut heavier = census.clone();
+        heavier.set("census", 0.1);
+        assert!(extra_terms_change(&heavier, &census)
+            .unwrap()
+            .contains("census=0.1 here"));
+    }
 }

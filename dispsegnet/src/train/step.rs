@@ -12,7 +12,7 @@ use tensor::{DType, Device, Tensor};
 
 use crate::data::StereoSample;
 use crate::evaluate::sample_images;
-use crate::loss::{total_loss, LossInputs, LossWeights};
+use crate::loss::{Loss, LossInputs};
 use crate::model::DispSegNet;
 use crate::Error;
 
@@ -28,7 +28,8 @@ pub struct StepOutcome {
 /// Everything a replica steps with but its pair.
 pub(super) struct Replica<'a> {
     pub model: &'a DispSegNet,
-    pub weights: &'a LossWeights,
+    /// The run's loss: its built-in terms and any extra ones.
+    pub loss: &'a Loss,
     pub dtype: DType,
     /// Where the model is (the pair goes there).
     pub device: Device,
@@ -118,7 +119,7 @@ impl Replica<'_> {
             let out = self
                 .model
                 .forward(&Var::constant(left), &Var::constant(right));
-            total_loss(&out, &inputs, self.weights)
+            self.loss.total(&out, &inputs)
         };
         let (total, terms) = if synced {
             with_sync_batch_norm(Arc::clone(self.comm), forward)

@@ -7,6 +7,7 @@
 
 use tensor::Tensor;
 
+/// The collectives of one replica of a group (see the module docs).
 pub trait Communicator: Send + Sync {
     /// This replica's index, `0..world_size()`.
     fn rank(&self) -> usize;

@@ -35,7 +35,9 @@ struct Profile {
 /// Which pass an op's time belongs to.
 #[derive(Copy, Clone, PartialEq, Eq, Hash, Debug)]
 pub enum Phase {
+    /// The op's forward call.
     Forward,
+    /// Its backward closure, with the accumulation of what it gave.
     Backward,
 }
 
@@ -118,15 +120,21 @@ pub(crate) fn reset_clock(dev: Device) {
 
 /// What a profile measured, most expensive op first.
 pub struct Report {
+    /// One row per op and phase.
     pub rows: Vec<Row>,
     /// Most device bytes in use at any mark, with the op that had just run.
     pub peak: Option<(u64, Phase, &'static str)>,
 }
 
+/// The cost of one op in one phase, over the profile.
 pub struct Row {
+    /// Forward or backward.
     pub phase: Phase,
+    /// The op's name (as given to `Var::from_op`).
     pub name: &'static str,
+    /// How many times it ran.
     pub calls: u64,
+    /// Its total time.
     pub time: Duration,
 }
 

@@ -101,6 +101,8 @@ pub struct NoGradGuard {
 }
 
 impl NoGradGuard {
+    /// Stop recording until the guard is dropped (then the previous
+    /// setting comes back).
     pub fn new() -> NoGradGuard {
         NoGradGuard {
             previous: GRAD_ENABLED.with(|g| g.replace(false)),
@@ -150,9 +152,81 @@ impl Var {
         Var::leaf(value, false)
     }
 
-    /// The result of an op. Records `backward` only when recording is on and
-    /// some parent needs a gradient; otherwise the result is a constant and
-    /// `backward` (with what it saved) is dropped at once.
+    /// The result of an op: the way to define a differentiable op of your
+    /// own, with its own backward (the role of `torch.autograd.Function`
+    /// or `jax.custom_vjp`). Every op of this crate is written with it.
+    ///
+    /// You compute the forward `value` from the parents' values (on
+    /// tensors, under no recording), and give `backward`, the op's
+    /// vector-Jacobian product: called with the gradient `g` of the
+    /// output (of `value`'s shape), it returns one entry
+    /// per parent, in the order of `parents`: `Some(gᵀ·∂value/∂parent)`
+    /// or `None` where that parent gets no gradient. `name` names the op
+    /// in profiles, in [`Var::op_name`] and in the panics below.
+    ///
+    /// The op is recorded only when recording is on (not under
+    /// [`no_grad`]) and some parent needs a gradient; otherwise the result
+    /// is a constant and `backward` (with what it saved) is dropped at
+    /// once.
+    ///
+    /// # Example
+    ///
+    /// softplus(x) = ln(1 + eˣ), whose derivative is the logistic
+    /// σ(x) = eˣ / (1 + eˣ), checked against central differences:
+    ///
+    /// ```
+    /// use autograd::{gradcheck_named, GradcheckOptions, Var};
+    /// use tensor::{DType, Rng, Tensor};
+    ///
+    /// fn softplus(x: &Var) -> Var {
+    ///     let e = x.value().exp();
+    ///     let y = e.add_scalar(1.0).log();
+    ///     // What backward needs, moved into it: σ(x) (a tensor handle).
+    ///     let sigma = e.div(&e.add_scalar(1.0));
+    ///     Var::from_op("softplus", y, &[x], move |g| vec![Some(g.mul(&sigma))])
+    /// }
+    ///
+    /// let x = Tensor::randn(&[3, 4], 0.0, 2.0, DType::F64, &mut Rng::new(0));
+    /// let report = gradcheck_named(
+    ///     |v| softplus(&v[0]),
+    ///     &[("x", x)],
+    ///     &GradcheckOptions::default(),
+    /// )
+    /// .unwrap_or_else(|e| panic!("{e}"));
+    /// assert!(report.passed());
+    /// assert!(report.inputs[0].max_abs_error < 1e-8, "{report}");
+    ///
+    /// // It composes with the built-in ops like any other.
+    /// let p = Var::param(Tensor::from_vec(vec![0.0f64, 2.0], &[2]));
+    /// softplus(&p).sum_all().backward().unwrap();
+    /// let g = p.grad().unwrap().to_vec_f64();
+    /// assert!((g[0] - 0.5).abs() < 1e-12 && (g[1] - 0.880797077977882).abs() < 1e-12);
+    /// ```
+    ///
+    /// # Limits
+    ///
+    /// - `backward` runs once at most, on the thread that calls
+    ///   `backward`/[`grad`]; it must own what it reads (`move`; tensors
+    ///   are cheap shared handles), which stays alive until it has run or
+    ///   the graph is dropped. A second backward through the same graph
+    ///   panics: run the forward again.
+    /// - It works on tensors, and what it computes is not recorded: there
+    ///   are no gradients of gradients (no double backward, no
+    ///   `create_graph`) in this crate.
+    /// - The gradient is that of `value` as a function of the parents'
+    ///   values only; anything else the forward reads (captured tensors,
+    ///   scalars) is a constant. Nothing checks that `backward` is the
+    ///   derivative of the forward: [`gradcheck`](crate::gradcheck) it in
+    ///   float64.
+    /// - A gradient returned for a parent that needs none is dropped (test
+    ///   [`Var::requires_grad`] at forward time to skip computing it).
+    ///
+    /// # Panics
+    /// During backward, naming the op: if `backward` returns other than one
+    /// entry per parent, or a gradient whose shape is not its parent's.
+    /// Dtype and device are not checked: give each gradient its parent's
+    /// (another panics where it is added to the parent's other gradients,
+    /// or reaches a leaf's `grad` as it is).
     pub fn from_op(
         name: &'static str,
         value: Tensor,
@@ -214,6 +288,7 @@ impl Var {
         *v = value;
     }
 
+    /// The shape of the value.
     pub fn shape(&self) -> Vec<usize> {
         self.value().shape().to_vec()
     }
@@ -223,10 +298,13 @@ impl Var {
         self.node.grad.lock().expect("grad lock poisoned").clone()
     }
 
+    /// Replace the accumulated gradient (None clears it).
     pub fn set_grad(&self, grad: Option<Tensor>) {
         *self.node.grad.lock().expect("grad lock poisoned") = grad;
     }
 
+    /// Clear the accumulated gradient (the next backward starts from
+    /// none, as PyTorch's `zero_grad(set_to_none=True)`).
     pub fn zero_grad(&self) {
         self.set_grad(None);
     }
@@ -305,6 +383,7 @@ pub enum BackwardError {
     #[error(
         "backward: the value needs no gradient (it was computed only from constants, detached or frozen parameters, or under no_grad), so no parameter would get one"
     )]
+    /// The value was computed from nothing that needs a gradient.
     NeedsNoGradient,
 }
 

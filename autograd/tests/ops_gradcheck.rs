@@ -1,7 +1,7 @@
 //! Float64 gradcheck of every differentiable op of the tensor core, over
 //! several shapes: broadcasting, size-1 and size-0 dims.
 
-use autograd::{gradcheck, GradcheckOptions, Var};
+use autograd::{gradcheck, GradcheckOptions, Location, Var};
 use tensor::{DType, PadMode, Rng, Tensor};
 
 fn randn(shape: &[usize], seed: u64) -> Tensor {
@@ -303,10 +303,16 @@ fn wrong_backward_rule_is_caught() {
         &GradcheckOptions::default(),
     )
     .expect_err("a wrong rule must fail gradcheck");
-    assert_eq!(err.input, 0);
-    assert!(err.input_index.is_some());
-    // At the worst element the analytic value is x and the numeric one 2x.
-    assert!((err.numeric - 2.0 * err.analytic).abs() < 1e-6, "{err}");
+    let input = &err.report().expect("a mismatch").inputs[0];
+    assert!(!input.passed);
+    assert_eq!((input.name.as_str(), input.checked), ("input 0", 6));
+    let Some((Location::Element { input: at, output }, c)) = &input.worst else {
+        panic!("full mode names the worst element: {err}");
+    };
+    // The Jacobian is diagonal; at the worst entry the analytic value is x
+    // and the numeric one 2x.
+    assert_eq!(at, output);
+    assert!((c.numeric - 2.0 * c.analytic).abs() < 1e-6, "{err}");
     assert!(err.to_string().contains("input 0"), "{err}");
 
     let err = gradcheck(
@@ -315,5 +321,7 @@ fn wrong_backward_rule_is_caught() {
         &GradcheckOptions::fast(),
     )
     .expect_err("fast mode must catch it too");
-    assert!(err.input_index.is_none());
+    let input = &err.report().expect("a mismatch").inputs[0];
+    assert_eq!(input.projections.len(), 2);
+    assert!(matches!(input.worst, Some((Location::Projection(_), _))));
 }

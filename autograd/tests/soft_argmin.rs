@@ -36,12 +36,13 @@ fn gradcheck_fused_soft_argmin() {
         (vec![1, 1, 2, 3], 4),
     ] {
         let x = cost(&shape, 1);
-        let r = gradcheck(
+        if let Err(e) = gradcheck(
             |v: &[Var]| v[0].depth_soft_argmin(levels),
             &[x],
             &GradcheckOptions::default(),
-        );
-        assert!(r.is_ok(), "shape {shape:?}, {levels} levels: {r:?}");
+        ) {
+            panic!("shape {shape:?}, {levels} levels: {e}");
+        }
     }
 }
 

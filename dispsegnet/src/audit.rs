@@ -16,7 +16,9 @@
 //! [`Error::AuditNotFloat64`] or, where the gradients disagree,
 //! [`Error::AuditMismatch`].
 
-use autograd::{grad, gradcheck, no_grad, GradcheckError, GradcheckOptions, Var};
+use autograd::{
+    grad, gradcheck, gradcheck_named, no_grad, GradcheckError, GradcheckOptions, Location, Var,
+};
 use layers::Module;
 use tensor::{DType, Tensor};
 
@@ -69,13 +71,18 @@ fn check_inputs(inputs: &LossInputs) -> Result<(), Error> {
 
 /// `"name"`, or `"name[i, j, …]"` for an element in full mode.
 fn locate(names: &[String], sizes: &[Vec<usize>], e: &GradcheckError) -> String {
-    let Some(flat) = e.input_index.as_ref().map(|i| i[0]) else {
+    let worst = e
+        .report()
+        .and_then(|r| r.failures().next())
+        .and_then(|i| i.worst.as_ref());
+    let Some((Location::Element { input, .. }, _)) = worst else {
         return if names.len() <= 3 {
             format!("{} (a random projection)", names.join(", "))
         } else {
             format!("the {} parameters given (a random projection)", names.len())
         };
     };
+    let flat = input[0];
     let mut start = 0;
     for (name, shape) in names.iter().zip(sizes) {
         let n: usize = shape.iter().product();
@@ -176,7 +183,7 @@ pub fn audit_params(
         b.set(t);
     }
     let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    result.map_err(|source| Error::AuditMismatch {
+    result.map(|_| ()).map_err(|source| Error::AuditMismatch {
         location: locate(&names, &shapes, &source),
         source,
     })
@@ -224,11 +231,17 @@ pub fn audit_outputs(
         }
         LossTerms::compute_with(&o, inputs, weights, &mut detached.clone()).total(weights)
     };
-    gradcheck(loss_of, &start, opts).map_err(|source| Error::AuditMismatch {
-        location: match &source.input_index {
-            Some(i) => format!("{}{i:?}", names[source.input]),
-            None => format!("{} (a random projection)", names[source.input]),
-        },
-        source,
-    })
+    let named: Vec<(&str, Tensor)> = names.iter().copied().zip(start).collect();
+    gradcheck_named(loss_of, &named, opts)
+        .map(|_| ())
+        .map_err(|source| Error::AuditMismatch {
+            location: match source.report().and_then(|r| r.failures().next()) {
+                Some(i) => match &i.worst {
+                    Some((Location::Element { input, .. }, _)) => format!("{}{input:?}", i.name),
+                    _ => format!("{} (a random projection)", i.name),
+                },
+                None => "the inputs".to_string(),
+            },
+            source,
+        })
 }

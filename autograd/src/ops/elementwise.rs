@@ -10,6 +10,8 @@ fn unbroadcast(g: Tensor, shape: &[usize]) -> Tensor {
 }
 
 impl Var {
+    /// Element-wise `self + o`, broadcasting as NumPy does; each operand's
+    /// gradient is summed back over the dimensions it was broadcast along.
     pub fn add(&self, o: &Var) -> Var {
         let (sa, sb) = (self.shape(), o.shape());
         Var::from_op("add", self.value().add(&o.value()), &[self, o], move |g| {
@@ -20,6 +22,7 @@ impl Var {
         })
     }
 
+    /// Element-wise `self − o`, broadcasting (see [`Var::add`]).
     pub fn sub(&self, o: &Var) -> Var {
         let (sa, sb) = (self.shape(), o.shape());
         Var::from_op("sub", self.value().sub(&o.value()), &[self, o], move |g| {
@@ -30,6 +33,8 @@ impl Var {
         })
     }
 
+    /// Element-wise `self · o`, broadcasting (see [`Var::add`]). Saves both
+    /// operands for backward.
     pub fn mul(&self, o: &Var) -> Var {
         let (a, b) = (self.value(), o.value());
         let (ra, rb) = (self.requires_grad(), o.requires_grad());
@@ -41,6 +46,7 @@ impl Var {
         })
     }
 
+    /// Element-wise `self / o`, broadcasting (see [`Var::add`]).
     pub fn div(&self, o: &Var) -> Var {
         let (a, b) = (self.value(), o.value());
         let (ra, rb) = (self.requires_grad(), o.requires_grad());
@@ -126,14 +132,17 @@ impl Var {
         Var::from_op(name, y, &[self], move |g| vec![Some(vjp(g, &ys))])
     }
 
+    /// `−x`.
     pub fn neg(&self) -> Var {
         Var::from_op("neg", self.value().neg(), &[self], |g| vec![Some(g.neg())])
     }
 
+    /// `eˣ`; its backward is `g · eˣ`, from the saved output.
     pub fn exp(&self) -> Var {
         self.unary_op_y("exp", UnaryOp::Exp, |g, y| g.mul(y))
     }
 
+    /// Natural logarithm (NaN below 0, −∞ at 0, as the forward gives).
     pub fn log(&self) -> Var {
         self.unary_op_x("log", UnaryOp::Log, |g, x| g.div(x))
     }
@@ -143,14 +152,17 @@ impl Var {
         self.unary_op_x("abs", UnaryOp::Abs, |g, x| g.mul_unary(x, UnaryOp::Sign))
     }
 
+    /// `√x`; the gradient `g / (2√x)` is infinite at 0.
     pub fn sqrt(&self) -> Var {
         self.unary_op_y("sqrt", UnaryOp::Sqrt, |g, y| g.div(y).mul_scalar(0.5))
     }
 
+    /// `x²`.
     pub fn square(&self) -> Var {
         self.unary_op_x("square", UnaryOp::Square, |g, x| g.mul(x).mul_scalar(2.0))
     }
 
+    /// `xᵖ` for a constant exponent `p`; gradient `p·xᵖ⁻¹·g`.
     pub fn powf(&self, p: f64) -> Var {
         self.unary_op_x("powf", UnaryOp::Powf(p), move |g, x| {
             g.mul(&x.powf(p - 1.0)).mul_scalar(p)
@@ -174,10 +186,12 @@ impl Var {
         )
     }
 
+    /// `x + v` for a constant `v`.
     pub fn add_scalar(&self, v: f64) -> Var {
         self.affine(1.0, v)
     }
 
+    /// `x · v` for a constant `v`.
     pub fn mul_scalar(&self, v: f64) -> Var {
         self.affine(v, 0.0)
     }

@@ -26,18 +26,25 @@ fn keepdim_shape(shape: &[usize], dims: &[isize]) -> Vec<usize> {
 }
 
 impl Var {
+    /// Sum over `dims` (negative counts from the end; empty means every
+    /// dimension), keeping them as size 1 when `keepdim`. The gradient is
+    /// broadcast back over the reduced dimensions.
     pub fn sum(&self, dims: &[isize], keepdim: bool) -> Var {
         self.reduce_linear(ReduceOp::Sum, dims, keepdim)
     }
 
+    /// Mean over `dims` (as [`Var::sum`]); the gradient is `g / count`.
     pub fn mean(&self, dims: &[isize], keepdim: bool) -> Var {
         self.reduce_linear(ReduceOp::Mean, dims, keepdim)
     }
 
+    /// Sum of every element: a value of shape `[]` (a loss is reduced to one
+    /// with this or [`Var::mean_all`]).
     pub fn sum_all(&self) -> Var {
         self.sum(&[], false)
     }
 
+    /// Mean of every element, of shape `[]`.
     pub fn mean_all(&self) -> Var {
         self.mean(&[], false)
     }

@@ -5,6 +5,7 @@ use tensor::{PadMode, Tensor};
 use crate::Var;
 
 impl Var {
+    /// The same elements in `shape` (same count, row-major order).
     pub fn reshape(&self, shape: &[usize]) -> Var {
         let old = self.shape();
         Var::from_op("reshape", self.value().reshape(shape), &[self], move |g| {
@@ -12,11 +13,14 @@ impl Var {
         })
     }
 
+    /// As [`Var::reshape`], one dimension given as `-1` and inferred.
     pub fn reshape_infer(&self, shape: &[isize]) -> Var {
         let s = self.value().reshape_infer(shape).shape().to_vec();
         self.reshape(&s)
     }
 
+    /// Reorder the dimensions: dimension `i` of the result is `perm[i]` of
+    /// the input (as `torch.permute`).
     pub fn permute(&self, perm: &[usize]) -> Var {
         let mut inverse = vec![0; perm.len()];
         for (i, &p) in perm.iter().enumerate() {
@@ -27,6 +31,7 @@ impl Var {
         })
     }
 
+    /// Swap dimensions `a` and `b` (negative counts from the end).
     pub fn transpose(&self, a: isize, b: isize) -> Var {
         let nd = self.value().ndim();
         let (a, b) = (
@@ -38,16 +43,20 @@ impl Var {
         self.permute(&perm)
     }
 
+    /// Insert a dimension of size 1 at `dim`.
     pub fn unsqueeze(&self, dim: usize) -> Var {
         let s = self.value().unsqueeze(dim).shape().to_vec();
         self.reshape(&s)
     }
 
+    /// Remove dimension `dim`, which must have size 1.
     pub fn squeeze(&self, dim: isize) -> Var {
         let s = self.value().squeeze(dim).shape().to_vec();
         self.reshape(&s)
     }
 
+    /// Elements `start..start + len` along `dim` (as `torch.narrow`); the
+    /// gradient is zero outside the slice.
     pub fn narrow(&self, dim: isize, start: usize, len: usize) -> Var {
         let x = self.value();
         let d = tensor::shape::normalize_dim(dim, x.ndim(), "narrow");
@@ -60,6 +69,8 @@ impl Var {
         })
     }
 
+    /// The slices `indices` along `dim`, in that order (repeats allowed: their
+    /// gradients add up).
     pub fn index_select(&self, dim: isize, indices: &[usize]) -> Var {
         let x = self.value();
         let d = tensor::shape::normalize_dim(dim, x.ndim(), "index_select");
@@ -73,6 +84,8 @@ impl Var {
         )
     }
 
+    /// Concatenate along `dim`; the sizes may differ only there. Each input
+    /// gets its slice of the gradient.
     pub fn cat(vars: &[&Var], dim: isize) -> Var {
         let values: Vec<Tensor> = vars.iter().map(|v| v.value()).collect();
         let d = tensor::shape::normalize_dim(dim, values[0].ndim(), "cat");
@@ -91,6 +104,7 @@ impl Var {
         })
     }
 
+    /// Stack values of one shape along a new dimension `dim`.
     pub fn stack(vars: &[&Var], dim: usize) -> Var {
         let us: Vec<Var> = vars.iter().map(|v| v.unsqueeze(dim)).collect();
         Var::cat(&us.iter().collect::<Vec<_>>(), dim as isize)
@@ -106,6 +120,7 @@ impl Var {
         })
     }
 
+    /// Reverse the order of the elements along each of `dims`.
     pub fn flip(&self, dims: &[isize]) -> Var {
         let d = dims.to_vec();
         Var::from_op("flip", self.value().flip(dims), &[self], move |g| {
@@ -113,6 +128,7 @@ impl Var {
         })
     }
 
+    /// Broadcast to `shape` (NumPy rules); the gradient is summed back.
     pub fn broadcast_to(&self, shape: &[usize]) -> Var {
         let old = self.shape();
         Var::from_op(

@@ -3,6 +3,8 @@
 use crate::Var;
 
 impl Var {
+    /// `exp(xᵢ) / Σⱼ exp(xⱼ)` along `dim` (stable: the maximum is subtracted
+    /// first). Its output is saved for backward.
     pub fn softmax(&self, dim: isize) -> Var {
         let y = self.value().softmax(dim);
         let ys = y.clone();
@@ -11,6 +13,8 @@ impl Var {
         })
     }
 
+    /// `log softmax(x)` along `dim`, computed directly: finite where the
+    /// softmax underflows to 0.
     pub fn log_softmax(&self, dim: isize) -> Var {
         let y = self.value().log_softmax(dim);
         let ys = y.clone();

@@ -14,7 +14,7 @@
 //!   closure's saved tensors as soon as it has run. [`grad`] returns
 //!   gradients without touching `grad` (as `torch.autograd.grad`);
 //!   [`no_grad`] runs code without recording.
-//! - [`gradcheck`] audits any function of `Var`s against float64 central
+//! - [`gradcheck()`] audits any function of `Var`s against float64 central
 //!   differences and returns a [`GradcheckReport`], pass or fail.
 //! - [`Communicator`]: the collectives of data-parallel training;
 //!   [`profile`]: time and memory per op.

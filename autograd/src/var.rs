@@ -216,7 +216,7 @@ impl Var {
     /// - The gradient is that of `value` as a function of the parents'
     ///   values only; anything else the forward reads (captured tensors,
     ///   scalars) is a constant. Nothing checks that `backward` is the
-    ///   derivative of the forward: [`gradcheck`](crate::gradcheck) it in
+    ///   derivative of the forward: [`gradcheck`](crate::gradcheck()) it in
     ///   float64.
     /// - A gradient returned for a parent that needs none is dropped (test
     ///   [`Var::requires_grad`] at forward time to skip computing it).

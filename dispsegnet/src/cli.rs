@@ -2,6 +2,8 @@
 
 use std::process::ExitCode;
 
+use crate::train::DataSource;
+
 /// The exit status of a program's `run`: success, or failure after one line
 /// on stderr naming what is wrong. (anyhow's own `Termination` would print
 /// the error chain over several lines, and a backtrace when RUST_BACKTRACE
@@ -12,6 +14,52 @@ pub fn exit_code(result: anyhow::Result<()>) -> ExitCode {
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// The flags of a folder of one's own pairs (`--data pairs:DIR`), shared
+/// by `train`, `eval` and `infer`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PairsFlags {
+    /// With --data pairs:DIR: read every pair at this fraction of its size
+    /// (0.5: half; area averaging for the images, nearest neighbour for the
+    /// ground truth, its values scaled alike).
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f64,
+    /// With --data pairs:DIR: the value per pixel of disparity of 8-bit PNG
+    /// ground truth (1: the values are pixels). 16-bit PNGs are read as
+    /// KITTI's (value/256), PFM as floats.
+    #[arg(long, value_name = "S")]
+    pub disp_scale: Option<f64>,
+    /// With --data pairs:DIR: the validation pairs, by name (file stem
+    /// without _left, or scene folder), comma-separated; the others train.
+    /// Default: the last fifth by name.
+    #[arg(long, value_delimiter = ',', value_name = "NAMES")]
+    pub val: Vec<String>,
+}
+
+impl PairsFlags {
+    /// `data` with these options, if it is a folder of pairs; other data
+    /// with any of them given is refused, naming the flag.
+    pub fn apply(&self, data: DataSource) -> Result<DataSource, crate::Error> {
+        if let DataSource::Pairs(mut p) = data {
+            p.scale = self.scale;
+            p.disp_scale = self.disp_scale;
+            p.val = self.val.clone();
+            return Ok(DataSource::Pairs(p));
+        }
+        let given = [
+            ("--scale", self.scale != 1.0),
+            ("--disp-scale", self.disp_scale.is_some()),
+            ("--val", !self.val.is_empty()),
+        ];
+        match given.iter().find(|(_, g)| *g) {
+            Some((flag, _)) => Err(crate::Error::Setting {
+                setting: flag.to_string(),
+                problem: "only with --data pairs:DIR".into(),
+            }),
+            None => Ok(data),
         }
     }
 }

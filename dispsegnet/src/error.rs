@@ -28,9 +28,11 @@ pub enum Error {
     /// value as given (`--crop 0x64`), `problem` says why.
     #[error("{setting}: {problem}")]
     Setting { setting: String, problem: String },
-    #[error("unknown data source '{0}' (expected synthetic, kitti:PATH or cityscapes:PATH)")]
+    #[error(
+        "unknown data source '{0}' (expected synthetic, kitti:PATH, cityscapes:PATH or pairs:PATH)"
+    )]
     UnknownDataSource(String),
-    /// `kitti:` or `cityscapes:` without a folder; `given` is the whole
+    /// `kitti:`, `cityscapes:` or `pairs:` without a folder; `given` is the whole
     /// argument.
     #[error("'{given}': give the folder after '{kind}:'")]
     DataSourceWithoutFolder { given: String, kind: &'static str },

@@ -92,7 +92,9 @@ pub struct DisparityFigures {
     pub d1_all: Option<f64>,
     pub d1_noc: Option<f64>,
     pub epe: Option<f64>,
+    pub bad1: Option<f64>,
     pub bad2: Option<f64>,
+    pub bad4: Option<f64>,
     pub pixels: u64,
     /// Pixels with ground truth whose prediction was NaN or ±∞: counted
     /// wrong in D1 and bad-2.0, left out of the EPE.
@@ -100,12 +102,15 @@ pub struct DisparityFigures {
 }
 
 impl DisparityFigures {
-    fn from_metrics(m: &StereoMetrics) -> DisparityFigures {
+    /// The figures of accumulated metrics (D1-noc where NOC ground truth was given).
+    pub fn from_metrics(m: &StereoMetrics) -> DisparityFigures {
         DisparityFigures {
             d1_all: m.all.d1(),
             d1_noc: m.noc.d1(),
             epe: m.all.epe(),
+            bad1: m.all.bad1(),
             bad2: m.all.bad2(),
+            bad4: m.all.bad4(),
             pixels: m.all.pixels,
             non_finite: m.all.non_finite,
         }

@@ -1,5 +1,6 @@
 //! Evaluation metrics of SPEC §5: D1 (KITTI 2015) over all and over
-//! non-occluded pixels, end-point error, bad-2.0 (Middlebury), and mean IoU
+//! non-occluded pixels, end-point error, bad-1.0, bad-2.0 and bad-4.0
+//! (Middlebury's; a non-finite prediction counts wrong), and mean IoU
 //! over the 19 Cityscapes train classes. Each is an accumulator: add one
 //! image at a time, read the figure over the whole data set (pixel counts
 //! summed over images, as KITTI's and Cityscapes' tools do).
@@ -19,8 +20,12 @@ pub struct DisparityErrors {
     pub pixels: u64,
     /// KITTI D1 outliers: |d − gt| > 3 and |d − gt| > 0.05·gt.
     pub d1_outliers: u64,
+    /// Pixels with |d − gt| > 1 (Middlebury's bad-1.0).
+    pub bad1: u64,
     /// Pixels with |d − gt| > 2.
     pub bad2: u64,
+    /// Pixels with |d − gt| > 4 (Middlebury's bad-4.0).
+    pub bad4: u64,
     /// Σ |d − gt| over pixels with ground truth and a finite prediction.
     pub abs_error_sum: f64,
     /// Pixels with ground truth whose prediction is NaN or ±∞: wrong for
@@ -58,7 +63,9 @@ impl DisparityErrors {
             // would score 0 % outliers.
             self.non_finite += 1;
             self.d1_outliers += 1;
+            self.bad1 += 1;
             self.bad2 += 1;
+            self.bad4 += 1;
             return;
         }
         let err = (d - g).abs();
@@ -66,16 +73,18 @@ impl DisparityErrors {
         if err > 3.0 && err > 0.05 * g {
             self.d1_outliers += 1;
         }
-        if err > 2.0 {
-            self.bad2 += 1;
-        }
+        self.bad1 += (err > 1.0) as u64;
+        self.bad2 += (err > 2.0) as u64;
+        self.bad4 += (err > 4.0) as u64;
     }
 
     /// Add another image's counts.
     pub fn merge(&mut self, other: &DisparityErrors) {
         self.pixels += other.pixels;
         self.d1_outliers += other.d1_outliers;
+        self.bad1 += other.bad1;
         self.bad2 += other.bad2;
+        self.bad4 += other.bad4;
         self.abs_error_sum += other.abs_error_sum;
         self.non_finite += other.non_finite;
     }
@@ -100,6 +109,16 @@ impl DisparityErrors {
     /// Share of pixels off by more than 2 (0..1); None without ground truth.
     pub fn bad2(&self) -> Option<f64> {
         self.share(self.bad2 as f64)
+    }
+
+    /// Share of pixels off by more than 1 (0..1); None without ground truth.
+    pub fn bad1(&self) -> Option<f64> {
+        self.share(self.bad1 as f64)
+    }
+
+    /// Share of pixels off by more than 4 (0..1); None without ground truth.
+    pub fn bad4(&self) -> Option<f64> {
+        self.share(self.bad4 as f64)
     }
 }
 

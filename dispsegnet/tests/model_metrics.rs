@@ -15,12 +15,15 @@ fn disparity_errors_by_hand() {
     // D1: err > 3 and err > 0.05·gt: 3.5 > 3 and 3.5 > 0.5 → yes;
     //     4 > 3 but 4 < 5 → no; others ≤ 3 → no. One outlier of five.
     // bad-2: 3.5, 4, 2.5, 2.5 → four of five. EPE = 13/5 = 2.6.
+    // bad-1: the same four (0.5 is not); bad-4: none (4 is not > 4).
     let gt = t(&[10.0, 0.0, 100.0, 50.0, 4.0, 2.0], &[1, 1, 2, 3]);
     let pred = t(&[13.5, 7.0, 104.0, 50.5, 1.5, 4.5], &[1, 1, 2, 3]);
     let e = DisparityErrors::measure(&pred, &gt);
     assert_eq!(e.pixels, 5);
     assert_eq!(e.d1_outliers, 1);
     assert_eq!(e.bad2, 4);
+    assert_eq!((e.bad1, e.bad4), (4, 0));
+    assert_eq!(e.bad4(), Some(0.0));
     assert!((e.d1().unwrap() - 0.2).abs() < 1e-12);
     assert!((e.bad2().unwrap() - 0.8).abs() < 1e-12);
     assert!((e.epe().unwrap() - 2.6).abs() < 1e-12);
@@ -36,6 +39,9 @@ fn disparity_errors_at_the_thresholds() {
     let e = DisparityErrors::measure(&pred, &gt);
     assert_eq!(e.d1_outliers, 1);
     assert_eq!(e.bad2, 3);
+    // err 3, 3.01, 3.5, 2: all > 1, none > 4.
+    assert_eq!((e.bad1, e.bad4), (4, 0));
+    assert_eq!(e.bad1(), Some(1.0));
 }
 
 #[test]
@@ -53,6 +59,7 @@ fn non_finite_predictions_count_as_wrong() {
     assert_eq!(e.bad2, 3);
     assert_eq!(e.d1(), Some(0.75));
     assert_eq!(e.bad2(), Some(0.75));
+    assert_eq!((e.bad1, e.bad4), (3, 3));
     assert_eq!(e.epe(), Some(0.0));
     // Only non-finite predictions: every pixel wrong, no EPE to give.
     let all_nan = DisparityErrors::measure(&t(&[f64::NAN; 2], &[2]), &t(&[5.0; 2], &[2]));

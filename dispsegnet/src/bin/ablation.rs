@@ -82,6 +82,7 @@ impl Args {
             ),
             DataSource::Kitti(p) => format!("KITTI layout at {}", p.display()),
             DataSource::Cityscapes(p) => format!("Cityscapes at {}", p.display()),
+            DataSource::Pairs(p) => format!("pairs at {}", p.dir.display()),
         }
     }
 }

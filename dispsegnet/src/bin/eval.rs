@@ -1,31 +1,49 @@
-//! `eval`: D1-all, D1-noc, EPE, bad-2.0 and mIoU of a trained network over
-//! a data set, with and without post-processing, and D1 within each
-//! semantic class; printed as a table and written as JSON.
+//! `eval`: D1-all, D1-noc, EPE (Middlebury's avgerr), bad-1.0, bad-2.0,
+//! bad-4.0 and mIoU of a trained network over a data set, with and without
+//! post-processing, and D1 within each semantic class; printed as a table
+//! and written as JSON. With `--predicted DIR` it scores disparity maps
+//! written by another method (SGBM, say) under the same rules instead.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use dispsegnet::data::{open_dataset, Split};
+use dispsegnet::cli::PairsFlags;
+use dispsegnet::data::pfm::read_pfm;
+use dispsegnet::data::png_io::read_disparity;
+use dispsegnet::data::{Dataset, Split};
 use dispsegnet::evaluate::{evaluate, DisparityFigures, EvalReport};
+use dispsegnet::metrics::StereoMetrics;
 use dispsegnet::model::Preset;
-use dispsegnet::train::{data_root, parse_size, DataSource, TrainConfig};
+use dispsegnet::train::{data_root, open_split, parse_size, DataSource, TrainConfig};
 use dispsegnet::weights::load_model;
 use indicatif::{ProgressBar, ProgressStyle};
+use tensor::Tensor;
 
-/// Evaluate a DispSegNet checkpoint on a data set in KITTI or Cityscapes layout.
+/// Evaluate a DispSegNet checkpoint (or another method's disparity maps) on
+/// a data set: KITTI or Cityscapes layout, or a folder of one's own pairs.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
+#[command(group(clap::ArgGroup::new("what").required(true).args(["checkpoint", "predicted"])))]
 struct Args {
     /// Checkpoint written by `train`, or a PyTorch state_dict as safetensors.
     #[arg(long)]
-    checkpoint: PathBuf,
+    checkpoint: Option<PathBuf>,
+    /// Instead of a checkpoint: score the disparity maps in this folder,
+    /// one per pair named after it (NAME.pfm, NAME.png as KITTI's 16-bit,
+    /// or NAME/disparity.pfm as `infer --data` writes), at the pairs' size. A non-finite value (PFM +inf: no
+    /// estimate) counts wrong, as Middlebury's SDK counts an unfilled pixel.
+    #[arg(long, value_name = "DIR")]
+    predicted: Option<PathBuf>,
     /// The data, as `train --data` takes it: synthetic (the set `train`
-    /// generates, made if missing), kitti:PATH or cityscapes:PATH; or a
-    /// folder whose layout is guessed (KITTI, or a Cityscapes root).
+    /// generates, made if missing), kitti:PATH, cityscapes:PATH or
+    /// pairs:PATH; or a folder whose layout is guessed (KITTI, or a
+    /// Cityscapes root).
     #[arg(long, value_parser = parse_data)]
     data: DataSource,
+    #[command(flatten)]
+    pairs: PairsFlags,
     /// With --data synthetic: the seed of the generated set (`train --seed`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -59,7 +77,8 @@ struct Args {
 
 /// `train --data`'s forms, or a plain folder (its layout guessed).
 fn parse_data(s: &str) -> Result<DataSource, dispsegnet::Error> {
-    if s == "synthetic" || s.starts_with("kitti:") || s.starts_with("cityscapes:") {
+    let forms = ["kitti:", "cityscapes:", "pairs:"];
+    if s == "synthetic" || forms.iter().any(|f| s.starts_with(f)) {
         s.parse()
     } else if std::path::Path::new(s).join("leftImg8bit").is_dir() {
         Ok(DataSource::Cityscapes(s.into()))
@@ -74,11 +93,13 @@ fn pct(v: Option<f64>) -> String {
 
 fn row(name: &str, f: &DisparityFigures) -> String {
     format!(
-        "{name:<18} {:>9} {:>9} {:>9} {:>9}",
+        "{name:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
         pct(f.d1_all),
         pct(f.d1_noc),
         f.epe.map_or("—".into(), |e| format!("{e:.3}")),
-        pct(f.bad2)
+        pct(f.bad1),
+        pct(f.bad2),
+        pct(f.bad4)
     )
 }
 
@@ -88,10 +109,16 @@ fn print_report(r: &EvalReport) {
         println!("this data set has no disparity ground truth: no disparity figures");
     } else {
         println!(
-            "{:<18} {:>9} {:>9} {:>9} {:>9}",
-            "", "D1-all", "D1-noc", "EPE px", "bad-2.0"
+            "{:<18} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "", "D1-all", "D1-noc", "EPE px", "bad-1.0", "bad-2.0", "bad-4.0"
         );
         println!("{}", row("raw", &r.raw));
+        if r.raw.non_finite > 0 {
+            println!(
+                "{:<18} {} of {} pixels with ground truth have no finite estimate: counted wrong, left out of the EPE",
+                "", r.raw.non_finite, r.raw.pixels
+            );
+        }
         if let Some(p) = &r.postprocessed {
             println!("{}", row("post-processed", p));
         }
@@ -129,6 +156,81 @@ fn check_parent(path: &std::path::Path, flag: &str) -> Result<()> {
     }
 }
 
+/// The figures of the disparity maps in `dir` against the ground truth
+/// of the first `n` pairs of `ds`.
+fn score_predicted(dir: &Path, ds: &dyn Dataset, n: usize, tick: &dyn Fn()) -> Result<EvalReport> {
+    if !dir.is_dir() {
+        bail!("--predicted {}: not a folder", dir.display());
+    }
+    let mut metrics = StereoMetrics::default();
+    let mut report = EvalReport {
+        data: format!("{} (disparity maps from {})", ds.source(), dir.display()),
+        ..EvalReport::default()
+    };
+    for i in 0..n {
+        let s = ds.get(i)?;
+        let Some(gt) = &s.disp_occ else {
+            continue;
+        };
+        let candidates = [
+            dir.join(format!("{}.pfm", s.name)),
+            dir.join(format!("{}.png", s.name)),
+            dir.join(&s.name).join("disparity.pfm"),
+        ];
+        let path = candidates.iter().find(|p| p.is_file()).with_context(|| {
+            format!(
+                "--predicted {}: no {n}.pfm, {n}.png or {n}/disparity.pfm (infer --data) for pair {n}",
+                dir.display(),
+                n = s.name
+            )
+        })?;
+        // A PNG's 0 (KITTI's "no value") is no estimate, as PFM's +inf.
+        let d = if path.extension().is_some_and(|e| e == "pfm") {
+            let (d, channels) = read_pfm(&path)?;
+            if channels != 1 {
+                bail!(
+                    "{}: a three-channel PFM; a disparity map has one",
+                    path.display()
+                );
+            }
+            d
+        } else {
+            let mut d = read_disparity(&path)?;
+            d.data
+                .iter_mut()
+                .filter(|v| **v == 0.0)
+                .for_each(|v| *v = f32::NAN);
+            d
+        };
+        if (d.width, d.height) != (s.width, s.height) {
+            bail!(
+                "{}: disparity of {}x{} (WxH) for pair {} of {}x{}",
+                path.display(),
+                d.width,
+                d.height,
+                s.name,
+                s.width,
+                s.height
+            );
+        }
+        let shape = [1, 1, s.height, s.width];
+        let noc = s
+            .disp_noc
+            .as_ref()
+            .map(|v| Tensor::from_vec(v.clone(), &shape));
+        metrics.add(
+            &Tensor::from_vec(d.data, &shape),
+            &Tensor::from_vec(gt.clone(), &shape),
+            noc.as_ref(),
+        );
+        report.has_disparity = true;
+        report.pairs += 1;
+        tick();
+    }
+    report.raw = DisparityFigures::from_metrics(&metrics);
+    Ok(report)
+}
+
 fn run(args: &Args) -> Result<()> {
     if let Some(p) = args.precision {
         p.apply();
@@ -143,19 +245,16 @@ fn run(args: &Args) -> Result<()> {
     if args.limit == Some(0) {
         bail!("--limit 0: nothing to evaluate");
     }
-    let model = load_model(&args.checkpoint, args.preset)?;
-    let root = data_root(
-        &TrainConfig {
-            data: args.data.clone(),
-            seed: args.seed,
-            synth_dir: args.synth_dir.clone(),
-            synth_count: args.synth_count,
-            synth_size: args.synth_size,
-            ..TrainConfig::default()
-        },
-        false,
-    )?;
-    let ds = open_dataset(&root, args.split)?;
+    let cfg = TrainConfig {
+        data: args.pairs.apply(args.data.clone())?,
+        seed: args.seed,
+        synth_dir: args.synth_dir.clone(),
+        synth_count: args.synth_count,
+        synth_size: args.synth_size,
+        ..TrainConfig::default()
+    };
+    let root = data_root(&cfg, false)?;
+    let ds = open_split(&cfg, args.split, false)?;
     if ds.is_empty() {
         bail!(
             "{}: --split {} holds no pairs (try --split all)",
@@ -169,10 +268,17 @@ fn run(args: &Args) -> Result<()> {
         ProgressStyle::with_template("evaluating {bar:30} {pos}/{len} [{elapsed}<{eta}]")
             .expect("valid template"),
     );
-    let report = evaluate(&model, ds.as_ref(), 0..n, true, |_, _| {
-        bar.inc(1);
-        Ok(())
-    })?;
+    let report = match (&args.checkpoint, &args.predicted) {
+        (Some(checkpoint), _) => {
+            let model = load_model(checkpoint, args.preset)?;
+            evaluate(&model, ds.as_ref(), 0..n, true, |_, _| {
+                bar.inc(1);
+                Ok(())
+            })?
+        }
+        (None, Some(dir)) => score_predicted(dir, ds.as_ref(), n, &|| bar.inc(1))?,
+        (None, None) => unreachable!("clap requires --checkpoint or --predicted"),
+    };
     bar.finish_and_clear();
     print_report(&report);
     let json = serde_json::to_string_pretty(&report)?;

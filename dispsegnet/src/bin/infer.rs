@@ -1,41 +1,60 @@
-//! `infer`: one stereo pair (any size) and a checkpoint give disparity
-//! (16-bit KITTI PNG and colour), segmentation (Cityscapes palette), an
-//! error map when ground truth is given, and a PLY point cloud.
+//! `infer`: one stereo pair (any size, PNG or JPEG), or every pair of a
+//! data set (`--data pairs:DIR`), and a checkpoint give disparity (16-bit
+//! KITTI PNG, PFM and colour), segmentation (Cityscapes palette), an error
+//! map when ground truth is given, and a PLY point cloud. `--scale` runs
+//! the network at a fraction of the size and brings the outputs back.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use dispsegnet::data::png_io::{read_disparity, read_rgb8};
-use dispsegnet::data::rgb8_to_chw;
+use dispsegnet::cli::PairsFlags;
+use dispsegnet::data::image_file::{
+    read_color, read_disparity_file, resize_area, resize_bilinear, resize_nearest, scaled_size,
+};
+use dispsegnet::data::pfm::write_pfm;
+use dispsegnet::data::png_io::Image;
+use dispsegnet::data::{chw_to_rgb8, rgb8_to_chw, Split};
 use dispsegnet::evaluate::{model_dtype, predict};
-use dispsegnet::model::Preset;
+use dispsegnet::model::{DispSegNet, Preset};
 use dispsegnet::output::{
     write_disparity_color_png, write_disparity_png, write_error_map_png, write_point_cloud,
     write_segmentation_png, CloudSource, PlyFormat,
 };
+use dispsegnet::train::{open_split, DataSource, TrainConfig};
 use dispsegnet::weights::load_model;
 use tensor::Tensor;
 
-/// Run DispSegNet on one stereo pair.
+/// Run DispSegNet on one stereo pair, or on every pair of a data set.
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Args {
-    /// Left image (8-bit PNG).
-    #[arg(long)]
-    left: PathBuf,
+    /// Left image (8-bit PNG or JPEG).
+    #[arg(long, required_unless_present = "data", conflicts_with = "data")]
+    left: Option<PathBuf>,
     /// Right image, the same size.
-    #[arg(long)]
-    right: PathBuf,
+    #[arg(long, required_unless_present = "data", conflicts_with = "data")]
+    right: Option<PathBuf>,
+    /// Instead of --left/--right, every pair of a data set, as `train
+    /// --data` takes it (pairs:DIR, kitti:DIR, ...; --batch is the same
+    /// flag): the outputs of pair NAME go to OUT/NAME/.
+    #[arg(long, alias = "batch", value_name = "SOURCE")]
+    data: Option<DataSource>,
+    /// With --data: which pairs (all, train or val; see `eval --split`).
+    #[arg(long, default_value = "all", requires = "data")]
+    split: Split,
+    #[command(flatten)]
+    pairs: PairsFlags,
     /// Checkpoint written by `train`, or a PyTorch state_dict as safetensors.
     #[arg(long)]
     checkpoint: PathBuf,
     /// Output folder (created if missing).
     #[arg(long, default_value = "runs/infer")]
     out: PathBuf,
-    /// Ground-truth disparity (KITTI 16-bit PNG) for an error map.
-    #[arg(long)]
+    /// Ground-truth disparity for an error map: KITTI 16-bit PNG, PFM, or
+    /// an 8-bit PNG with --disp-scale.
+    #[arg(long, conflicts_with = "data")]
     gt: Option<PathBuf>,
     /// Focal length in pixels, for the point cloud (KITTI: about 721).
     #[arg(long, default_value_t = 721.5377, value_parser = positive)]
@@ -43,8 +62,8 @@ struct Args {
     /// Baseline in metres (KITTI: 0.54).
     #[arg(long, default_value_t = 0.54, value_parser = positive)]
     baseline: f64,
-    /// Also write every output tensor to this safetensors file.
-    #[arg(long)]
+    /// Also write every output tensor to this safetensors file (one pair).
+    #[arg(long, conflicts_with = "data")]
     raw: Option<PathBuf>,
     /// Preset, for a state_dict without metadata (default: from the file).
     #[arg(long)]
@@ -97,12 +116,124 @@ fn write_raw(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
     Ok(())
 }
 
+/// One pair at its own size, with its ground truth if any.
+struct Pair {
+    left: Image<u8>,
+    right: Image<u8>,
+    gt: Option<Vec<f32>>,
+}
+
+/// Predicts `pair` (at `--scale` of its size, the outputs brought back to
+/// it) and writes every output into `out`; returns the point count.
+fn infer_pair(model: &DispSegNet, args: &Args, pair: &Pair, out: &Path) -> Result<usize> {
+    let (w, h) = (pair.left.width, pair.left.height);
+    let scale = args.pairs.scale;
+    let (nw, nh) = scaled_size(w, h, scale);
+    let (left, right) = if (nw, nh) == (w, h) {
+        (pair.left.clone(), pair.right.clone())
+    } else {
+        (
+            resize_area(&pair.left, 3, nw, nh),
+            resize_area(&pair.right, 3, nw, nh),
+        )
+    };
+    let dtype = model_dtype(model);
+    let to_tensor =
+        |rgb: &[u8]| Tensor::from_vec(rgb8_to_chw(rgb, nh, nw), &[1, 3, nh, nw]).to_dtype(dtype);
+    let pred = predict(model, &to_tensor(&left.data), &to_tensor(&right.data));
+    let disp = if args.postprocess {
+        pred.postprocessed()
+    } else {
+        pred.disp.clone()
+    };
+    let disp: Vec<f32> = disp.to_vec_f64().into_iter().map(|v| v as f32).collect();
+    let mut classes = pred.classes();
+    let disp = if (nw, nh) == (w, h) {
+        disp
+    } else {
+        classes = resize_nearest(&classes, nw, nh, w, h);
+        resize_bilinear(&disp, nw, nh, w, h, w as f32 / nw as f32)
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let maxdisp = model.config().maxdisp as f32 * (w as f32 / nw as f32);
+    write_disparity_png(&out.join("disparity.png"), &disp, w, h)?;
+    write_pfm(&out.join("disparity.pfm"), &disp, w, h)?;
+    write_disparity_color_png(&out.join("disparity_color.png"), &disp, w, h, Some(maxdisp))?;
+    write_segmentation_png(&out.join("segmentation.png"), &classes, w, h)?;
+    if let Some(gt) = &pair.gt {
+        write_error_map_png(&out.join("error.png"), &disp, gt, None, w, h)?;
+    }
+    let cloud = CloudSource {
+        width: w,
+        height: h,
+        disparity: &disp,
+        rgb: &pair.left.data,
+        classes: Some(&classes),
+        focal: args.focal,
+        baseline: args.baseline,
+    };
+    let points = write_point_cloud(
+        &out.join("points.ply"),
+        &cloud,
+        PlyFormat::BinaryLittleEndian,
+    )?;
+    if let Some(raw) = &args.raw {
+        write_raw(raw, &pred.raw)?;
+    }
+    Ok(points)
+}
+
+/// The pair of --left, --right and --gt, checked before anything is written.
+fn read_pair(args: &Args, left: &Path, right: &Path) -> Result<Pair> {
+    let l = read_color(left)?;
+    let r = read_color(right)?;
+    if (l.width, l.height) != (r.width, r.height) {
+        bail!(
+            "{}: size {}x{} (WxH) differs from the left image {} ({}x{})",
+            right.display(),
+            r.width,
+            r.height,
+            left.display(),
+            l.width,
+            l.height
+        );
+    }
+    let gt = match &args.gt {
+        Some(p) => {
+            let g = read_disparity_file(p, args.pairs.disp_scale)?;
+            if (g.width, g.height) != (l.width, l.height) {
+                bail!(
+                    "{}: ground truth is {}x{}, the images {}x{}",
+                    p.display(),
+                    g.width,
+                    g.height,
+                    l.width,
+                    l.height
+                );
+            }
+            Some(g.data)
+        }
+        None => None,
+    };
+    Ok(Pair {
+        left: l,
+        right: r,
+        gt,
+    })
+}
+
 fn run(args: &Args) -> Result<()> {
     if let Some(p) = args.precision {
         p.apply();
     }
     if args.out.exists() && !args.out.is_dir() {
         bail!("--out {}: exists and is not a folder", args.out.display());
+    }
+    if !(args.pairs.scale.is_finite() && args.pairs.scale > 0.0) {
+        bail!(
+            "--scale {}: must be a positive number (0.5: half the size)",
+            args.pairs.scale
+        );
     }
     if let Some(raw) = &args.raw {
         if raw.is_dir() {
@@ -119,86 +250,60 @@ fn run(args: &Args) -> Result<()> {
             );
         }
     }
-    // Read and check every input before anything is written.
-    let left = read_rgb8(&args.left)?;
-    let right = read_rgb8(&args.right)?;
-    if (left.width, left.height) != (right.width, right.height) {
+    let (Some(data), None) = (&args.data, &args.left) else {
+        let (Some(left), Some(right)) = (&args.left, &args.right) else {
+            unreachable!("clap requires --left and --right without --data");
+        };
+        // Read and check every input before anything is written.
+        let pair = read_pair(args, left, right)?;
+        let model = load_model(&args.checkpoint, args.preset)?;
+        let points = infer_pair(&model, args, &pair, &args.out)?;
+        println!(
+            "wrote {} ({points} points in points.ply)",
+            args.out.display()
+        );
+        return Ok(());
+    };
+    // Pairs are read at their size; --scale is applied here, so that the
+    // outputs come back at the size of the user's images.
+    let reading = PairsFlags {
+        scale: 1.0,
+        ..args.pairs.clone()
+    };
+    let data = reading.apply(data.clone())?;
+    let cfg = TrainConfig {
+        data,
+        ..TrainConfig::default()
+    };
+    let ds = open_split(&cfg, args.split, false)?;
+    if ds.is_empty() {
         bail!(
-            "{}: size {}x{} (WxH) differs from the left image {} ({}x{})",
-            args.right.display(),
-            right.width,
-            right.height,
-            args.left.display(),
-            left.width,
-            left.height
+            "--data: --split {} holds no pairs (try --split all)",
+            args.split.name()
         );
     }
-    let (w, h) = (left.width, left.height);
-    let gt = match &args.gt {
-        Some(p) => {
-            let g = read_disparity(p)?;
-            if (g.width, g.height) != (w, h) {
-                bail!(
-                    "{}: ground truth is {}x{}, the images {w}x{h}",
-                    p.display(),
-                    g.width,
-                    g.height
-                );
-            }
-            Some(g.data)
-        }
-        None => None,
-    };
     let model = load_model(&args.checkpoint, args.preset)?;
-    let dtype = model_dtype(&model);
-    let to_tensor =
-        |rgb: &[u8]| Tensor::from_vec(rgb8_to_chw(rgb, h, w), &[1, 3, h, w]).to_dtype(dtype);
-    let pred = predict(&model, &to_tensor(&left.data), &to_tensor(&right.data));
-
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let disp = if args.postprocess {
-        pred.postprocessed()
-    } else {
-        pred.disp.clone()
-    };
-    let disp: Vec<f32> = disp.to_vec_f64().into_iter().map(|v| v as f32).collect();
-    let classes = pred.classes();
-    let maxdisp = model.config().maxdisp as f32;
-    write_disparity_png(&args.out.join("disparity.png"), &disp, w, h)?;
-    write_disparity_color_png(
-        &args.out.join("disparity_color.png"),
-        &disp,
-        w,
-        h,
-        Some(maxdisp),
-    )?;
-    write_segmentation_png(&args.out.join("segmentation.png"), &classes, w, h)?;
-    if let Some(gt) = &gt {
-        write_error_map_png(&args.out.join("error.png"), &disp, gt, None, w, h)?;
+    for i in 0..ds.len() {
+        let s = ds.get(i)?;
+        let (w, h) = (s.width, s.height);
+        let pair = Pair {
+            left: Image {
+                width: w,
+                height: h,
+                data: chw_to_rgb8(&s.left, h, w),
+            },
+            right: Image {
+                width: w,
+                height: h,
+                data: chw_to_rgb8(&s.right, h, w),
+            },
+            gt: s.disp_occ.clone(),
+        };
+        let out = args.out.join(&s.name);
+        let points = infer_pair(&model, args, &pair, &out)?;
+        println!("{}: wrote {} ({points} points)", s.name, out.display());
     }
-    let cloud = CloudSource {
-        width: w,
-        height: h,
-        disparity: &disp,
-        rgb: &left.data,
-        classes: Some(&classes),
-        focal: args.focal,
-        baseline: args.baseline,
-    };
-    let points = write_point_cloud(
-        &args.out.join("points.ply"),
-        &cloud,
-        PlyFormat::BinaryLittleEndian,
-    )?;
-    if let Some(raw) = &args.raw {
-        write_raw(raw, &pred.raw)?;
-    }
-    println!(
-        "wrote {} ({} points in points.ply)",
-        args.out.display(),
-        points
-    );
+    println!("{} pairs from {}", ds.len(), ds.source());
     Ok(())
 }
 

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
+use dispsegnet::cli::PairsFlags;
 use dispsegnet::loss::LossSet;
 use dispsegnet::model::Preset;
 use dispsegnet::train::{parse_size, train, DataSource, ParallelConfig, TrainConfig, WeightConfig};
@@ -17,9 +18,22 @@ struct Args {
     /// Network size: tiny or paper.
     #[arg(long, default_value = "tiny")]
     preset: Preset,
-    /// Training data: synthetic, kitti:PATH or cityscapes:PATH.
+    /// Training data: synthetic, kitti:PATH, cityscapes:PATH, or
+    /// pairs:PATH (a folder of one's own PNG or JPEG pairs: docs/real-pairs.md).
     #[arg(long, default_value = "synthetic")]
     data: DataSource,
+    #[command(flatten)]
+    pairs: PairsFlags,
+    /// With --data pairs:DIR: train on each pair at each of these
+    /// fractions of its size (--scale's), e.g. 1,0.5: crops of several
+    /// scales (beyond the SPEC; validation stays at --scale).
+    #[arg(long, value_delimiter = ',', value_name = "SCALES")]
+    crop_scales: Vec<f64>,
+    /// The largest disparity instead of the preset's (tiny 64, paper
+    /// 192), a multiple of 64: for scenes nearer than that (beyond the
+    /// SPEC; the cost volume grows with it).
+    #[arg(long)]
+    maxdisp: Option<usize>,
     /// Random crop of each training pair, HxW.
     #[arg(long, default_value = "128x256", value_parser = parse_size)]
     crop: (usize, usize),
@@ -132,10 +146,10 @@ struct Args {
 }
 
 impl Args {
-    fn config(&self) -> TrainConfig {
-        TrainConfig {
+    fn config(&self) -> Result<TrainConfig, dispsegnet::Error> {
+        Ok(TrainConfig {
             preset: self.preset,
-            data: self.data.clone(),
+            data: self.data()?,
             synth_count: self.synth_count,
             synth_size: self.synth_size,
             synth_dir: self.synth_dir.clone(),
@@ -174,6 +188,21 @@ impl Args {
                 sync_bn: self.sync_bn,
             },
             device: self.device,
+            maxdisp: self.maxdisp,
+        })
+    }
+
+    fn data(&self) -> Result<DataSource, dispsegnet::Error> {
+        match self.pairs.apply(self.data.clone())? {
+            DataSource::Pairs(mut p) => {
+                p.crop_scales = self.crop_scales.clone();
+                Ok(DataSource::Pairs(p))
+            }
+            _ if !self.crop_scales.is_empty() => Err(dispsegnet::Error::Setting {
+                setting: "--crop-scales".into(),
+                problem: "only with --data pairs:DIR".into(),
+            }),
+            other => Ok(other),
         }
     }
 }
@@ -198,7 +227,7 @@ fn run(args: &Args) -> anyhow::Result<()> {
         };
         anyhow::bail!("--devices {}: {why}", list.join(","));
     }
-    let cfg = args.config();
+    let cfg = args.config()?;
     let s = train(&cfg, args.resume.as_deref(), args.quiet)?;
     let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
     println!(

@@ -1,4 +1,5 @@
-//! Data: KITTI 2015 and Cityscapes readers, a synthetic stereo street-scene
+//! Data: KITTI 2015 and Cityscapes readers, a folder of one's own pairs
+//! ([`pairs`]: PNG or JPEG, optional PFM or PNG ground truth), a synthetic stereo street-scene
 //! generator with exact ground truth, and a background crop loader.
 //!
 //! Every reader yields [`StereoSample`]s of plain types (no tensors): images
@@ -12,8 +13,11 @@
 //! 40. Cityscapes has its own `train`/`val`/`test` folders and does not use it.
 
 pub mod cityscapes;
+pub mod image_file;
 pub mod kitti;
 pub mod labels;
+pub mod pairs;
+pub mod pfm;
 pub mod pipeline;
 pub mod png_io;
 pub mod synth;
@@ -22,6 +26,7 @@ use std::path::{Path, PathBuf};
 
 pub use cityscapes::CityscapesDataset;
 pub use kitti::{Calib, KittiDataset};
+pub use pairs::{PairsDataset, PairsSource};
 pub use pipeline::{crop_sample, Loader, LoaderConfig};
 pub use synth::{SynthConfig, SynthDataset};
 
@@ -48,6 +53,10 @@ pub enum DataError {
     NotPng { path: PathBuf },
     #[error("{path}: unreadable PNG ({msg})")]
     Decode { path: PathBuf, msg: String },
+    /// A file of another format than expected, or a damaged JPEG or PFM;
+    /// `msg` says which.
+    #[error("{path}: {msg}")]
+    Format { path: PathBuf, msg: String },
     #[error("{path}: wrong PNG pixel format: expected {expected}, found {found}")]
     WrongDepth {
         path: PathBuf,

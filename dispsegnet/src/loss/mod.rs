@@ -13,6 +13,7 @@
 //! single term.
 
 mod diff;
+mod occlusion;
 mod ssim;
 mod table;
 mod terms;
@@ -23,6 +24,7 @@ use autograd::{grad, no_grad, Var};
 use tensor::{Tensor, View};
 
 pub use diff::{diff1, diff2, interior, Axis};
+pub use occlusion::{masked_photometric, occlusion_mask, OCCLUSION_LR_THRESHOLD};
 pub use ssim::ssim_dist;
 pub use table::{LossSet, TableTerm};
 pub use terms::{

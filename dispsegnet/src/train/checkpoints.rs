@@ -118,7 +118,7 @@ pub struct Resumed {
 /// The configuration keys whose change alters what a resumed run learns
 /// (the others, such as the step count, intervals, workers or device, may
 /// change freely).
-const LEARNING_KEYS: [&str; 11] = [
+const LEARNING_KEYS: [&str; 12] = [
     "data",
     "synth_count",
     "synth_size",
@@ -130,6 +130,7 @@ const LEARNING_KEYS: [&str; 11] = [
     "weights",
     "losses",
     "parallel",
+    "maxdisp",
 ];
 
 /// The learning settings of `cfg` that differ from `saved` (a checkpoint's

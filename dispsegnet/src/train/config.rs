@@ -7,6 +7,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 use tensor::{Device, View};
 
+use crate::data::PairsSource;
 use crate::loss::{segmentation_name, term_name, LossSet, LossWeights, TableTerm};
 use crate::model::{ModelConfig, Preset};
 use crate::Error;
@@ -23,6 +24,8 @@ pub enum DataSource {
     Kitti(PathBuf),
     /// A Cityscapes root (with `leftImg8bit/`, `rightImg8bit/`, `gtFine/`).
     Cityscapes(PathBuf),
+    /// A folder of one's own pairs (`pairs:DIR`, see [`crate::data::pairs`]).
+    Pairs(PairsSource),
 }
 
 impl FromStr for DataSource {
@@ -42,6 +45,7 @@ impl FromStr for DataSource {
             None if s == "synthetic" => Ok(DataSource::Synthetic),
             Some(("kitti", p)) => path(p, "kitti").map(DataSource::Kitti),
             Some(("cityscapes", p)) => path(p, "cityscapes").map(DataSource::Cityscapes),
+            Some(("pairs", p)) => path(p, "pairs").map(|p| DataSource::Pairs(PairsSource::new(p))),
             _ => Err(Error::UnknownDataSource(s.to_string())),
         }
     }
@@ -163,6 +167,11 @@ pub struct TrainConfig {
     /// Where the network trains; a run may resume on another device.
     #[serde(default, with = "device_name")]
     pub device: Device,
+    /// The largest disparity instead of the preset's (an option beyond the
+    /// SPEC, for scenes nearer than the preset's range: `--maxdisp`); it
+    /// changes no parameter's shape.
+    #[serde(default)]
+    pub maxdisp: Option<usize>,
 }
 
 impl Default for TrainConfig {
@@ -198,6 +207,7 @@ impl Default for TrainConfig {
             resources_every: 0,
             parallel: ParallelConfig::default(),
             device: Device::Cpu,
+            maxdisp: None,
         }
     }
 }
@@ -206,6 +216,9 @@ impl TrainConfig {
     pub fn model_config(&self) -> ModelConfig {
         let mut m = ModelConfig::preset(self.preset);
         m.refine = self.losses.has_refinement();
+        if let Some(d) = self.maxdisp {
+            m.maxdisp = d;
+        }
         m
     }
 
@@ -229,6 +242,17 @@ impl TrainConfig {
     /// Sizes that cannot work: an [`Error::Setting`] naming the flag
     /// and its value.
     pub fn validate(&self) -> Result<(), Error> {
+        if let Some(d) = self.maxdisp {
+            if d == 0 || !d.is_multiple_of(crate::model::SIZE_MULTIPLE) {
+                return Err(setting(
+                    format!("--maxdisp {d}"),
+                    format!(
+                        "must be a positive multiple of {}",
+                        crate::model::SIZE_MULTIPLE
+                    ),
+                ));
+            }
+        }
         let (ch, cw) = self.crop;
         let crop = format!("--crop {ch}x{cw}");
         if ch == 0 || cw == 0 {
@@ -395,7 +419,12 @@ mod tests {
             parse("cityscapes:c").unwrap(),
             DataSource::Cityscapes("c".into())
         );
+        assert_eq!(
+            parse("pairs:my pairs").unwrap(),
+            DataSource::Pairs(PairsSource::new("my pairs"))
+        );
         assert!(parse("kitti:").is_err());
+        assert!(parse("pairs:").is_err());
         assert!(parse("imagenet:/x")
             .unwrap_err()
             .to_string()

@@ -11,5 +11,5 @@ pub mod step;
 
 pub use config::{parse_size, DataSource, TrainConfig, WeightConfig};
 pub use replicas::{ParallelConfig, Replicas};
-pub use run::{data_root, open_data, train, train_with, Progress, Summary};
+pub use run::{data_root, open_data, open_split, train, train_with, Progress, Summary};
 pub use step::StepOutcome;

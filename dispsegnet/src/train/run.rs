@@ -12,7 +12,7 @@ use layers::Module;
 use serde::Serialize;
 
 use crate::data::synth::{write_dataset, SynthConfig};
-use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSample};
+use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, PairsDataset, Split, StereoSample};
 use crate::evaluate::{evaluate, EvalReport, Prediction};
 use crate::loss::TableTerm;
 use crate::model::DispSegNet;
@@ -52,16 +52,25 @@ pub fn data_root(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
             p.display()
         ),
         DataSource::Kitti(p) | DataSource::Cityscapes(p) => p.clone(),
+        DataSource::Pairs(p) => p.dir.clone(),
+    })
+}
+
+/// One split of a run's data: a folder of pairs as its options say, any
+/// other folder as [`open_dataset`] guesses its layout.
+pub fn open_split(cfg: &TrainConfig, split: Split, quiet: bool) -> Result<Box<dyn Dataset>> {
+    Ok(match &cfg.data {
+        DataSource::Pairs(p) => Box::new(PairsDataset::open(p, split)?),
+        _ => open_dataset(&data_root(cfg, quiet)?, split)?,
     })
 }
 
 /// The data sets of a run: training pairs and validation pairs.
 pub fn open_data(cfg: &TrainConfig, quiet: bool) -> Result<(Arc<dyn Dataset>, Arc<dyn Dataset>)> {
-    let root = data_root(cfg, quiet)?;
-    let train: Arc<dyn Dataset> = open_dataset(&root, Split::Train)?.into();
-    let val: Arc<dyn Dataset> = open_dataset(&root, Split::Val)?.into();
+    let train: Arc<dyn Dataset> = open_split(cfg, Split::Train, quiet)?.into();
+    let val: Arc<dyn Dataset> = open_split(cfg, Split::Val, quiet)?.into();
     if train.is_empty() {
-        bail!("{}: no training pairs", root.display());
+        bail!("{}: no training pairs", data_root(cfg, quiet)?.display());
     }
     Ok((train, val))
 }

@@ -1,0 +1,101 @@
+//! The occlusion-aware photometric loss (`train --occlusion-mask`): its
+//! mask on hand-made disparities, that it is the SPEC's L_p when nothing
+//! is masked, that masked pixels do not count, and a float64 gradcheck
+//! through the warp into the disparity.
+
+use autograd::{gradcheck, GradcheckOptions, Var};
+use dispsegnet::loss::{masked_photometric, occlusion_mask, photometric};
+use tensor::{DType, Rng, Tensor};
+
+fn rand(shape: &[usize], lo: f64, hi: f64, seed: u64) -> Tensor {
+    Tensor::rand_uniform(shape, lo, hi, DType::F64, &mut Rng::new(seed))
+}
+
+fn filled(v: f64, h: usize, w: usize) -> Tensor {
+    Tensor::from_vec(vec![v; h * w], &[1, 1, h, w])
+}
+
+#[test]
+fn the_mask_drops_matches_outside_the_view_and_failed_checks() {
+    let (h, w) = (2, 10);
+    let d = filled(2.0, h, w);
+    // Left view: x − 2 < 0 for x = 0, 1; the right view: x + 2 > 9 for x = 8, 9.
+    let left = occlusion_mask(&d, &d, -1.0, 1.0).to_vec_f64();
+    let right = occlusion_mask(&d, &d, 1.0, 1.0).to_vec_f64();
+    for x in 0..w {
+        assert_eq!(left[x], f64::from(x >= 2), "left x {x}");
+        assert_eq!(right[x], f64::from(x <= 7), "right x {x}");
+    }
+    // One left pixel at 5 px sees the right disparity 2 at x − 5: it fails
+    // the check at 1 px and 2.9 px, passes at 3 px.
+    let mut v = vec![2.0; h * w];
+    v[w + 6] = 5.0;
+    let d5 = Tensor::from_vec(v, &[1, 1, h, w]);
+    for (threshold, kept) in [(1.0, 0.0), (2.9, 0.0), (3.0, 1.0)] {
+        let m = occlusion_mask(&d5, &d, -1.0, threshold).to_vec_f64();
+        assert_eq!(m[w + 6], kept, "threshold {threshold}");
+        assert_eq!(m[w + 7], 1.0);
+    }
+}
+
+#[test]
+fn with_nothing_masked_it_is_the_photometric_loss() {
+    let (a, b) = (
+        rand(&[1, 3, 6, 9], -1.0, 1.0, 1),
+        rand(&[1, 3, 6, 9], -1.0, 1.0, 2),
+    );
+    let (va, vb) = (Var::constant(a), Var::constant(b));
+    let full = photometric(&va, &vb).value().item();
+    let masked = masked_photometric(&va, &vb, &filled(1.0, 6, 9))
+        .value()
+        .item();
+    assert!((full - masked).abs() < 1e-12, "{full} vs {masked}");
+}
+
+#[test]
+fn masked_pixels_do_not_count() {
+    // Two images equal on the right half, different on the left: masking
+    // the left half (and the column next to it, for the windows) leaves 0.
+    let (h, w) = (6, 12);
+    let a = rand(&[1, 3, h, w], -1.0, 1.0, 3);
+    let mut bv = a.to_vec_f64();
+    let mut mv = vec![1.0; h * w];
+    for c in 0..3 {
+        for y in 0..h {
+            for x in 0..6 {
+                bv[(c * h + y) * w + x] = -bv[(c * h + y) * w + x];
+                mv[y * w + x] = 0.0;
+            }
+        }
+    }
+    for y in 0..h {
+        mv[y * w + 6] = 0.0;
+    }
+    let b = Tensor::from_vec(bv, &[1, 3, h, w]);
+    let mask = Tensor::from_vec(mv, &[1, 1, h, w]);
+    let (va, vb) = (Var::constant(a), Var::constant(b));
+    assert!(masked_photometric(&va, &vb, &mask).value().item().abs() < 1e-12);
+    assert!(photometric(&va, &vb).value().item() > 0.1);
+}
+
+#[test]
+fn gradcheck_through_the_warp_into_the_disparity() {
+    let (h, w) = (6, 10);
+    let left = rand(&[1, 3, h, w], -1.0, 1.0, 4);
+    let right = rand(&[1, 3, h, w], -1.0, 1.0, 5);
+    // Away from integers, so the bilinear weights do not switch pixels.
+    let disp = rand(&[1, 1, h, w], 0.3, 2.7, 6);
+    let mask = occlusion_mask(&disp, &disp, -1.0, 1.0);
+    assert!(
+        mask.sum_all().item() < (h * w) as f64,
+        "something is masked"
+    );
+    let r = gradcheck(
+        |v| masked_photometric(&Var::constant(left.clone()), &v[0].warp(&v[1], -1.0), &mask),
+        &[right, disp],
+        &GradcheckOptions::default(),
+    );
+    if let Err(e) = r {
+        panic!("masked photometric: {e}");
+    }
+}

@@ -1,0 +1,117 @@
+#!/usr/bin/env bash
+# The Aloe levers of docs/real-pairs.md on a 16-core device machine, all in
+# parallel, each with RAYON_NUM_THREADS=2 (about the 2 cores of the target),
+# inside 9 minutes. No Rust, Python or network there: it runs carried
+# release binaries on the carried half-resolution pair and scores with our
+# `eval`.
+#
+# Here (once; needs runs/aloe/half from scripts/aloe-benchmark.sh):
+#   cargo build --release -p dispsegnet --bins
+#   scripts/aloe-levers-device.sh prepare     # fills .device-carry/aloe
+# On the device (carry [".device-carry/aloe"]):
+#   scripts/aloe-levers-device.sh run         # logs and results.md in $OUT
+#
+# Every run trains unsupervised on the pair itself and is cut at
+# TRAIN_LIMIT seconds (default 420); a run cut short is scored from its
+# last checkpoint (every 100 steps) and the table says how many steps it
+# made. LEVERS=name,name runs a subset.
+set -uo pipefail
+
+CARRY=.device-carry/aloe
+MODE=${1:-run}
+
+if [ "$MODE" = prepare ]; then
+    set -e
+    HALF=${HALF:-runs/aloe/half}
+    [ -f "$HALF/aloe/disp0GT.pfm" ] || { echo "no $HALF/aloe: run scripts/aloe-benchmark.sh first" >&2; exit 1; }
+    rm -rf "$CARRY" && mkdir -p "$CARRY/bin" "$CARRY/half"
+    for b in train eval; do
+        cp target/release/$b "$CARRY/bin/$b"
+        strip "$CARRY/bin/$b" 2>/dev/null || true
+    done
+    cp -r "$HALF/aloe" "$CARRY/half/aloe"
+    du -sh "$CARRY"
+    echo "carry [\"$CARRY\"], then: scripts/aloe-levers-device.sh run"
+    exit 0
+fi
+
+[ "$MODE" = run ] || { echo "usage: $0 prepare|run" >&2; exit 2; }
+OUT=${OUT:-runs/aloe-levers}
+mkdir -p "$OUT"
+TRAIN_LIMIT=${TRAIN_LIMIT:-420}
+BIN=$CARRY/bin
+DATA=pairs:$CARRY/half
+[ -x "$BIN/train" ] && [ -f "$CARRY/half/aloe/im0.png" ] || {
+    echo "no carried binaries or pair in $CARRY (run '$0 prepare' here and carry it)" >&2; exit 1; }
+
+# name|flags: the issue's protocol (tiny preset, 128x256 crops, 1600 steps
+# halved at 800), then each lever by itself, then together, and the paper
+# preset under the same protocol.
+BASE="--crop 128x256 --steps 1600 --lr-halve-every 800"
+ALL_LEVERS="baseline|$BASE
+occlusion|$BASE --occlusion-mask
+maxdisp128|$BASE --maxdisp 128
+cropscales|$BASE --crop-scales 1,0.5
+fullres|--crop 576x640 --steps 400 --lr-halve-every 200
+longer|--crop 128x256 --steps 5000 --lr-halve-every 2500
+combined|--crop 128x256 --steps 5000 --lr-halve-every 2500 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
+paper|--preset paper $BASE"
+
+one() {
+    local name=$1 flags=$2 dir=$OUT/$1
+    rm -rf "$dir" && mkdir -p "$dir"
+    local t0=$SECONDS
+    # shellcheck disable=SC2086
+    RAYON_NUM_THREADS=2 timeout "$TRAIN_LIMIT" "$BIN/train" --data "$DATA" $flags \
+        --checkpoint-every 100 --keep-checkpoints 1 --validate-every 100000 --quiet \
+        --out "$dir/run" >"$dir/train.log" 2>&1
+    local rc=$? t1=$SECONDS
+    local ckpt
+    ckpt=$(ls "$dir"/run/step-*.safetensors 2>/dev/null | tail -n 1)
+    if [ -z "$ckpt" ]; then
+        echo "$name|$flags|no checkpoint (train status $rc)|$((t1 - t0))" >"$dir/row"
+        return
+    fi
+    RAYON_NUM_THREADS=2 timeout 90 "$BIN/eval" --checkpoint "$ckpt" --data "$DATA" --split all \
+        --out "$dir/eval.json" >"$dir/eval.log" 2>&1
+    local steps=${ckpt##*/step-}
+    steps=$((10#${steps%.safetensors}))
+    echo "$name|$flags|$steps|$((t1 - t0))|$rc" >"$dir/row"
+}
+
+selected=$ALL_LEVERS
+if [ -n "${LEVERS:-}" ]; then
+    selected=$(echo "$ALL_LEVERS" | grep -E "^(${LEVERS//,/|})\|")
+fi
+start=$SECONDS
+while IFS='|' read -r name flags; do
+    one "$name" "$flags" &
+done <<<"$selected"
+wait
+echo "all runs done in $((SECONDS - start)) s" | tee "$OUT/time.txt"
+
+# A figure of eval.json's raw block (first) or post-processed block (second).
+fig() {
+    local file=$1 key=$2 which=$3
+    [ -f "$file" ] || { echo "—"; return; }
+    local v
+    v=$(grep "\"$key\":" "$file" | sed -n "${which}p" | sed 's/.*: *//; s/,$//')
+    case "$v" in
+        ""|null) echo "—" ;;
+        *) if [ "$key" = epe ]; then printf '%.2f' "$v"; else awk -v x="$v" 'BEGIN{printf "%.1f %%", 100*x}'; fi ;;
+    esac
+}
+
+{
+    echo "Aloe, half resolution (641x555), unsupervised on the pair itself; each run RAYON_NUM_THREADS=2, 8 at once, cut at ${TRAIN_LIMIT} s."
+    echo
+    echo "| run | flags | steps | train s | bad-2.0 | D1 | avgerr | bad-2.0 post | D1 post | avgerr post |"
+    echo "|---|---|---|---|---|---|---|---|---|---|"
+    while IFS='|' read -r name flags; do
+        dir=$OUT/$name
+        IFS='|' read -r _ _ steps secs _ <"$dir/row"
+        j=$dir/eval.json
+        echo "| $name | \`$flags\` | $steps | $secs | $(fig "$j" bad2 1) | $(fig "$j" d1_all 1) | $(fig "$j" epe 1) | $(fig "$j" bad2 2) | $(fig "$j" d1_all 2) | $(fig "$j" epe 2) |"
+    done <<<"$selected"
+} >"$OUT/results.md"
+cat "$OUT/results.md"

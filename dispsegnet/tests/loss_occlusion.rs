@@ -99,3 +99,79 @@ fn gradcheck_through_the_warp_into_the_disparity() {
         panic!("masked photometric: {e}");
     }
 }
+
+#[test]
+fn the_option_replaces_the_photometric_terms_at_their_weights() {
+    use dispsegnet::loss::{LossSet, OccludedPhotometric, TableTerm};
+    use dispsegnet::train::WeightConfig;
+    let w = WeightConfig::default();
+    let (kept, extra) = OccludedPhotometric::replacing(&LossSet::all(), &w).unwrap();
+    assert!(
+        !kept.contains(TableTerm::InitPhotometric) && !kept.contains(TableTerm::RefPhotometric)
+    );
+    assert_eq!(kept.iter().count(), 5);
+    let weights = extra.weights();
+    let names: Vec<&str> = weights.iter().map(|(n, _)| n).collect();
+    assert_eq!(
+        names,
+        [
+            "init.occluded_photometric.left",
+            "init.occluded_photometric.right",
+            "ref.occluded_photometric.left",
+            "ref.occluded_photometric.right"
+        ]
+    );
+    assert_eq!(
+        weights.get("init.occluded_photometric.left"),
+        Some(0.3 * 0.8)
+    );
+    assert_eq!(
+        weights.get("ref.occluded_photometric.right"),
+        Some(0.7 * 0.8)
+    );
+    // A run without ref.p gets no refined term.
+    let (_, extra) = OccludedPhotometric::replacing(&"init.p,init.c".parse().unwrap(), &w).unwrap();
+    assert_eq!(extra.names().count(), 2);
+}
+
+#[test]
+fn on_the_network_it_masks_the_left_border() {
+    use dispsegnet::loss::{
+        photometric, LossCache, LossInputs, LossTerm, OccludedPhotometric, Stage,
+    };
+    use dispsegnet::model::{DispSegNet, Preset};
+    use tensor::View;
+    let model = DispSegNet::preset(Preset::Tiny, 0);
+    let (l, r) = (
+        rand(&[1, 3, 64, 128], -1.0, 1.0, 7),
+        rand(&[1, 3, 64, 128], -1.0, 1.0, 8),
+    );
+    let (l, r) = (l.to_dtype(DType::F32), r.to_dtype(DType::F32));
+    let out = model.forward(&Var::constant(l.clone()), &Var::constant(r.clone()));
+    let batch = LossInputs {
+        left: l.clone(),
+        right: r.clone(),
+        labels: None,
+    };
+    let term = OccludedPhotometric::new(Stage::Refined, View::Left);
+    assert_eq!(term.name(), "ref.occluded_photometric.left");
+    let mut cache = LossCache::default();
+    let masked = term.compute(&out, &batch, &mut cache).value().item();
+    let d = out.left.disp.value();
+    let mask = occlusion_mask(&d, &out.right.disp.value(), -1.0, 2.0);
+    let expect = masked_photometric(
+        &Var::constant(l.clone()),
+        &Var::constant(r.clone()).warp(&out.left.disp, -1.0),
+        &mask,
+    )
+    .value()
+    .item();
+    assert!((masked - expect).abs() < 1e-6, "{masked} vs {expect}");
+    // Column 0 of the left view has no match in the right one (D > 0).
+    assert!(mask.narrow(3, 0, 1).sum_all().item() < 64.0);
+    let full = photometric(
+        &Var::constant(l),
+        &Var::constant(r).warp(&out.left.disp, -1.0),
+    );
+    assert!(masked.is_finite() && (masked - full.value().item()).abs() > 1e-6);
+}

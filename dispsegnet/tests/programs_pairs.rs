@@ -174,6 +174,45 @@ fn train_on_jpeg_pairs_then_infer_on_a_new_pair() {
         );
     }
     assert_eq!(from_maps["pairs"], 1);
+
+    // The levers of docs/real-pairs.md train on the same folder: the
+    // occlusion-aware terms are logged under their names.
+    let levers = dir.join("levers");
+    let o = run(
+        "train",
+        &[
+            "--data",
+            &data,
+            "--crop",
+            "64x128",
+            "--steps",
+            "1",
+            "--quiet",
+            "--out",
+            s(&levers),
+            "--occlusion-mask",
+            "--maxdisp",
+            "128",
+            "--crop-scales",
+            "1,0.5",
+        ],
+    );
+    assert!(
+        o.status.success(),
+        "train with the levers failed: {}",
+        stderr(&o)
+    );
+    let log = std::fs::read_to_string(levers.join("log.jsonl")).unwrap();
+    for name in [
+        "init.occluded_photometric.left",
+        "ref.occluded_photometric.right",
+    ] {
+        assert!(log.contains(name), "{name} not in the log");
+    }
+    assert!(
+        !log.contains("\"ref.photometric.left\""),
+        "the plain term is replaced"
+    );
 }
 
 #[test]

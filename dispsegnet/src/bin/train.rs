@@ -6,9 +6,11 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use dispsegnet::cli::PairsFlags;
-use dispsegnet::loss::LossSet;
+use dispsegnet::loss::{Loss, LossSet, OccludedPhotometric};
 use dispsegnet::model::Preset;
-use dispsegnet::train::{parse_size, train, DataSource, ParallelConfig, TrainConfig, WeightConfig};
+use dispsegnet::train::{
+    parse_size, train_with, DataSource, ParallelConfig, Progress, TrainConfig, WeightConfig,
+};
 use tensor::Device;
 
 /// Train DispSegNet (disparity without ground truth, guided by semantics).
@@ -29,6 +31,13 @@ struct Args {
     /// scales (beyond the SPEC; validation stays at --scale).
     #[arg(long, value_delimiter = ',', value_name = "SCALES")]
     crop_scales: Vec<f64>,
+    /// Occlusion-aware photometric loss (beyond the SPEC): the photometric
+    /// terms of --losses (init.p, ref.p) leave out the pixels whose match
+    /// falls outside the other view or fails a left-right check at 2 px,
+    /// as Monodepth2's masks do; trained as the extra terms
+    /// <stage>.occluded_photometric.<view> at the photometric weights.
+    #[arg(long)]
+    occlusion_mask: bool,
     /// The largest disparity instead of the preset's (tiny 64, paper
     /// 192), a multiple of 64: for scenes nearer than that (beyond the
     /// SPEC; the cost volume grows with it).
@@ -228,7 +237,18 @@ fn run(args: &Args) -> anyhow::Result<()> {
         anyhow::bail!("--devices {}: {why}", list.join(","));
     }
     let cfg = args.config()?;
-    let s = train(&cfg, args.resume.as_deref(), args.quiet)?;
+    let (cfg, extra) = if args.occlusion_mask {
+        let (losses, extra) = OccludedPhotometric::replacing(&cfg.losses, &cfg.weights)?;
+        (TrainConfig { losses, ..cfg }, extra)
+    } else {
+        (cfg, Loss::default())
+    };
+    let progress = if args.quiet {
+        Progress::Quiet
+    } else {
+        Progress::Bar
+    };
+    let s = train_with(&cfg, args.resume.as_deref(), progress, &extra)?;
     let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
     println!(
         "trained {} steps in {:.0} s ({:.2} steps/s): D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",

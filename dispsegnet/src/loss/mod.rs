@@ -49,7 +49,9 @@ use autograd::{grad, Var};
 use tensor::{Tensor, View};
 
 pub use diff::{diff1, diff2, interior, Axis};
-pub use occlusion::{masked_photometric, occlusion_mask, OCCLUSION_LR_THRESHOLD};
+pub use occlusion::{
+    masked_photometric, occlusion_mask, OccludedPhotometric, OCCLUSION_LR_THRESHOLD,
+};
 pub use ssim::ssim_dist;
 pub use table::{LossSet, TableTerm};
 pub use term::{Loss, LossCache, LossTerm};

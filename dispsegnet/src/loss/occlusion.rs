@@ -8,12 +8,21 @@
 //! leave out pixels that cannot be explained by the other view. The mask
 //! is a constant (no gradient flows through it), recomputed at every step
 //! from the current disparities.
+//!
+//! It enters training as a [`LossTerm`] like any term of one's own:
+//! [`OccludedPhotometric::replacing`] turns a run's built-in photometric
+//! terms into masked ones at the same weights.
 
 use autograd::{no_grad, Var};
-use tensor::Tensor;
+use tensor::{Tensor, View};
 
 use super::diff::{diff1, Axis};
 use super::ssim::ssim_dist;
+use super::term::{Loss, LossCache, LossTerm};
+use super::{view_name, LossInputs, LossSet, Stage, TableTerm};
+use crate::model::Outputs;
+use crate::train::WeightConfig;
+use crate::Error;
 
 /// The default threshold of the left-right check, in pixels (the SPEC's
 /// post-processing uses 1; a little more tolerance keeps the pixels of a
@@ -118,4 +127,67 @@ pub fn masked_photometric(image: &Var, reconstructed: &Var, mask: &Tensor) -> Va
     ssim.mul_scalar(0.85)
         .add(&l1.mul_scalar(0.15))
         .add(&gx.add(&gy).mul_scalar(0.15))
+}
+
+/// One view's occlusion-aware photometric term of one stage, named
+/// `<stage>.occluded_photometric.<view>`: [`masked_photometric`] of the
+/// view against the other view warped into it, under [`occlusion_mask`]
+/// at [`OCCLUSION_LR_THRESHOLD`] (a constant of the [`LossCache`]).
+pub struct OccludedPhotometric {
+    name: String,
+    stage: Stage,
+    view: View,
+}
+
+impl OccludedPhotometric {
+    pub fn new(stage: Stage, view: View) -> OccludedPhotometric {
+        OccludedPhotometric {
+            name: format!("{}.occluded_photometric.{}", stage.name(), view_name(view)),
+            stage,
+            view,
+        }
+    }
+
+    /// `losses` without its photometric terms (`init.p`, `ref.p`), and the
+    /// occlusion-aware terms that replace them, at the weights `weights`
+    /// gives those (`train --occlusion-mask`).
+    pub fn replacing(losses: &LossSet, weights: &WeightConfig) -> Result<(LossSet, Loss), Error> {
+        let mut kept = losses.clone();
+        let mut extra = Loss::default();
+        for (table, stage) in [
+            (TableTerm::InitPhotometric, Stage::Init),
+            (TableTerm::RefPhotometric, Stage::Refined),
+        ] {
+            if losses.contains(table) {
+                kept.remove(table);
+                for view in [View::Left, View::Right] {
+                    extra = extra.with(OccludedPhotometric::new(stage, view), weights.of(table))?;
+                }
+            }
+        }
+        Ok((kept, extra))
+    }
+}
+
+impl LossTerm for OccludedPhotometric {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn compute(&self, outputs: &Outputs, batch: &LossInputs, cache: &mut LossCache) -> Var {
+        let disp = |v: View| match self.stage {
+            Stage::Init => &outputs.view(v).disp_init,
+            Stage::Refined => &outputs.view(v).disp,
+        };
+        let (other, sign, image, other_image) = match self.view {
+            View::Left => (View::Right, -1.0, &batch.left, &batch.right),
+            View::Right => (View::Left, 1.0, &batch.right, &batch.left),
+        };
+        let (d, d_other) = (disp(self.view), disp(other));
+        let mask = cache.constant(&format!("{}.mask", self.name), || {
+            occlusion_mask(&d.value(), &d_other.value(), sign, OCCLUSION_LR_THRESHOLD)
+        });
+        let reconstructed = Var::constant(other_image.clone()).warp(d, sign);
+        masked_photometric(&Var::constant(image.clone()), &reconstructed, &mask)
+    }
 }

@@ -12,9 +12,8 @@
 #   scripts/aloe-levers-device.sh run         # logs and results.md in $OUT
 #
 # Every run trains unsupervised on the pair itself and is cut at
-# TRAIN_LIMIT seconds (default 420); a run cut short is scored from its
-# last checkpoint (every 100 steps) and the table says how many steps it
-# made. LEVERS=name,name runs a subset.
+# TRAIN_LIMIT seconds (default 400); a run cut short is scored from its
+# last checkpoint and the table says how many steps it made. LEVERS=name,name runs a subset.
 set -uo pipefail
 
 CARRY=.device-carry/aloe
@@ -38,32 +37,33 @@ fi
 [ "$MODE" = run ] || { echo "usage: $0 prepare|run" >&2; exit 2; }
 OUT=${OUT:-runs/aloe-levers}
 mkdir -p "$OUT"
-TRAIN_LIMIT=${TRAIN_LIMIT:-420}
+TRAIN_LIMIT=${TRAIN_LIMIT:-400}
 BIN=$CARRY/bin
 DATA=pairs:$CARRY/half
 [ -x "$BIN/train" ] && [ -f "$CARRY/half/aloe/im0.png" ] || {
     echo "no carried binaries or pair in $CARRY (run '$0 prepare' here and carry it)" >&2; exit 1; }
 
-# name|flags: the issue's protocol (tiny preset, 128x256 crops, 1600 steps
-# halved at 800), then each lever by itself, then together, and the paper
-# preset under the same protocol.
+# name|checkpoint interval|flags: the issue's protocol (tiny preset,
+# 128x256 crops, 1600 steps halved at 800), then each lever by itself,
+# then together, and the paper preset under the same protocol (slow on 2
+# threads: checkpointed often, scored wherever the limit cuts it).
 BASE="--crop 128x256 --steps 1600 --lr-halve-every 800"
-ALL_LEVERS="baseline|$BASE
-occlusion|$BASE --occlusion-mask
-maxdisp128|$BASE --maxdisp 128
-cropscales|$BASE --crop-scales 1,0.5
-fullres|--crop 576x640 --steps 400 --lr-halve-every 200
-longer|--crop 128x256 --steps 5000 --lr-halve-every 2500
-combined|--crop 128x256 --steps 5000 --lr-halve-every 2500 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
-paper|--preset paper $BASE"
+ALL_LEVERS="baseline|100|$BASE
+occlusion|100|$BASE --occlusion-mask
+maxdisp128|100|$BASE --maxdisp 128
+cropscales|100|$BASE --crop-scales 1,0.5
+fullres|20|--crop 576x640 --steps 400 --lr-halve-every 200
+longer|100|--crop 128x256 --steps 4000 --lr-halve-every 2000
+combined|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
+paper|10|--preset paper $BASE"
 
 one() {
-    local name=$1 flags=$2 dir=$OUT/$1
+    local name=$1 every=$2 flags=$3 dir=$OUT/$1
     rm -rf "$dir" && mkdir -p "$dir"
     local t0=$SECONDS
     # shellcheck disable=SC2086
     RAYON_NUM_THREADS=2 timeout "$TRAIN_LIMIT" "$BIN/train" --data "$DATA" $flags \
-        --checkpoint-every 100 --keep-checkpoints 1 --validate-every 100000 --quiet \
+        --checkpoint-every "$every" --keep-checkpoints 1 --validate-every 100000 --quiet \
         --out "$dir/run" >"$dir/train.log" 2>&1
     local rc=$? t1=$SECONDS
     local ckpt
@@ -72,7 +72,7 @@ one() {
         echo "$name|$flags|no checkpoint (train status $rc)|$((t1 - t0))" >"$dir/row"
         return
     fi
-    RAYON_NUM_THREADS=2 timeout 90 "$BIN/eval" --checkpoint "$ckpt" --data "$DATA" --split all \
+    RAYON_NUM_THREADS=2 timeout 100 "$BIN/eval" --checkpoint "$ckpt" --data "$DATA" --split all \
         --out "$dir/eval.json" >"$dir/eval.log" 2>&1
     local steps=${ckpt##*/step-}
     steps=$((10#${steps%.safetensors}))
@@ -84,8 +84,8 @@ if [ -n "${LEVERS:-}" ]; then
     selected=$(echo "$ALL_LEVERS" | grep -E "^(${LEVERS//,/|})\|")
 fi
 start=$SECONDS
-while IFS='|' read -r name flags; do
-    one "$name" "$flags" &
+while IFS='|' read -r name every flags; do
+    one "$name" "$every" "$flags" &
 done <<<"$selected"
 wait
 echo "all runs done in $((SECONDS - start)) s" | tee "$OUT/time.txt"
@@ -107,7 +107,7 @@ fig() {
     echo
     echo "| run | flags | steps | train s | bad-2.0 | D1 | avgerr | bad-2.0 post | D1 post | avgerr post |"
     echo "|---|---|---|---|---|---|---|---|---|---|"
-    while IFS='|' read -r name flags; do
+    while IFS='|' read -r name _ flags; do
         dir=$OUT/$name
         IFS='|' read -r _ _ steps secs _ <"$dir/row"
         j=$dir/eval.json

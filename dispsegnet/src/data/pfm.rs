@@ -232,4 +232,28 @@ mod tests {
         assert!(e.contains("missing.pfm"), "{e}");
         assert!(write_pfm(&d.join("w.pfm"), &[1.0; 5], 3, 2).is_err());
     }
+
+    #[test]
+    fn truncated_and_corrupted_files_give_errors_not_panics() {
+        let d = scratch("fuzz");
+        let good = d.join("good.pfm");
+        write_pfm(&good, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 3, 2).unwrap();
+        let bytes = std::fs::read(&good).unwrap();
+        let p = d.join("bad.pfm");
+        for cut in 0..bytes.len() {
+            std::fs::write(&p, &bytes[..cut]).unwrap();
+            assert!(read_pfm(&p).is_err(), "cut at {cut}");
+        }
+        let mut rng = tensor::Rng::new(3);
+        for _ in 0..500 {
+            let mut b = bytes.clone();
+            let i = rng.below(b.len());
+            b[i] = rng.below(256) as u8;
+            std::fs::write(&p, &b).unwrap();
+            // Any outcome but a panic.
+            if let Ok((img, c)) = read_pfm(&p) {
+                assert_eq!(img.data.len(), img.width * img.height * c);
+            }
+        }
+    }
 }

@@ -63,10 +63,12 @@ echo "== OpenCV SGBM"
 name=ours-$(echo "steps$STEPS $TRAIN_FLAGS" | tr -c 'A-Za-z0-9.\n' '_')
 rm -rf "$WORK/$name"
 echo "== ours ($STEPS steps, flags: ${TRAIN_FLAGS:-none})"
+t0=$SECONDS
 # shellcheck disable=SC2086
-/usr/bin/time -f "train: %e s wall" "$BIN/train" --data "pairs:$WORK/half" --crop 128x256 \
-    --steps "$STEPS" --lr-halve-every $((STEPS / 2)) --checkpoint-every "$STEPS" \
-    --validate-every "$STEPS" --quiet --out "$WORK/$name" $TRAIN_FLAGS
-ckpt=$(ls "$WORK/$name"/step-*.safetensors | tail -n 1)
+"$BIN/train" --data "pairs:$WORK/half" --crop 128x256 --steps "$STEPS" \
+    --lr-halve-every $((STEPS / 2)) --checkpoint-every "$STEPS" --validate-every "$STEPS" \
+    --quiet --out "$WORK/$name" $TRAIN_FLAGS
+echo "train: $((SECONDS - t0)) s wall"
+ckpt=$(ls "$WORK/$name"/checkpoints/step-*.safetensors | tail -n 1)
 "$BIN/eval" --checkpoint "$ckpt" --data "pairs:$WORK/half" --split all \
     --out "$WORK/$name.json"

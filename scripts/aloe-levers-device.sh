@@ -67,7 +67,7 @@ one() {
         --out "$dir/run" >"$dir/train.log" 2>&1
     local rc=$? t1=$SECONDS
     local ckpt
-    ckpt=$(ls "$dir"/run/step-*.safetensors 2>/dev/null | tail -n 1)
+    ckpt=$(ls "$dir"/run/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
     if [ -z "$ckpt" ]; then
         echo "$name|$flags|no checkpoint (train status $rc)|$((t1 - t0))" >"$dir/row"
         return

@@ -60,7 +60,7 @@ echo "== OpenCV SGBM"
 # 4. Ours: the tiny preset trained on the pair itself (no ground truth is
 # read in training), 128x256 crops; the protocol. A run folder
 # named after the flags, so that a lever does not overwrite the default.
-name=ours-$(echo "steps$STEPS $TRAIN_FLAGS" | tr -c 'A-Za-z0-9.\n' '_')
+name=ours-$(echo "steps$STEPS $TRAIN_FLAGS" | sed 's/--//g; s/[^A-Za-z0-9.,]\+/-/g; s/-$//')
 rm -rf "$WORK/$name"
 echo "== ours ($STEPS steps, flags: ${TRAIN_FLAGS:-none})"
 t0=$SECONDS

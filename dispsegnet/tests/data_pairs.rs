@@ -242,3 +242,31 @@ fn bad_folders_get_one_error_naming_the_file() {
     png(&d.join("a_right.jpg"), 8, 4, 1);
     refused(&d, &["a_left.jpg", "neither a PNG nor a JPEG"]);
 }
+
+#[test]
+fn crop_scales_multiply_the_training_pairs_only() {
+    let d = scratch("crop-scales");
+    for i in 0..5 {
+        png(&d.join(format!("left/{i}.png")), 40, 20, i);
+        png(&d.join(format!("right/{i}.png")), 40, 20, i);
+    }
+    let src = PairsSource {
+        crop_scales: vec![1.0, 0.5],
+        ..PairsSource::new(&d)
+    };
+    let train = PairsDataset::open(&src, Split::Train).unwrap();
+    assert_eq!(train.len(), 8);
+    let sizes: Vec<(usize, usize)> = [0, 4]
+        .iter()
+        .map(|&i| train.get(i).map(|s| (s.width, s.height)).unwrap())
+        .collect();
+    assert_eq!(sizes, [(40, 20), (20, 10)]);
+    assert!(train.source().contains("crop scales 1, 0.5"), "{}", train.source());
+    assert_eq!(PairsDataset::open(&src, Split::Val).unwrap().len(), 1);
+    let bad = PairsSource {
+        crop_scales: vec![0.0],
+        ..PairsSource::new(&d)
+    };
+    let e = PairsDataset::open(&bad, Split::Train).unwrap_err().to_string();
+    assert!(e.contains("--crop-scales 0"), "{e}");
+}

@@ -186,7 +186,7 @@ fn score_predicted(dir: &Path, ds: &dyn Dataset, n: usize, tick: &dyn Fn()) -> R
         })?;
         // A PNG's 0 (KITTI's "no value") is no estimate, as PFM's +inf.
         let d = if path.extension().is_some_and(|e| e == "pfm") {
-            let (d, channels) = read_pfm(&path)?;
+            let (d, channels) = read_pfm(path)?;
             if channels != 1 {
                 bail!(
                     "{}: a three-channel PFM; a disparity map has one",
@@ -195,7 +195,7 @@ fn score_predicted(dir: &Path, ds: &dyn Dataset, n: usize, tick: &dyn Fn()) -> R
             }
             d
         } else {
-            let mut d = read_disparity(&path)?;
+            let mut d = read_disparity(path)?;
             d.data
                 .iter_mut()
                 .filter(|v| **v == 0.0)

@@ -261,12 +261,18 @@ fn crop_scales_multiply_the_training_pairs_only() {
         .map(|&i| train.get(i).map(|s| (s.width, s.height)).unwrap())
         .collect();
     assert_eq!(sizes, [(40, 20), (20, 10)]);
-    assert!(train.source().contains("crop scales 1, 0.5"), "{}", train.source());
+    assert!(
+        train.source().contains("crop scales 1, 0.5"),
+        "{}",
+        train.source()
+    );
     assert_eq!(PairsDataset::open(&src, Split::Val).unwrap().len(), 1);
     let bad = PairsSource {
         crop_scales: vec![0.0],
         ..PairsSource::new(&d)
     };
-    let e = PairsDataset::open(&bad, Split::Train).unwrap_err().to_string();
+    let e = PairsDataset::open(&bad, Split::Train)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("--crop-scales 0"), "{e}");
 }

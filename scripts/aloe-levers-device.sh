@@ -57,17 +57,23 @@ longer|100|--crop 128x256 --steps 4000 --lr-halve-every 2000
 combined|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
 paper|10|--preset paper $BASE"
 
+# Logs and figures go to $OUT/NAME; the run folders (checkpoints, tens of
+# MB for the paper preset) stay in $RUNS, and only their log.jsonl and
+# summary come back.
+RUNS=${RUNS:-/tmp/aloe-levers-runs}
+
 one() {
-    local name=$1 every=$2 flags=$3 dir=$OUT/$1
-    rm -rf "$dir" && mkdir -p "$dir"
+    local name=$1 every=$2 flags=$3 dir=$OUT/$1 run=$RUNS/$1
+    rm -rf "$dir" "$run" && mkdir -p "$dir" "$RUNS"
     local t0=$SECONDS
     # shellcheck disable=SC2086
     RAYON_NUM_THREADS=2 timeout "$TRAIN_LIMIT" "$BIN/train" --data "$DATA" $flags \
         --checkpoint-every "$every" --keep-checkpoints 1 --validate-every 100000 --quiet \
-        --out "$dir/run" >"$dir/train.log" 2>&1
+        --out "$run" >"$dir/train.log" 2>&1
     local rc=$? t1=$SECONDS
+    cp "$run/log.jsonl" "$run/summary.json" "$dir/" 2>/dev/null
     local ckpt
-    ckpt=$(ls "$dir"/run/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
+    ckpt=$(ls "$run"/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
     if [ -z "$ckpt" ]; then
         echo "$name|$flags|no checkpoint (train status $rc)|$((t1 - t0))" >"$dir/row"
         return

@@ -240,7 +240,7 @@ fn bad_folders_get_one_error_naming_the_file() {
     let d = scratch("not-image");
     std::fs::write(d.join("a_left.jpg"), "not a jpeg").unwrap();
     png(&d.join("a_right.jpg"), 8, 4, 1);
-    refused(&d, &["a_left.jpg", "neither a PNG nor a JPEG"]);
+    refused(&d, &["a_left.jpg", "not a PNG or JPEG"]);
 }
 
 #[test]

@@ -168,7 +168,8 @@ fn infer_refuses_bad_images_checkpoints_and_flags() {
         ));
     }
     for (gt, needle) in [
-        (&gt8, "expected 16-bit greyscale, found 8-bit greyscale"),
+        // An 8-bit map is ground truth only with its scale (--disp-scale).
+        (&gt8, "an 8-bit disparity map: give --disp-scale"),
         (&truncated, "unreadable PNG"),
         (&gt_small, "ground truth is 8x8"),
     ] {

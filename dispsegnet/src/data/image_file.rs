@@ -33,7 +33,7 @@ fn first_bytes(path: &Path) -> Result<Vec<u8>, DataError> {
 fn not_an_image(path: &Path) -> DataError {
     DataError::Format {
         path: path.to_path_buf(),
-        msg: "neither a PNG nor a JPEG file".into(),
+        msg: "not a PNG or JPEG file".into(),
     }
 }
 

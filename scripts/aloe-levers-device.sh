@@ -1,0 +1,123 @@
+#!/usr/bin/env bash
+# The Aloe levers of docs/real-pairs.md on a 16-core device machine, all in
+# parallel, each with RAYON_NUM_THREADS=2 (about the 2 cores of the target),
+# inside 9 minutes. No Rust, Python or network there: it runs carried
+# release binaries on the carried half-resolution pair and scores with our
+# `eval`.
+#
+# Here (once; needs runs/aloe/half from scripts/aloe-benchmark.sh):
+#   cargo build --release -p dispsegnet --bins
+#   scripts/aloe-levers-device.sh prepare     # fills .device-carry/aloe
+# On the device (carry [".device-carry/aloe"]):
+#   scripts/aloe-levers-device.sh run         # logs and results.md in $OUT
+#
+# Every run trains unsupervised on the pair itself and is cut at
+# TRAIN_LIMIT seconds (default 400); a run cut short is scored from its
+# last checkpoint and the table says how many steps it made. LEVERS=name,name runs a subset.
+set -uo pipefail
+
+CARRY=.device-carry/aloe
+MODE=${1:-run}
+
+if [ "$MODE" = prepare ]; then
+    set -e
+    HALF=${HALF:-runs/aloe/half}
+    [ -f "$HALF/aloe/disp0GT.pfm" ] || { echo "no $HALF/aloe: run scripts/aloe-benchmark.sh first" >&2; exit 1; }
+    rm -rf "$CARRY" && mkdir -p "$CARRY/bin" "$CARRY/half"
+    for b in train eval; do
+        cp target/release/$b "$CARRY/bin/$b"
+        strip "$CARRY/bin/$b" 2>/dev/null || true
+    done
+    cp -r "$HALF/aloe" "$CARRY/half/aloe"
+    du -sh "$CARRY"
+    echo "carry [\"$CARRY\"], then: scripts/aloe-levers-device.sh run"
+    exit 0
+fi
+
+[ "$MODE" = run ] || { echo "usage: $0 prepare|run" >&2; exit 2; }
+OUT=${OUT:-runs/aloe-levers}
+mkdir -p "$OUT"
+TRAIN_LIMIT=${TRAIN_LIMIT:-400}
+BIN=$CARRY/bin
+DATA=pairs:$CARRY/half
+[ -x "$BIN/train" ] && [ -f "$CARRY/half/aloe/im0.png" ] || {
+    echo "no carried binaries or pair in $CARRY (run '$0 prepare' here and carry it)" >&2; exit 1; }
+
+# name|checkpoint interval|flags: the issue's protocol (tiny preset,
+# 128x256 crops, 1600 steps halved at 800), then each lever by itself,
+# then together, and the paper preset under the same protocol (slow on 2
+# threads: checkpointed often, scored wherever the limit cuts it).
+BASE="--crop 128x256 --steps 1600 --lr-halve-every 800"
+ALL_LEVERS="baseline|100|$BASE
+occlusion|100|$BASE --occlusion-mask
+maxdisp128|100|$BASE --maxdisp 128
+cropscales|100|$BASE --crop-scales 1,0.5
+fullres|20|--crop 576x640 --steps 400 --lr-halve-every 200
+longer|100|--crop 128x256 --steps 4000 --lr-halve-every 2000
+combined|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
+paper|10|--preset paper $BASE"
+
+# Logs and figures go to $OUT/NAME; the run folders (checkpoints, tens of
+# MB for the paper preset) stay in $RUNS, and only their log.jsonl and
+# summary come back.
+RUNS=${RUNS:-/tmp/aloe-levers-runs}
+
+one() {
+    local name=$1 every=$2 flags=$3 dir=$OUT/$1 run=$RUNS/$1
+    rm -rf "$dir" "$run" && mkdir -p "$dir" "$RUNS"
+    local t0=$SECONDS
+    # shellcheck disable=SC2086
+    RAYON_NUM_THREADS=2 timeout "$TRAIN_LIMIT" "$BIN/train" --data "$DATA" $flags \
+        --checkpoint-every "$every" --keep-checkpoints 1 --validate-every 100000 --quiet \
+        --out "$run" >"$dir/train.log" 2>&1
+    local rc=$? t1=$SECONDS
+    cp "$run/log.jsonl" "$run/summary.json" "$dir/" 2>/dev/null
+    local ckpt
+    ckpt=$(ls "$run"/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
+    if [ -z "$ckpt" ]; then
+        echo "$name|$flags|no checkpoint (train status $rc)|$((t1 - t0))" >"$dir/row"
+        return
+    fi
+    RAYON_NUM_THREADS=2 timeout 100 "$BIN/eval" --checkpoint "$ckpt" --data "$DATA" --split all \
+        --out "$dir/eval.json" >"$dir/eval.log" 2>&1
+    local steps=${ckpt##*/step-}
+    steps=$((10#${steps%.safetensors}))
+    echo "$name|$flags|$steps|$((t1 - t0))|$rc" >"$dir/row"
+}
+
+selected=$ALL_LEVERS
+if [ -n "${LEVERS:-}" ]; then
+    selected=$(echo "$ALL_LEVERS" | grep -E "^(${LEVERS//,/|})\|")
+fi
+start=$SECONDS
+while IFS='|' read -r name every flags; do
+    one "$name" "$every" "$flags" &
+done <<<"$selected"
+wait
+echo "all runs done in $((SECONDS - start)) s" | tee "$OUT/time.txt"
+
+# A figure of eval.json's raw block (first) or post-processed block (second).
+fig() {
+    local file=$1 key=$2 which=$3
+    [ -f "$file" ] || { echo "—"; return; }
+    local v
+    v=$(grep "\"$key\":" "$file" | sed -n "${which}p" | sed 's/.*: *//; s/,$//')
+    case "$v" in
+        ""|null) echo "—" ;;
+        *) if [ "$key" = epe ]; then printf '%.2f' "$v"; else awk -v x="$v" 'BEGIN{printf "%.1f %%", 100*x}'; fi ;;
+    esac
+}
+
+{
+    echo "Aloe, half resolution (641x555), unsupervised on the pair itself; each run RAYON_NUM_THREADS=2, 8 at once, cut at ${TRAIN_LIMIT} s."
+    echo
+    echo "| run | flags | steps | train s | bad-2.0 | D1 | avgerr | bad-2.0 post | D1 post | avgerr post |"
+    echo "|---|---|---|---|---|---|---|---|---|---|"
+    while IFS='|' read -r name _ flags; do
+        dir=$OUT/$name
+        IFS='|' read -r _ _ steps secs _ <"$dir/row"
+        j=$dir/eval.json
+        echo "| $name | \`$flags\` | $steps | $secs | $(fig "$j" bad2 1) | $(fig "$j" d1_all 1) | $(fig "$j" epe 1) | $(fig "$j" bad2 2) | $(fig "$j" d1_all 2) | $(fig "$j" epe 2) |"
+    done <<<"$selected"
+} >"$OUT/results.md"
+cat "$OUT/results.md"

@@ -30,7 +30,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use autograd::{gradcheck, GradcheckOptions, Var};
+use autograd::{gradcheck_named, GradcheckOptions, Var};
 use clap::Parser;
 use dispsegnet::loss::{Loss, LossCache, LossInputs, LossTerm};
 use dispsegnet::model::{Outputs, ViewOutputs};
@@ -143,11 +143,10 @@ fn check_gradient(term: &Census) -> Result<()> {
         labels: None,
     };
     let disps = [
-        rand(&[1, 1, 12, 16], 0.3, 2.7),
-        rand(&[1, 1, 12, 16], 0.3, 2.7),
+        ("disp.left", rand(&[1, 1, 12, 16], 0.3, 2.7)),
+        ("disp.right", rand(&[1, 1, 12, 16], 0.3, 2.7)),
     ];
-    let opts = GradcheckOptions::default();
-    let result = gradcheck(
+    let result = gradcheck_named(
         |v| {
             term.compute(
                 &outputs_with(&v[0], &v[1]),
@@ -156,16 +155,13 @@ fn check_gradient(term: &Census) -> Result<()> {
             )
         },
         &disps,
-        &opts,
+        &GradcheckOptions::default(),
     );
     match result {
-        Ok(()) => {
+        Ok(report) => {
             println!(
-                "gradcheck of '{}' (float64, full Jacobian into disp.left and disp.right, 2 x 192 elements, eps {:e}, atol {:e}, rtol {:e}): passed",
-                term.name(),
-                opts.eps,
-                opts.atol,
-                opts.rtol
+                "gradcheck of '{}' into the two disparities it reads:\n{report}",
+                term.name()
             );
             Ok(())
         }

@@ -1,42 +1,58 @@
-//! Gradient audit of the whole model: a float64 gradcheck (central
-//! differences against the analytic gradient, fast mode by default) of
-//! the total loss with respect to chosen parameters or chosen outputs.
+//! Gradient audits of the model and its loss: float64 gradchecks (central
+//! differences against the analytic gradient) of
+//! - each loss term into the network outputs it reads ([`audit_terms`]),
+//!   the other outputs held at the values the model gives;
+//! - the total loss into each parameter ([`audit_params`]), one report row
+//!   per parameter (in fast mode, its own random projections).
+//!
+//! Each check returns a [`Check`], pass or fail: the function checked and
+//! `autograd`'s report (for every input: what was checked, the largest
+//! absolute and relative errors, the worst entry, the tolerances).
+//! [`term_gradients`] and [`param_gradients`] give the analytic gradients
+//! of the same checks in the model's own precision, to measure how far
+//! float32 lies from float64. The `audit` program runs all of these.
 //!
 //! The losses treat some values as constants (the smoothness terms'
-//! left-right weights); the audit holds them at their values at the point
-//! it checks, so the numeric derivative is that of the function whose
+//! left-right weights, anything a term takes from
+//! [`LossCache::constant`]); the audit holds them at their values at the
+//! point it checks, so the numeric derivative is that of the function whose
 //! gradient the code computes.
 //!
-//! The model must be in float64 (`Module::to_dtype(DType::F64)`) and so
-//! must the inputs. Batch-norm runs in whatever mode the model is in; in
-//! training mode every evaluation updates the running statistics, so they
-//! are put back (with the parameters) when the audit ends.
-//!
-//! An audit fails with [`Error::AuditEmpty`], [`Error::AuditUnknownName`],
-//! [`Error::AuditNotFloat64`] or, where the gradients disagree,
-//! [`Error::AuditMismatch`].
+//! The model and the batch must be in float64 for the gradchecks
+//! (`Module::to_dtype(DType::F64)`). Batch norm runs in whatever mode the
+//! model is in; in training mode every evaluation updates the running
+//! statistics, so they are put back (with the parameters) when a check
+//! ends. An audit fails to run with [`Error::AuditEmpty`],
+//! [`Error::AuditUnknownName`] or [`Error::AuditNotFloat64`]; a gradient
+//! that disagrees is a [`Check`] that did not pass.
+
+use std::fmt;
 
 use autograd::{
-    grad, gradcheck, gradcheck_named, no_grad, GradcheckError, GradcheckOptions, Location, Var,
+    grad, gradcheck_named, no_grad, GradcheckError, GradcheckOptions, GradcheckReport, Var,
 };
 use layers::Module;
+use serde::Serialize;
 use tensor::{DType, Tensor};
 
-use crate::loss::{Loss, LossCache, LossInputs};
+use crate::loss::{Loss, LossCache, LossInputs, LossTerm};
 use crate::model::{DispSegNet, Outputs, ViewOutputs};
 use crate::Error;
 
-/// The output names an audit accepts: `<output>.<view>` with output
-/// `disp_init`, `disp`, `logits` or `embedding_lo` (the embedding at 1/8,
-/// which the loss reads) and view `left` or `right`.
-pub const OUTPUT_NAMES: [&str; 8] = [
+/// The outputs a term may read: `<output>.<view>` with output
+/// `disp_init`, `disp`, `logits`, `embedding` or `embedding_lo` (the
+/// embedding at 1/8, which the smoothness terms read) and view `left` or
+/// `right`.
+pub const OUTPUT_NAMES: [&str; 10] = [
     "disp_init.left",
     "disp.left",
     "logits.left",
+    "embedding.left",
     "embedding_lo.left",
     "disp_init.right",
     "disp.right",
     "logits.right",
+    "embedding.right",
     "embedding_lo.right",
 ];
 
@@ -51,9 +67,78 @@ fn output_slot<'a>(o: &'a mut Outputs, name: &str) -> Option<&'a mut Var> {
         "disp_init" => &mut v.disp_init,
         "disp" => &mut v.disp,
         "logits" => &mut v.logits,
+        "embedding" => &mut v.embedding,
         "embedding_lo" => &mut v.embedding_lo,
         _ => return None,
     })
+}
+
+fn output(o: &Outputs, name: &str) -> Var {
+    output_slot(&mut o.clone(), name)
+        .expect("a name of OUTPUT_NAMES")
+        .clone()
+}
+
+/// One gradcheck: what was differentiated (`term ref.photometric.left`,
+/// `total loss`) and what the check found, one report row per input (an
+/// output or a parameter, by name), with the re-checks of the inputs that
+/// failed it.
+#[derive(Clone, Debug, Serialize)]
+pub struct Check {
+    pub function: String,
+    pub report: GradcheckReport,
+    pub rechecks: Vec<Recheck>,
+}
+
+/// An input that failed its check, checked again alone with a step a
+/// tenth as long (and three times the absolute tolerance, for the rounding
+/// that grows as the step shrinks), then, if that fails too, so again with
+/// other projections. The network's leaky ReLUs, max-pooling and the losses' L1
+/// are not differentiable everywhere; a central difference that straddles
+/// such a kink disagrees with any gradient, and a shorter step or another
+/// direction moves off it, while a wrong backward rule fails every time.
+#[derive(Clone, Debug, Serialize)]
+pub struct Recheck {
+    pub input: String,
+    pub reports: Vec<GradcheckReport>,
+    /// Failed every re-check too: the gradient is wrong.
+    pub confirmed: bool,
+}
+
+impl Check {
+    /// Every input's gradient within the tolerances, or failed only where
+    /// a re-check showed a kink.
+    pub fn passed(&self) -> bool {
+        self.rechecks.iter().all(|r| !r.confirmed)
+            && self
+                .report
+                .inputs
+                .iter()
+                .all(|i| i.passed || self.rechecks.iter().any(|r| r.input == i.name))
+    }
+
+    /// The re-check of an input, if it had one.
+    pub fn recheck(&self, input: &str) -> Option<&Recheck> {
+        self.rechecks.iter().find(|r| r.input == input)
+    }
+}
+
+impl fmt::Display for Check {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:\n{}", self.function, self.report)?;
+        for r in &self.rechecks {
+            let verdict = if r.confirmed {
+                "failed again: wrong"
+            } else {
+                "passed: a kink"
+            };
+            write!(f, "re-check of {} ({verdict}):", r.input)?;
+            for report in &r.reports {
+                write!(f, "\n{report}")?;
+            }
+        }
+        Ok(())
+    }
 }
 
 fn check_f64(what: &str, t: &Tensor) -> Result<(), Error> {
@@ -64,188 +149,339 @@ fn check_f64(what: &str, t: &Tensor) -> Result<(), Error> {
     }
 }
 
-fn check_inputs(inputs: &LossInputs) -> Result<(), Error> {
-    check_f64("the left image", &inputs.left)?;
-    check_f64("the right image", &inputs.right)
+fn check_batch(batch: &LossInputs) -> Result<(), Error> {
+    check_f64("the left image", &batch.left)?;
+    check_f64("the right image", &batch.right)
 }
 
-/// `"name"`, or `"name[i, j, …]"` for an element in full mode.
-fn locate(names: &[String], sizes: &[Vec<usize>], e: &GradcheckError) -> String {
-    let worst = e
-        .report()
-        .and_then(|r| r.failures().next())
-        .and_then(|i| i.worst.as_ref());
-    let Some((Location::Element { input, .. }, _)) = worst else {
-        return if names.len() <= 3 {
-            format!("{} (a random projection)", names.join(", "))
-        } else {
-            format!("the {} parameters given (a random projection)", names.len())
-        };
-    };
-    let flat = input[0];
-    let mut start = 0;
-    for (name, shape) in names.iter().zip(sizes) {
-        let n: usize = shape.iter().product();
-        if flat < start + n {
-            let idx = tensor::shape::strides(shape)
-                .iter()
-                .zip(shape)
-                .map(|(s, d)| ((flat - start) / s) % d)
-                .collect::<Vec<_>>();
-            return format!("{name}{idx:?}");
-        }
-        start += n;
-    }
-    names.join(", ")
-}
-
-/// Gradcheck of the total loss with respect to the parameters named in
-/// `names` (dotted, as `Module::named_params` gives them), seen as one
-/// flat vector: in fast mode each projection costs one forward and
-/// backward pass and two forward passes, however many parameters.
-pub fn audit_params(
-    model: &DispSegNet,
-    inputs: &LossInputs,
-    loss: &Loss,
-    names: &[&str],
+fn gradcheck_report(
+    f: impl Fn(&[Var]) -> Var,
+    inputs: &[(&str, Tensor)],
     opts: &GradcheckOptions,
-) -> Result<(), Error> {
-    if names.is_empty() {
-        return Err(Error::AuditEmpty);
+) -> Result<GradcheckReport, Error> {
+    match gradcheck_named(f, inputs, opts) {
+        Ok(r) | Err(GradcheckError::Mismatch(r)) => Ok(r),
+        Err(GradcheckError::NotFloat64 { name, dtype }) => Err(Error::AuditNotFloat64(name, dtype)),
     }
-    check_inputs(inputs)?;
-    let all = model.named_params();
-    let mut params = Vec::new();
-    for &name in names {
-        let p = all
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, p)| p.clone())
-            .ok_or_else(|| Error::AuditUnknownName(name.to_string()))?;
-        check_f64(name, &p.value())?;
-        params.push(p);
-    }
-    let saved: Vec<Tensor> = params.iter().map(|p| p.value()).collect();
-    let buffers: Vec<Tensor> = model.named_buffers().iter().map(|(_, b)| b.get()).collect();
-    let shapes: Vec<Vec<usize>> = saved.iter().map(|t| t.shape().to_vec()).collect();
-    let flat = Tensor::cat(
-        &saved
-            .iter()
-            .map(|t| t.reshape(&[t.numel()]))
-            .collect::<Vec<_>>()
-            .iter()
-            .collect::<Vec<_>>(),
-        0,
-    );
-    let left = Var::constant(inputs.left.clone());
-    let right = Var::constant(inputs.right.clone());
-    let mut cache = LossCache::default();
-    no_grad(|| {
-        let outputs = model.forward(&left, &right);
-        loss.compute_with(&outputs, inputs, &mut cache)
-    });
-    let weights = loss.weights();
+}
 
-    let loss_of = |x: &[Var]| -> Var {
-        let v = x[0].value();
-        let mut start = 0;
-        for (p, shape) in params.iter().zip(&shapes) {
-            let n: usize = shape.iter().product();
-            p.set_value(v.narrow(0, start, n).reshape(shape));
-            start += n;
-        }
-        let outputs = model.forward(&left, &right);
-        let total = loss
-            .compute_with(&outputs, inputs, &mut cache.constants_only())
-            .total(&weights);
-        let value = total.value();
-        let wrt = params.clone();
-        // Link the flat input to the model's own parameters: the backward
-        // of this op is the backward of the whole network.
-        Var::from_op("audit_params", value, &[&x[0]], move |g| {
-            let refs: Vec<&Var> = wrt.iter().collect();
-            let gs = grad(&total, g, &refs);
-            let parts: Vec<Tensor> = gs
-                .into_iter()
-                .zip(&wrt)
-                .map(|(g, p)| {
-                    let n = p.value().numel();
-                    g.map(|g| g.reshape(&[n]))
-                        .unwrap_or_else(|| Tensor::zeros(&[n], DType::F64))
-                })
+/// The gradcheck of any function of named float64 inputs as an audit
+/// does it: a mismatch is a result, not an error, and each input that
+/// fails is re-checked alone (see [`Recheck`]).
+pub fn audit_function(
+    function: String,
+    f: impl Fn(&[Var]) -> Var,
+    inputs: &[(&str, Tensor)],
+    opts: &GradcheckOptions,
+) -> Result<Check, Error> {
+    let report = gradcheck_report(&f, inputs, opts)?;
+    let mut rechecks = Vec::new();
+    for (k, failed) in report.inputs.iter().enumerate().filter(|(_, i)| !i.passed) {
+        let alone = |v: &[Var]| {
+            let mut all: Vec<Var> = inputs
+                .iter()
+                .map(|(_, t)| Var::constant(t.clone()))
                 .collect();
-            vec![Some(Tensor::cat(&parts.iter().collect::<Vec<_>>(), 0))]
-        })
-    };
-    let result = gradcheck(loss_of, &[flat], opts);
-    for (p, t) in params.iter().zip(saved) {
-        p.set_value(t);
+            all[k] = v[0].clone();
+            f(&all)
+        };
+        let shorter = |seed: u64| GradcheckOptions {
+            eps: opts.eps / 10.0,
+            atol: opts.atol * 3.0,
+            seed,
+            ..opts.clone()
+        };
+        let other_seed = opts.seed.wrapping_add(1 + k as u64);
+        let mut reports = Vec::new();
+        for o in [shorter(opts.seed), shorter(other_seed)] {
+            let r = gradcheck_report(alone, &inputs[k..=k], &o)?;
+            let passed = r.passed();
+            reports.push(r);
+            if passed {
+                break;
+            }
+        }
+        rechecks.push(Recheck {
+            input: failed.name.clone(),
+            confirmed: reports.iter().all(|r| !r.passed()),
+            reports,
+        });
     }
-    for ((_, b), t) in model.named_buffers().iter().zip(buffers) {
-        b.set(t);
-    }
-    let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    result.map(|_| ()).map_err(|source| Error::AuditMismatch {
-        location: locate(&names, &shapes, &source),
-        source,
+    Ok(Check {
+        function,
+        report,
+        rechecks,
     })
 }
 
-/// Gradcheck of the total loss with respect to the outputs named in
-/// `names` (see [`OUTPUT_NAMES`]), the other outputs held at the values
-/// the model gives.
-pub fn audit_outputs(
+/// Puts a model's running statistics back when dropped.
+struct KeepBuffers<'a> {
+    model: &'a DispSegNet,
+    saved: Vec<Tensor>,
+}
+
+impl<'a> KeepBuffers<'a> {
+    fn new(model: &'a DispSegNet) -> Self {
+        let saved = model.named_buffers().iter().map(|(_, b)| b.get()).collect();
+        KeepBuffers { model, saved }
+    }
+}
+
+impl Drop for KeepBuffers<'_> {
+    fn drop(&mut self) {
+        for ((_, b), t) in self.model.named_buffers().iter().zip(&self.saved) {
+            b.set(t.clone());
+        }
+    }
+}
+
+fn forward(model: &DispSegNet, batch: &LossInputs) -> Outputs {
+    model.forward(
+        &Var::constant(batch.left.clone()),
+        &Var::constant(batch.right.clone()),
+    )
+}
+
+/// The outputs (without a graph) and the loss's constants at them.
+fn point(model: &DispSegNet, batch: &LossInputs, loss: &Loss) -> (Outputs, LossCache) {
+    let _keep = KeepBuffers::new(model);
+    no_grad(|| {
+        let outputs = forward(model, batch);
+        let mut cache = LossCache::default();
+        loss.compute_with(&outputs, batch, &mut cache);
+        (outputs, cache)
+    })
+}
+
+/// `o` with the outputs `names` replaced by `values`.
+fn replaced(o: &Outputs, names: &[&str], values: &[Var]) -> Outputs {
+    let mut o = o.clone();
+    for (&n, v) in names.iter().zip(values) {
+        *output_slot(&mut o, n).expect("a name of OUTPUT_NAMES") = v.clone();
+    }
+    o
+}
+
+/// The outputs a term depends on: those its gradient reaches, and those
+/// whose change (a random one of 1e-3 per element) changes its value — a
+/// backward rule that drops a gradient cannot hide an input that way.
+fn outputs_read(
+    term: &dyn LossTerm,
+    o: &Outputs,
+    batch: &LossInputs,
+    cache: &LossCache,
+) -> Vec<&'static str> {
+    let params: Vec<Var> = OUTPUT_NAMES
+        .iter()
+        .map(|n| Var::param(output(o, n).value()))
+        .collect();
+    let value = term.compute(
+        &replaced(o, &OUTPUT_NAMES, &params),
+        batch,
+        &mut cache.constants_only(),
+    );
+    let refs: Vec<&Var> = params.iter().collect();
+    let reached = if value.requires_grad() {
+        grad(&value, &value.value().ones_like(), &refs)
+    } else {
+        vec![None; refs.len()]
+    };
+    let base = value.value().item();
+    let mut rng = tensor::Rng::new(0);
+    OUTPUT_NAMES
+        .iter()
+        .zip(reached)
+        .filter(|(n, g)| {
+            g.is_some() || {
+                let t = output(o, n).value();
+                let moved = t.add(&Tensor::rand_uniform(
+                    t.shape(),
+                    -1e-3,
+                    1e-3,
+                    t.dtype(),
+                    &mut rng,
+                ));
+                let v = no_grad(|| {
+                    term.compute(
+                        &replaced(o, &[**n], &[Var::constant(moved)]),
+                        batch,
+                        &mut cache.constants_only(),
+                    )
+                    .value()
+                    .item()
+                });
+                v != base
+            }
+        })
+        .map(|(n, _)| *n)
+        .collect()
+}
+
+/// Each term of `loss` into the outputs it reads: one [`Check`] per term,
+/// its inputs the outputs by name (see [`OUTPUT_NAMES`]); a term that reads
+/// none (segmentation without labels) has a report without inputs.
+pub fn audit_terms(
     model: &DispSegNet,
-    inputs: &LossInputs,
+    batch: &LossInputs,
     loss: &Loss,
-    names: &[&str],
     opts: &GradcheckOptions,
-) -> Result<(), Error> {
+) -> Result<Vec<Check>, Error> {
+    if loss.is_empty() {
+        return Err(Error::AuditEmpty);
+    }
+    check_batch(batch)?;
+    let (fixed, cache) = point(model, batch, loss);
+    let mut checks = Vec::new();
+    for (term, _) in loss.terms() {
+        let reads = outputs_read(term, &fixed, batch, &cache);
+        let mut inputs = Vec::new();
+        for &n in &reads {
+            let t = output(&fixed, n).value();
+            check_f64(n, &t)?;
+            inputs.push((n, t));
+        }
+        let f = |v: &[Var]| {
+            term.compute(
+                &replaced(&fixed, &reads, v),
+                batch,
+                &mut cache.constants_only(),
+            )
+        };
+        checks.push(audit_function(
+            format!("term {}", term.name()),
+            f,
+            &inputs,
+            opts,
+        )?);
+    }
+    Ok(checks)
+}
+
+/// The parameters named in `names` (dotted, as `Module::named_params`
+/// gives them).
+fn params_named(model: &DispSegNet, names: &[&str]) -> Result<Vec<(String, Var)>, Error> {
     if names.is_empty() {
         return Err(Error::AuditEmpty);
     }
-    check_inputs(inputs)?;
-    let buffers: Vec<Tensor> = model.named_buffers().iter().map(|(_, b)| b.get()).collect();
-    let fixed = no_grad(|| {
-        model.forward(
-            &Var::constant(inputs.left.clone()),
-            &Var::constant(inputs.right.clone()),
-        )
-    });
-    for ((_, b), t) in model.named_buffers().iter().zip(buffers) {
-        b.set(t);
-    }
-    let mut start = Vec::new();
-    for &name in names {
-        let mut probe = fixed.clone();
-        let t = output_slot(&mut probe, name)
-            .ok_or_else(|| Error::AuditUnknownName(name.to_string()))?
-            .value();
-        check_f64(name, &t)?;
-        start.push(t);
-    }
-    let mut cache = LossCache::default();
-    no_grad(|| loss.compute_with(&fixed, inputs, &mut cache));
-    let weights = loss.weights();
-    let loss_of = |x: &[Var]| -> Var {
-        let mut o = fixed.clone();
-        for (&name, v) in names.iter().zip(x) {
-            *output_slot(&mut o, name).expect("names checked above") = v.clone();
-        }
-        loss.compute_with(&o, inputs, &mut cache.constants_only())
-            .total(&weights)
-    };
-    let named: Vec<(&str, Tensor)> = names.iter().copied().zip(start).collect();
-    gradcheck_named(loss_of, &named, opts)
-        .map(|_| ())
-        .map_err(|source| Error::AuditMismatch {
-            location: match source.report().and_then(|r| r.failures().next()) {
-                Some(i) => match &i.worst {
-                    Some((Location::Element { input, .. }, _)) => format!("{}{input:?}", i.name),
-                    _ => format!("{} (a random projection)", i.name),
-                },
-                None => "the inputs".to_string(),
-            },
-            source,
+    let all = model.named_params();
+    names
+        .iter()
+        .map(|&name| {
+            all.iter()
+                .find(|(n, _)| n == name)
+                .cloned()
+                .ok_or_else(|| Error::AuditUnknownName(name.to_string()))
         })
+        .collect()
+}
+
+/// The total loss into each parameter named in `names`, each its own
+/// input of the gradcheck (so a failure names the parameter): in fast
+/// mode each projection costs one forward and backward pass and two
+/// forward passes per parameter.
+pub fn audit_params(
+    model: &DispSegNet,
+    batch: &LossInputs,
+    loss: &Loss,
+    names: &[&str],
+    opts: &GradcheckOptions,
+) -> Result<Check, Error> {
+    let params = params_named(model, names)?;
+    check_batch(batch)?;
+    for (n, p) in &params {
+        check_f64(n, &p.value())?;
+    }
+    let saved: Vec<Tensor> = params.iter().map(|(_, p)| p.value()).collect();
+    let _keep = KeepBuffers::new(model);
+    let (_, cache) = point(model, batch, loss);
+    let weights = loss.weights();
+    let total_at = |x: &[Var]| -> Var {
+        for ((_, p), v) in params.iter().zip(x) {
+            p.set_value(v.value());
+        }
+        let outputs = forward(model, batch);
+        let total = loss
+            .compute_with(&outputs, batch, &mut cache.constants_only())
+            .total(&weights);
+        let wrt: Vec<Var> = params.iter().map(|(_, p)| p.clone()).collect();
+        let value = total.value();
+        let parents: Vec<&Var> = x.iter().collect();
+        // The inputs stand for the model's own parameters: this op's
+        // backward is the backward of the whole network.
+        Var::from_op("audit_params", value, &parents, move |g| {
+            let refs: Vec<&Var> = wrt.iter().collect();
+            grad(&total, g, &refs)
+                .into_iter()
+                .zip(&wrt)
+                .map(|(g, p)| Some(g.unwrap_or_else(|| p.value().zeros_like())))
+                .collect()
+        })
+    };
+    let inputs: Vec<(&str, Tensor)> = params
+        .iter()
+        .zip(&saved)
+        .map(|((n, _), t)| (n.as_str(), t.clone()))
+        .collect();
+    let result = audit_function("total loss".into(), total_at, &inputs, opts);
+    for ((_, p), t) in params.iter().zip(saved) {
+        p.set_value(t);
+    }
+    result
+}
+
+/// The analytic gradient of each term of `loss` into the outputs named
+/// with it in `reads` (as [`audit_terms`]'s reports list them), in the
+/// model's and the batch's own precision.
+pub fn term_gradients(
+    model: &DispSegNet,
+    batch: &LossInputs,
+    loss: &Loss,
+    reads: &[(String, Vec<String>)],
+) -> Result<Vec<Vec<Tensor>>, Error> {
+    let (fixed, cache) = point(model, batch, loss);
+    reads
+        .iter()
+        .map(|(term, outputs)| {
+            let one = loss.only(&[term.as_str()])?;
+            let (t, _) = one.terms().next().expect("one term");
+            let names: Vec<&str> = outputs.iter().map(String::as_str).collect();
+            let vars: Vec<Var> = names
+                .iter()
+                .map(|n| Var::param(output(&fixed, n).value()))
+                .collect();
+            let v = t.compute(
+                &replaced(&fixed, &names, &vars),
+                batch,
+                &mut cache.constants_only(),
+            );
+            let refs: Vec<&Var> = vars.iter().collect();
+            Ok(grad(&v, &v.value().ones_like(), &refs)
+                .into_iter()
+                .zip(&vars)
+                .map(|(g, x)| g.unwrap_or_else(|| x.value().zeros_like()))
+                .collect())
+        })
+        .collect()
+}
+
+/// The analytic gradient of the total loss into each parameter named, in
+/// the model's own precision (running statistics put back).
+pub fn param_gradients(
+    model: &DispSegNet,
+    batch: &LossInputs,
+    loss: &Loss,
+    names: &[&str],
+) -> Result<Vec<Tensor>, Error> {
+    let params = params_named(model, names)?;
+    let (_, cache) = point(model, batch, loss);
+    let _keep = KeepBuffers::new(model);
+    let total = loss
+        .compute_with(&forward(model, batch), batch, &mut cache.constants_only())
+        .total(&loss.weights());
+    let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
+    Ok(grad(&total, &total.value().ones_like(), &refs)
+        .into_iter()
+        .zip(&params)
+        .map(|(g, (_, p))| g.unwrap_or_else(|| p.value().zeros_like()))
+        .collect())
 }

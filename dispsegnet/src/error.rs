@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use autograd::{BackwardError, GradcheckError};
+use autograd::BackwardError;
 use tensor::DType;
 
 use crate::data::DataError;
@@ -52,18 +52,12 @@ pub enum Error {
     /// in float64.
     #[error("gradient audit: {0} is {1}; the audit needs float64")]
     AuditNotFloat64(String, DType),
+    /// Gradient audit: no parameter (or output) of this name.
     #[error("gradient audit: no parameter or output named '{0}'")]
     AuditUnknownName(String),
+    /// Gradient audit: no parameter or term given.
     #[error("gradient audit: nothing to check (no names given)")]
     AuditEmpty,
-    /// The analytic and numeric gradients disagree. `location` names the
-    /// parameter or output (and element, in full mode).
-    #[error("gradient audit failed at {location}: {source}")]
-    AuditMismatch {
-        location: String,
-        source: GradcheckError,
-    },
-
     /// An output file cannot be made from its inputs (sizes, values,
     /// camera); nothing was written.
     #[error("{}: not written: {msg}", path.display())]

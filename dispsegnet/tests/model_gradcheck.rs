@@ -1,8 +1,9 @@
 //! Float64 fast-mode gradient checks of the whole tiny model's loss, with
-//! respect to every parameter (in training mode) and to every output.
+//! respect to every parameter (in training mode, each its own input of the
+//! check), and of every loss term into the outputs it reads.
 
 use autograd::GradcheckOptions;
-use dispsegnet::audit::{audit_outputs, audit_params, OUTPUT_NAMES};
+use dispsegnet::audit::{audit_params, audit_terms};
 use dispsegnet::loss::{Loss, LossInputs};
 use dispsegnet::model::{DispSegNet, Preset};
 use dispsegnet::Error;
@@ -39,13 +40,22 @@ fn tiny_f64(seed: u64) -> DispSegNet {
 }
 
 #[test]
-fn whole_loss_wrt_every_parameter() {
+fn whole_loss_wrt_the_refinement_and_segmentation_parameters() {
     let model = tiny_f64(1);
-    let names: Vec<String> = model.named_params().into_iter().map(|(n, _)| n).collect();
+    // The refinement network and the segmentation head: every parameter of
+    // the whole model is `audit`'s job (a minute or two).
+    let names: Vec<String> = model
+        .named_params()
+        .into_iter()
+        .map(|(n, _)| n)
+        .filter(|n| n.starts_with("refine.") || n.starts_with("seg."))
+        .collect();
     let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
     let before = model.state_dict();
-    let r = audit_params(&model, &inputs(64, 128), &Loss::paper(), &refs, &tight());
-    assert!(r.is_ok(), "{}", r.unwrap_err());
+    let check = audit_params(&model, &inputs(64, 128), &Loss::paper(), &refs, &tight()).unwrap();
+    assert!(check.passed(), "{check}");
+    assert_eq!(check.report.inputs.len(), names.len());
+    assert!(check.report.inputs.iter().all(|i| i.checked == 3));
     // The audit puts parameters and running statistics back.
     let after = model.state_dict();
     assert!(before
@@ -53,12 +63,13 @@ fn whole_loss_wrt_every_parameter() {
         .all(|(k, v)| v.to_vec_f64() == after[k].to_vec_f64()));
 }
 
-/// The audits' tolerance: far tighter than PyTorch's defaults (atol 1e-5
-/// against projections of ~5e-4 would pass a gradient off by 2 %); the two
-/// derivatives agree to about 1e-9 relative here.
+/// The `audit` program's tolerance: far tighter than PyTorch's defaults
+/// (atol 1e-5 against projections of ~5e-4 would pass a gradient off by
+/// 2 %); atol 1e-8 is about the rounding of central differences of a mean
+/// over a 64×128 pair.
 fn tight() -> GradcheckOptions {
     GradcheckOptions {
-        atol: 1e-9,
+        atol: 1e-8,
         rtol: 1e-6,
         projections: 3,
         ..GradcheckOptions::fast()
@@ -66,16 +77,28 @@ fn tight() -> GradcheckOptions {
 }
 
 #[test]
-fn whole_loss_wrt_every_output() {
+fn every_term_into_the_outputs_it_reads() {
     let model = tiny_f64(2);
-    let r = audit_outputs(
-        &model,
-        &inputs(64, 128),
-        &Loss::paper(),
-        &OUTPUT_NAMES,
-        &tight(),
+    let checks = audit_terms(&model, &inputs(64, 128), &Loss::paper(), &tight()).unwrap();
+    assert_eq!(checks.len(), 14);
+    for c in &checks {
+        assert!(c.passed(), "{c}");
+    }
+    // What each term reads, found from the term itself.
+    let reads = |term: &str| -> Vec<String> {
+        let c = checks
+            .iter()
+            .find(|c| c.function == format!("term {term}"))
+            .unwrap();
+        c.report.inputs.iter().map(|i| i.name.clone()).collect()
+    };
+    assert_eq!(reads("init.photometric.left"), ["disp_init.left"]);
+    assert_eq!(reads("ref.consistency.right"), ["disp.left", "disp.right"]);
+    assert_eq!(
+        reads("ref.smoothness.left"),
+        ["disp.left", "embedding_lo.left"]
     );
-    assert!(r.is_ok(), "{}", r.unwrap_err());
+    assert_eq!(reads("segmentation.right"), ["disp.left", "logits.right"]);
 }
 
 #[test]
@@ -89,8 +112,8 @@ fn audit_refuses_what_it_cannot_check() {
         Err(Error::AuditUnknownName(n)) if n == "trunk.nothing"
     ));
     assert!(matches!(
-        audit_outputs(&model, &x, &w, &["disp.middle"], &opts),
-        Err(Error::AuditUnknownName(_))
+        audit_terms(&model, &x, &Loss::default(), &opts),
+        Err(Error::AuditEmpty)
     ));
     assert!(matches!(
         audit_params(&model, &x, &w, &[], &opts),

@@ -16,12 +16,19 @@ use crate::Error;
 /// One column of the paper's loss table.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum TableTerm {
+    /// `init.p`: L_p on D_init.
     InitPhotometric,
+    /// `init.c`: L_c on D_init.
     InitConsistency,
+    /// `init.r`: L_r on D_init.
     InitRegularisation,
+    /// `ref.p`: L_p on the refined D.
     RefPhotometric,
+    /// `ref.c`: L_c on the refined D.
     RefConsistency,
+    /// `ref.s`: L_s on the refined D.
     RefSmoothness,
+    /// `seg`: L_seg.
     Segmentation,
 }
 
@@ -37,6 +44,7 @@ impl TableTerm {
         TableTerm::Segmentation,
     ];
 
+    /// The column's name, e.g. `init.p`.
     pub fn name(self) -> &'static str {
         match self {
             TableTerm::InitPhotometric => "init.p",
@@ -81,26 +89,32 @@ impl Default for LossSet {
 }
 
 impl LossSet {
+    /// All seven terms.
     pub fn all() -> LossSet {
         LossSet(TableTerm::ALL.into_iter().collect())
     }
 
+    /// The set of these terms.
     pub fn of(terms: &[TableTerm]) -> LossSet {
         LossSet(terms.iter().copied().collect())
     }
 
+    /// Whether the set trains on `t`.
     pub fn contains(&self, t: TableTerm) -> bool {
         self.0.contains(&t)
     }
 
+    /// No term at all (a run refuses it).
     pub fn is_empty(&self) -> bool {
         self.0.is_empty()
     }
 
+    /// The terms, in the paper's column order.
     pub fn iter(&self) -> impl Iterator<Item = TableTerm> + '_ {
         self.0.iter().copied()
     }
 
+    /// Drop a term.
     pub fn remove(&mut self, t: TableTerm) {
         self.0.remove(&t);
     }

@@ -201,6 +201,7 @@ impl Loss {
         Ok(loss)
     }
 
+    /// No term at all.
     pub fn is_empty(&self) -> bool {
         self.terms.is_empty()
     }

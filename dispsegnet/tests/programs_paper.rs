@@ -367,6 +367,9 @@ fn ablation_trains_the_six_rows_writes_the_tables_and_skips_finished_runs() {
             dir.join("data").to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
+            // Accepted (on the CPU it changes nothing).
+            "--precision",
+            "fp32",
         ]
         .map(String::from)
         .to_vec()
@@ -380,14 +383,23 @@ fn ablation_trains_the_six_rows_writes_the_tables_and_skips_finished_runs() {
             "row {row} missing: {md}"
         );
         assert!(out.join(format!("row{row}-seed0/summary.json")).is_file());
+        assert!(out.join(format!("row{row}-seed0/ablation-run.json")).is_file());
     }
     assert!(
         md.contains("paper's NOC") && md.contains("| 5.93 | 6.32 |"),
         "{md}"
     );
+    // The paired comparisons lead; one seed has no spread to show.
+    assert!(
+        md.find("## Paired differences").unwrap() < md.find("## Each row").unwrap(),
+        "{md}"
+    );
+    assert!(md.contains("| 2 → 4 | +ref.s | 1 |"), "{md}");
+    assert!(md.contains("(n = 1)") && !md.contains("± 0.00"), "{md}");
     let runs: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("ablation.json")).unwrap()).unwrap();
     assert_eq!(runs.as_array().unwrap().len(), 6);
+    assert_eq!(runs[0]["pairs"].as_array().unwrap().len(), 1, "{runs}");
     assert!(out.join("ablation.png").is_file());
     // Rows 1 and 3 train no ref.* term: no refinement stage.
     let (_, refine) = recorded(&out.join("row1-seed0/checkpoints/step-0000002.safetensors"));
@@ -409,6 +421,80 @@ fn ablation_trains_the_six_rows_writes_the_tables_and_skips_finished_runs() {
     let err = stderr(&o);
     assert!(
         !o.status.success() && err.contains("row1-seed0") && err.contains("steps"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ablation_refuses_a_half_done_run_of_other_settings_and_names_an_unreadable_checkpoint() {
+    let dir = temp_dir("ablation-refusals");
+    let out = dir.join("out");
+    let row1 = out.join("row1-seed0");
+    let args = |count: &str| -> Vec<String> {
+        [
+            "--rows",
+            "1,2",
+            "--seeds",
+            "1",
+            "--steps",
+            "2",
+            "--crop",
+            "64x128",
+            "--synth-count",
+            count,
+            "--synth-size",
+            "64x128",
+            "--synth-dir",
+            dir.join("data").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--jobs",
+            "2",
+            "--threads",
+            "1",
+            // The validation split of 5 pairs is 1; 2 more past the folder.
+            "--val-count",
+            "3",
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let o = run("ablation", &args("5"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("ablation.md")).unwrap();
+    assert!(md.contains("3 generated pairs"), "{md}");
+    assert!(!out.join("row3-seed0").exists());
+    // A run killed after its last checkpoint, before its summary: it is
+    // half-done. Started with another --synth-count it is refused, not
+    // resumed under the new settings.
+    for f in ["summary.json", "validation.json", "ablation-run.json"] {
+        std::fs::remove_file(row1.join(f)).unwrap();
+    }
+    let o = run("ablation", &args("6"));
+    let err = stderr(&o);
+    assert!(
+        !o.status.success()
+            && err.contains("row1-seed0")
+            && err.contains("half-done")
+            && err.contains("synth_count"),
+        "{err}"
+    );
+    assert!(!row1.join("summary.json").exists(), "resumed: {err}");
+    // With its own settings it is resumed and finished.
+    let o = run("ablation", &args("5"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(row1.join("ablation-run.json").is_file());
+    // A finished run whose checkpoint cannot be read (and whose record is
+    // gone) is reported as such, not as a run of other settings.
+    std::fs::remove_file(row1.join("ablation-run.json")).unwrap();
+    std::fs::write(row1.join("checkpoints/step-0000002.safetensors"), b"garbage").unwrap();
+    let o = run("ablation", &args("5"));
+    let err = stderr(&o);
+    assert!(
+        !o.status.success()
+            && err.contains("cannot read this checkpoint")
+            && !err.contains("other settings"),
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);

@@ -26,7 +26,8 @@ struct Args {
     /// folder whose layout is guessed (KITTI, or a Cityscapes root).
     #[arg(long, value_parser = parse_data)]
     data: DataSource,
-    /// With --data synthetic: the seed of the generated set (`train --seed`).
+    /// With --data synthetic: the seed of the generated set (`train --seed`,
+    /// or `--data-seed` where given).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// With --data synthetic: where generated sets are kept.

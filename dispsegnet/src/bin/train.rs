@@ -31,8 +31,17 @@ struct Args {
     /// Halve the learning rate every N steps (0: never).
     #[arg(long, default_value_t = TrainConfig::default().lr_halve_every)]
     lr_halve_every: u64,
+    /// Seed of the generated scenes and of the initialisation (initial
+    /// weights, order and crops of the training samples); --data-seed and
+    /// --init-seed set one of them apart.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Seed of the generated scene set (default: --seed).
+    #[arg(long)]
+    data_seed: Option<u64>,
+    /// Seed of the initialisation (default: --seed).
+    #[arg(long)]
+    init_seed: Option<u64>,
     /// cpu, or cuda / cuda:N (needs a build with --features cuda).
     #[arg(long, default_value = "cpu")]
     device: Device,
@@ -143,7 +152,11 @@ impl Args {
             steps: self.steps,
             lr: self.lr,
             lr_halve_every: self.lr_halve_every,
-            seed: self.seed,
+            seed: self.init_seed.unwrap_or(self.seed),
+            // Recorded only where it differs: the default run's
+            // configuration is as before the seeds were split.
+            data_seed: Some(self.data_seed.unwrap_or(self.seed))
+                .filter(|&d| d != self.init_seed.unwrap_or(self.seed)),
             out: self.out.clone(),
             checkpoint_every: self.checkpoint_every,
             keep_checkpoints: self.keep_checkpoints,

@@ -16,6 +16,8 @@ mod diff;
 mod ssim;
 mod table;
 mod terms;
+#[cfg(test)]
+mod semantic_weight_tests;
 
 use std::collections::BTreeMap;
 

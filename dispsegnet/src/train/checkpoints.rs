@@ -118,7 +118,7 @@ pub struct Resumed {
 /// The configuration keys whose change alters what a resumed run learns
 /// (the others, such as the step count, intervals, workers or device, may
 /// change freely).
-const LEARNING_KEYS: [&str; 11] = [
+const LEARNING_KEYS: [&str; 12] = [
     "data",
     "synth_count",
     "synth_size",
@@ -127,6 +127,7 @@ const LEARNING_KEYS: [&str; 11] = [
     "lr",
     "lr_halve_every",
     "seed",
+    "data_seed",
     "weights",
     "losses",
     "parallel",

@@ -133,7 +133,13 @@ pub struct TrainConfig {
     pub lr: f64,
     /// Halve the learning rate every this many steps (0: never).
     pub lr_halve_every: u64,
+    /// The initialisation's seed: the initial weights, and the order and
+    /// crops of the training samples; the scenes' too unless `data_seed`.
     pub seed: u64,
+    /// The seed of the generated scene set; None: `seed` (one seed moves
+    /// both, as before the two were separate).
+    #[serde(default)]
+    pub data_seed: Option<u64>,
     pub out: PathBuf,
     pub checkpoint_every: u64,
     /// Checkpoints kept (the oldest are deleted).
@@ -185,6 +191,7 @@ impl Default for TrainConfig {
             lr: 1e-3,
             lr_halve_every: 800,
             seed: 0,
+            data_seed: None,
             out: PathBuf::from("runs/train"),
             checkpoint_every: 50,
             keep_checkpoints: 3,
@@ -203,6 +210,11 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The seed of the generated scenes: `data_seed`, else `seed`.
+    pub fn scene_seed(&self) -> u64 {
+        self.data_seed.unwrap_or(self.seed)
+    }
+
     pub fn model_config(&self) -> ModelConfig {
         let mut m = ModelConfig::preset(self.preset);
         m.refine = self.losses.has_refinement();

@@ -8,8 +8,10 @@ pub mod replicas;
 pub mod resources;
 mod run;
 pub mod step;
+#[cfg(test)]
+mod seed_tests;
 
 pub use config::{parse_size, DataSource, TrainConfig, WeightConfig};
 pub use replicas::{ParallelConfig, Replicas};
-pub use run::{data_root, open_data, train, train_with, Progress, Summary};
+pub use run::{data_root, initial_model, open_data, train, train_with, Progress, Summary};
 pub use step::StepOutcome;

@@ -72,7 +72,8 @@ fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
     let (h, w) = cfg.synth_size;
     let dir = cfg.synth_dir.join(format!(
         "synthetic-{h}x{w}-n{}-seed{}",
-        cfg.synth_count, cfg.seed
+        cfg.synth_count,
+        cfg.scene_seed()
     ));
     let training = dir.join("training");
     let marker = dir.join("COMPLETE");
@@ -91,7 +92,9 @@ fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
         )
         .expect("valid template"),
     );
-    write_dataset(&dir, &synth, cfg.synth_count, cfg.seed, &|| bar.inc(1))?;
+    write_dataset(&dir, &synth, cfg.synth_count, cfg.scene_seed(), &|| {
+        bar.inc(1)
+    })?;
     bar.finish_and_clear();
     layers::write_atomic(&marker, b"")?;
     Ok(training)
@@ -152,6 +155,12 @@ fn describe(r: &ValidationRecord) -> String {
     )
 }
 
+/// The network a run starts from: its initial weights are the
+/// initialisation seed's (`cfg.seed`), whatever the scenes' seed.
+pub fn initial_model(cfg: &TrainConfig) -> Result<DispSegNet, crate::Error> {
+    DispSegNet::new(cfg.model_config(), cfg.seed)
+}
+
 /// How a run shows its progress.
 pub enum Progress<'a> {
     /// A progress bar (and the validations) on the terminal.
@@ -194,7 +203,7 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
         );
     }
 
-    let model = DispSegNet::new(cfg.model_config(), cfg.seed)?;
+    let model = initial_model(cfg)?;
     tensor::device::check_available(cfg.device)
         .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
     model.to_device(cfg.device);

@@ -65,10 +65,6 @@ pub const ROWS: [Row; 6] = [
     },
 ];
 
-/// The rows of the paper's per-class table: without L_s and L_seg, with
-/// L_s, with both.
-pub const PER_CLASS_ROWS: [usize; 3] = [2, 4, 6];
-
 impl Row {
     pub fn loss_set(&self) -> LossSet {
         self.losses.parse().expect("the rows name known terms")

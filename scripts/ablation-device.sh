@@ -2,7 +2,8 @@
 # The loss ablation (docs/ablation.md) on the device machine: 16 cores, one
 # GPU, no Rust toolchain. Resumable across calls of at most 10 minutes.
 #
-# Here (with the toolchain), once:
+# Here (with the toolchain), once: scripts/cuda-build.sh (which leaves
+# .device-carry/bin/ablation among others), or only
 #
 #     cargo build --release --features cuda -p dispsegnet --bin ablation
 #     mkdir -p .device-carry/bin && cp target/release/ablation .device-carry/bin/

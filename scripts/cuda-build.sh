@@ -25,7 +25,7 @@ cargo test --workspace --features cuda --no-run --message-format=json 2>/dev/nul
     done
 cargo build --release --features cuda -p dispsegnet --bins 2>/dev/null
 # What travels must stay small (a device call carries at most 64 MiB).
-for b in train bench-model; do
+for b in train bench-model ablation; do
     [ -f "target/release/$b" ] && cp "target/release/$b" "$out/"
 done
 strip "$out"/* 2>/dev/null || true

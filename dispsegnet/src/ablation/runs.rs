@@ -71,8 +71,8 @@ pub fn validation_set(cfg: &TrainConfig, count: Option<usize>) -> Result<Validat
     }
     let split = Split::Val.range(cfg.synth_count);
     let count = count.unwrap_or(split.len());
-    if count < 2 {
-        bail!("--val-count {count}: at least 2 pairs (a standard error needs two)");
+    if count == 0 {
+        bail!("--val-count 0: nothing to measure on");
     }
     let (h, w) = cfg.synth_size;
     let seed = cfg.scene_seed();

@@ -68,7 +68,9 @@ common+=($EXTRA)
 plan=(--rows "$ROWS" --seeds "$SEEDS" --first-seed "$FIRST_SEED")
 # Every scene set once, before processes that share one start; and the
 # table of what is finished already.
-"$BIN" "${plan[@]}" "${common[@]}" --no-train >>"$LOG" 2>&1 || { echo "the plan was refused; see $LOG" >&2; tail -5 "$LOG"; }
+"$BIN" "${plan[@]}" "${common[@]}" --no-train >"$OUT/report.tmp" 2>&1 ||
+    { echo "the plan was refused:" >&2; grep "^error" "$OUT/report.tmp" | tee -a "$LOG" >&2; exit 1; }
+grep "not finished" "$OUT/report.tmp" | wc -l | xargs echo "runs to train:" | tee -a "$LOG"
 echo "data ready after $(( $(date +%s) - start )) s" | tee -a "$LOG"
 units=()
 for ((s = FIRST_SEED; s < FIRST_SEED + SEEDS; s++)); do
@@ -83,7 +85,7 @@ for ((p = 0; p < PROCS; p++)); do
             t0=$(date +%s)
             "$BIN" --rows "$r" --first-seed "$s" --seeds 1 "${common[@]}" >"$OUT/proc$p.tmp" 2>&1
             rc=$?
-            grep -E "^row |error|warning" "$OUT/proc$p.tmp" | sed "s/^/[proc $p] /"
+            grep -E "^(row |error|warning)" "$OUT/proc$p.tmp" | sed "s/^/[proc $p] /"
             echo "[proc $p] row $r seed $s: exit $rc after $(( $(date +%s) - t0 )) s"
             [ $rc -eq 0 ] || break
         done
@@ -95,12 +97,14 @@ while [ "$(jobs -rp | wc -l)" -gt 0 ] && [ $waited -lt "$left" ]; do
     sleep 5
     waited=$(( waited + 5 ))
 done
-for pid in $(jobs -rp); do pkill -TERM -P "$pid"; kill -TERM "$pid" 2>/dev/null; done
+running=$(jobs -rp)
+[ -n "$running" ] && echo "budget of $BUDGET s reached: stopping the runs in flight" | tee -a "$LOG"
+for pid in $running; do pkill -TERM -P "$pid"; kill -TERM "$pid" 2>/dev/null; done
 wait
 for ((p = 0; p < PROCS; p++)); do cat "$LOG.proc$p" >>"$LOG" 2>/dev/null; rm -f "$LOG.proc$p" "$OUT/proc$p.tmp"; done
 # The table of every run finished so far.
 "$BIN" "${plan[@]}" "${common[@]}" --no-train >"$OUT/report.tmp" 2>&1
-grep -E "not finished|error" "$OUT/report.tmp" | tee -a "$LOG"
+grep -E "not finished|^error" "$OUT/report.tmp" | tee -a "$LOG"
 missing=$(grep -c "not finished" "$OUT/report.tmp")
 rm -f "$OUT/report.tmp"
 echo "$(( ${#units[@]} - missing )) of ${#units[@]} runs finished after $(( $(date +%s) - start )) s" | tee -a "$LOG"

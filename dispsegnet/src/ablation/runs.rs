@@ -96,14 +96,14 @@ pub fn generated_pairs(cfg: &TrainConfig, count: usize) -> String {
     let end = split.start + count - 1;
     if count > split.len() {
         format!(
-            "{count} generated pairs ({h}x{w}) numbers {} to {end}: the validation split of the training folder ({} pairs) and {} pairs after the folder's end, never trained on",
+            "{count} generated pairs ({h}x{w}) numbers {} to {end} (the training folder's validation split of {}, then {} after the folder's end, never trained on)",
             split.start,
             split.len(),
             count - split.len()
         )
     } else {
         format!(
-            "{count} generated pairs ({h}x{w}) numbers {} to {end}, of the validation split of the training folder",
+            "{count} generated pairs ({h}x{w}) numbers {} to {end} (of the training folder's validation split)",
             split.start
         )
     }

@@ -169,6 +169,16 @@ fn main() -> ExitCode {
     dispsegnet::cli::exit_code(run(&Args::parse()))
 }
 
+/// A line above the bar, or on stderr where the bar is not drawn (output
+/// to a file: indicatif drops a hidden bar's lines).
+fn say(bar: &ProgressBar, line: String) {
+    if bar.is_hidden() {
+        eprintln!("{line}");
+    } else {
+        bar.println(line);
+    }
+}
+
 /// One run of the plan.
 struct Planned {
     row: &'static Row,
@@ -213,23 +223,29 @@ fn run_plan(
         })?;
         bar.inc(args.steps.saturating_sub(counted.load(Ordering::Relaxed)));
         let Some(m) = m else {
-            bar.println(format!(
-                "row {} seed {}: not finished, left out of the table",
-                p.row.number, p.seeds.index
-            ));
+            say(
+                &bar,
+                format!(
+                    "row {} seed {}: not finished, left out of the table",
+                    p.row.number, p.seeds.index
+                ),
+            );
             return Ok(None);
         };
         let f = RunFigures::new(p.row, p.seeds, &m);
         let pct = |v: Option<f64>| v.map_or("—".into(), |v| format!("{:.2} %", 100.0 * v));
-        bar.println(format!(
-            "row {} seed {}: D1-all {} (s.e. {}), D1-noc {}, {:.0} s",
-            p.row.number,
-            p.seeds.index,
-            pct(f.d1_all),
-            pct(f.d1_all_se),
-            pct(f.d1_noc),
-            started.elapsed().as_secs_f64()
-        ));
+        say(
+            &bar,
+            format!(
+                "row {} seed {}: D1-all {} (s.e. {}), D1-noc {}, {:.0} s",
+                p.row.number,
+                p.seeds.index,
+                pct(f.d1_all),
+                pct(f.d1_all_se),
+                pct(f.d1_noc),
+                started.elapsed().as_secs_f64()
+            ),
+        );
         let n = done.fetch_add(1, Ordering::Relaxed) + 1;
         bar.set_message(format!("{n} of {} runs", plan.len()));
         Ok(Some(f))
@@ -344,11 +360,11 @@ fn run(args: &Args) -> Result<()> {
         seeds: seeds.clone(),
         varied,
         validation: match args.data {
-            DataSource::Synthetic => generated_pairs(
-                &plan[0].cfg,
-                args.val_count
-                    .unwrap_or(dispsegnet::data::Split::Val.range(args.synth_count).len()),
-            ) + " of each scene seed",
+            DataSource::Synthetic => {
+                let split = dispsegnet::data::Split::Val.range(args.synth_count);
+                let count = args.val_count.unwrap_or(split.len());
+                format!("each scene seed's {}", generated_pairs(&plan[0].cfg, count))
+            }
             _ => validation[&plan[0].seeds.data].source.clone(),
         },
     };

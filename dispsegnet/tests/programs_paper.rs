@@ -383,7 +383,9 @@ fn ablation_trains_the_six_rows_writes_the_tables_and_skips_finished_runs() {
             "row {row} missing: {md}"
         );
         assert!(out.join(format!("row{row}-seed0/summary.json")).is_file());
-        assert!(out.join(format!("row{row}-seed0/ablation-run.json")).is_file());
+        assert!(out
+            .join(format!("row{row}-seed0/ablation-run.json"))
+            .is_file());
     }
     assert!(
         md.contains("paper's NOC") && md.contains("| 5.93 | 6.32 |"),
@@ -488,7 +490,11 @@ fn ablation_refuses_a_half_done_run_of_other_settings_and_names_an_unreadable_ch
     // A finished run whose checkpoint cannot be read (and whose record is
     // gone) is reported as such, not as a run of other settings.
     std::fs::remove_file(row1.join("ablation-run.json")).unwrap();
-    std::fs::write(row1.join("checkpoints/step-0000002.safetensors"), b"garbage").unwrap();
+    std::fs::write(
+        row1.join("checkpoints/step-0000002.safetensors"),
+        b"garbage",
+    )
+    .unwrap();
     let o = run("ablation", &args("5"));
     let err = stderr(&o);
     assert!(

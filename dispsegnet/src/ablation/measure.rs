@@ -116,7 +116,11 @@ pub fn measure(model: &DispSegNet, ds: &dyn Dataset, source: String) -> Result<M
             if let Some(gt) = &s.disp_occ {
                 for (k, (&d, &g)) in disp.iter().zip(gt).enumerate() {
                     all.add(d, g as f64);
-                    if let Some(class) = s.labels.as_ref().and_then(|l| classes.get_mut(l[k] as usize)) {
+                    if let Some(class) = s
+                        .labels
+                        .as_ref()
+                        .and_then(|l| classes.get_mut(l[k] as usize))
+                    {
                         class.add(d, g as f64);
                     }
                 }

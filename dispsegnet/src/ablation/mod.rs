@@ -132,12 +132,12 @@ impl Varied {
     pub fn describe(self) -> String {
         match self {
             Varied::Both => "seed s sets both the scene set and the initialisation".into(),
-            Varied::Init { data } => format!(
-                "the scene set held at seed {data}, seed s sets the initialisation"
-            ),
-            Varied::Data { init } => format!(
-                "the initialisation held at seed {init}, seed s sets the scene set"
-            ),
+            Varied::Init { data } => {
+                format!("the scene set held at seed {data}, seed s sets the initialisation")
+            }
+            Varied::Data { init } => {
+                format!("the initialisation held at seed {init}, seed s sets the scene set")
+            }
         }
     }
 }
@@ -145,8 +145,14 @@ impl Varied {
 /// A term-set difference in words: `+ref.s`, `+ref.p +ref.c −init.r`.
 pub fn terms_added(from: &Row, to: &Row) -> String {
     let (a, b) = (from.loss_set(), to.loss_set());
-    let added = b.iter().filter(|t| !a.contains(*t)).map(|t| format!("+{}", t.name()));
-    let removed = a.iter().filter(|t| !b.contains(*t)).map(|t| format!("−{}", t.name()));
+    let added = b
+        .iter()
+        .filter(|t| !a.contains(*t))
+        .map(|t| format!("+{}", t.name()));
+    let removed = a
+        .iter()
+        .filter(|t| !b.contains(*t))
+        .map(|t| format!("−{}", t.name()));
     added.chain(removed).collect::<Vec<_>>().join(" ")
 }
 

@@ -54,7 +54,11 @@ pub fn compare(
         let se: Option<Vec<f64>> = both
             .iter()
             .map(|(ra, rb)| {
-                let same_pairs = ra.pairs.iter().map(|p| &p.name).eq(rb.pairs.iter().map(|p| &p.name));
+                let same_pairs = ra
+                    .pairs
+                    .iter()
+                    .map(|p| &p.name)
+                    .eq(rb.pairs.iter().map(|p| &p.name));
                 if !same_pairs {
                     return None;
                 }
@@ -152,7 +156,10 @@ mod tests {
         assert!((p.difference.mean + 1.0 / 3.0).abs() < 1e-9, "{p:?}");
         // t(0.975, 2) · sd / √3, sd = √(7/12).
         let half = 4.302_652_730 * (7.0f64 / 12.0).sqrt() / 3f64.sqrt();
-        assert!((p.difference.half_width.unwrap() - half).abs() < 1e-6, "{p:?}");
+        assert!(
+            (p.difference.half_width.unwrap() - half).abs() < 1e-6,
+            "{p:?}"
+        );
         assert_eq!((p.better, p.worse), (2, 1));
         assert_eq!(p.measurement_se, None);
         // No seed with both rows: nothing to compare.

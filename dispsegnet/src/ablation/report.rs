@@ -290,7 +290,7 @@ pub fn write_chart(runs: &[RunFigures], path: &Path) -> Result<(), crate::Error>
                 })
                 .collect();
             series.push(Series {
-                name: "0".into(),
+                name: "zero".into(),
                 points: vec![(0.0, 0.0), (COMPARISONS.len() as f64, 0.0)],
             });
             Panel {
@@ -366,7 +366,10 @@ mod tests {
             "{md}"
         );
         // 4 → 6 has seed 0 only: one seed, no interval.
-        assert!(md.contains("| 4 → 6 | +seg | 1 | -2.00 (n = 1) | 1 of 1 |"), "{md}");
+        assert!(
+            md.contains("| 4 → 6 | +seg | 1 | -2.00 (n = 1) | 1 of 1 |"),
+            "{md}"
+        );
         assert!(md.contains("| 1 → 5 | "), "{md}");
         // Row 2: 10 % and 20 %: mean 15, sample sd 7.07; row 6 one seed.
         assert!(md.contains("| 15.00 ± 7.07 |"), "{md}");
@@ -386,7 +389,11 @@ mod tests {
 
     #[test]
     fn a_row_with_a_run_without_d1_says_how_many_seeds_it_averages() {
-        let mut runs = vec![run(2, 0, 0.10, 0.3), run(2, 1, 0.20, 0.3), run(2, 2, 0.30, 0.3)];
+        let mut runs = vec![
+            run(2, 0, 0.10, 0.3),
+            run(2, 1, 0.20, 0.3),
+            run(2, 2, 0.30, 0.3),
+        ];
         runs[2].d1_all = None;
         let md = markdown(&runs, &setup(&[0, 1, 2]));
         assert!(md.contains("| 15.00 ± 7.07 (n = 2) |"), "{md}");

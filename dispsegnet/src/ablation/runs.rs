@@ -139,20 +139,14 @@ fn checkpoint_config(path: &Path) -> Result<serde_json::Value> {
         )
     })?;
     let meta = ckpt.metadata();
-    let config = meta
-        .get(checkpoints::CONFIG_KEY)
-        .with_context(|| {
-            format!(
-                "{}: a checkpoint without its training configuration, not one of `ablation`'s runs",
-                path.display()
-            )
-        })?;
-    serde_json::from_str(config).with_context(|| {
+    let config = meta.get(checkpoints::CONFIG_KEY).with_context(|| {
         format!(
-            "{}: its training configuration is not JSON",
+            "{}: a checkpoint without its training configuration, not one of `ablation`'s runs",
             path.display()
         )
-    })
+    })?;
+    serde_json::from_str(config)
+        .with_context(|| format!("{}: its training configuration is not JSON", path.display()))
 }
 
 /// Train (or resume, or skip) the run of `cfg` and measure it on

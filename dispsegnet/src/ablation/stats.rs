@@ -212,14 +212,22 @@ mod tests {
         assert!(close(student_t_quantile(p, 1.0), cauchy, 1e-9));
         assert!(close(student_t_quantile(p, 2.0), two, 1e-9));
         // Tabulated 97.5 % points, and the normal's 1.959964 in the limit.
-        for (df, t) in [(4.0, 2.776_445_105), (9.0, 2.262_157_163), (30.0, 2.042_272_456)] {
+        for (df, t) in [
+            (4.0, 2.776_445_105),
+            (9.0, 2.262_157_163),
+            (30.0, 2.042_272_456),
+        ] {
             let got = student_t_quantile(p, df);
             assert!(close(got, t, 1e-8), "df {df}: {got}");
         }
         assert!(close(student_t_quantile(p, 1e7), 1.959_963_985, 1e-6));
         // Symmetry, and the CDF inverts the quantile.
         assert!(close(student_t_quantile(0.025, 4.0), -2.776_445_105, 1e-8));
-        assert!(close(student_t_cdf(student_t_quantile(0.9, 3.0), 3.0), 0.9, 1e-10));
+        assert!(close(
+            student_t_cdf(student_t_quantile(0.9, 3.0), 3.0),
+            0.9,
+            1e-10
+        ));
     }
 
     #[test]
@@ -232,7 +240,10 @@ mod tests {
         let half = 4.302_652_730 * (7.0f64 / 12.0).sqrt() / 3f64.sqrt();
         assert!(close(m.half_width.unwrap(), half, 1e-8), "{m:?}");
         let one = MeanInterval::of(&[2.5]).unwrap();
-        assert_eq!((one.n, one.mean, one.sd, one.half_width), (1, 2.5, None, None));
+        assert_eq!(
+            (one.n, one.mean, one.sd, one.half_width),
+            (1, 2.5, None, None)
+        );
         assert_eq!(MeanInterval::of(&[]), None);
     }
 

@@ -137,7 +137,10 @@ impl Args {
         let weight = if self.w_ref_smoothness == WeightConfig::default().ref_smoothness {
             String::new()
         } else {
-            format!("; L_s weighted {} within the refined stage", self.w_ref_smoothness)
+            format!(
+                "; L_s weighted {} within the refined stage",
+                self.w_ref_smoothness
+            )
         };
         let data = match &self.data {
             DataSource::Synthetic => format!(
@@ -270,7 +273,10 @@ fn run_plan(
                 Ok(None) => {}
                 Err(e) => {
                     stop.store(true, Ordering::Relaxed);
-                    failures.lock().expect("failures lock").push(format!("{e:#}"));
+                    failures
+                        .lock()
+                        .expect("failures lock")
+                        .push(format!("{e:#}"));
                 }
             }
         }
@@ -280,7 +286,10 @@ fn run_plan(
         let handles: Vec<_> = (0..args.jobs).map(|_| s.spawn(&worker)).collect();
         for h in handles {
             if let Err(e) = h.join().expect("a run's thread panicked") {
-                failures.lock().expect("failures lock").push(format!("{e:#}"));
+                failures
+                    .lock()
+                    .expect("failures lock")
+                    .push(format!("{e:#}"));
             }
         }
     });
@@ -289,7 +298,11 @@ fn run_plan(
     if !failures.is_empty() {
         bail!("{}", failures.join("\n"));
     }
-    Ok(results.into_inner().expect("results lock").into_values().collect())
+    Ok(results
+        .into_inner()
+        .expect("results lock")
+        .into_values()
+        .collect())
 }
 
 fn run(args: &Args) -> Result<()> {
@@ -348,9 +361,9 @@ fn run(args: &Args) -> Result<()> {
     let threads = match (args.threads, args.jobs) {
         (None, 1) => None,
         (Some(n), _) => Some(n),
-        (None, jobs) => Some(
-            (std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs).max(1),
-        ),
+        (None, jobs) => {
+            Some((std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs).max(1))
+        }
     };
     let started = Instant::now();
     let figures = run_plan(args, &plan, &validation, threads)?;

@@ -13,11 +13,11 @@
 //! single term.
 
 mod diff;
+#[cfg(test)]
+mod semantic_weight_tests;
 mod ssim;
 mod table;
 mod terms;
-#[cfg(test)]
-mod semantic_weight_tests;
 
 use std::collections::BTreeMap;
 

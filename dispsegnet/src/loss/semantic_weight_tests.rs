@@ -54,7 +54,10 @@ fn an_edge_in_the_embedding_lowers_the_semantic_weight_there() {
     let at_edge = semantic_only(&ridge(31), &e);
     let far = semantic_only(&ridge(5), &e);
     let per_row = 4.0 / (H * (W - 2)) as f64 * H as f64;
-    assert!((far - per_row).abs() < 1e-12, "far from the edge: S = 1, L_s {far}");
+    assert!(
+        (far - per_row).abs() < 1e-12,
+        "far from the edge: S = 1, L_s {far}"
+    );
     assert!(
         (at_edge / far - (-0.5f64).exp()).abs() < 1e-9,
         "at the edge the weight is exp(−0.5) = 0.607 of the flat one: {at_edge} / {far}"

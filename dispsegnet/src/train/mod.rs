@@ -7,9 +7,9 @@ pub mod log;
 pub mod replicas;
 pub mod resources;
 mod run;
-pub mod step;
 #[cfg(test)]
 mod seed_tests;
+pub mod step;
 
 pub use config::{parse_size, DataSource, TrainConfig, WeightConfig};
 pub use replicas::{ParallelConfig, Replicas};

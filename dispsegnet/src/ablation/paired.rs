@@ -24,6 +24,12 @@ pub struct Paired {
     pub measurement_se: Option<f64>,
 }
 
+/// The per-pair counts of a figure of a run.
+pub type PairCountsOf = dyn Fn(&RunFigures) -> Vec<Counts>;
+
+/// A figure of a run (0..1), where it has one.
+pub type Figure = fn(&RunFigures) -> Option<f64>;
+
 /// Row `to` against row `from` in the figure `value` (0..1) returns;
 /// `counts`, where given, the per-pair counts of that figure, for the
 /// measurement's standard error. None where no seed has both rows.
@@ -32,7 +38,7 @@ pub fn compare(
     from: usize,
     to: usize,
     value: impl Fn(&RunFigures) -> Option<f64>,
-    counts: Option<&dyn Fn(&RunFigures) -> Vec<Counts>>,
+    counts: Option<&PairCountsOf>,
 ) -> Option<Paired> {
     let of_row = |row: usize| -> BTreeMap<u64, &RunFigures> {
         runs.iter()

@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::paired::{compare, d1_all, d1_all_counts, d1_noc, d1_noc_counts, Paired};
+use super::paired::{compare, d1_all, d1_all_counts, d1_noc, d1_noc_counts, Figure, Paired};
 use super::stats::MeanInterval;
 use super::{terms_added, Row, RunFigures, Varied, COMPARISONS, PER_CLASS_COMPARISONS, ROWS};
 use crate::loss::TableTerm;
@@ -272,8 +272,7 @@ fn interval_series(name: String, x: f64, p: &Paired) -> Series {
 /// difference (the crossing) and its 95 % interval (the vertical line),
 /// comparison k drawn between the x ticks k − 1 and k, and the zero line.
 pub fn write_chart(runs: &[RunFigures], path: &Path) -> Result<(), crate::Error> {
-    let metrics: [(&str, fn(&RunFigures) -> Option<f64>); 2] =
-        [("D1-all", d1_all), ("D1-noc", d1_noc)];
+    let metrics: [(&str, Figure); 2] = [("D1-all", d1_all), ("D1-noc", d1_noc)];
     let panels: Vec<Panel> = metrics
         .iter()
         .map(|(name, value)| {

@@ -110,12 +110,14 @@ pub fn generated_pairs(cfg: &TrainConfig, count: usize) -> String {
 }
 
 /// The compared settings in which `saved` (a run's configuration as JSON)
-/// differs from `cfg`.
+/// differs from `cfg`; a setting `saved` lacks (one older than it) counts
+/// as null, which an optional setting left out is.
 pub fn differing(saved: &serde_json::Value, cfg: &TrainConfig) -> Result<Vec<&'static str>> {
     let now = serde_json::to_value(cfg)?;
+    let null = serde_json::Value::Null;
     Ok(COMPARED
         .into_iter()
-        .filter(|k| saved.get(*k) != now.get(*k))
+        .filter(|k| saved.get(*k).unwrap_or(&null) != now.get(*k).unwrap_or(&null))
         .collect())
 }
 
@@ -216,4 +218,28 @@ pub fn run(
         serde_json::to_string_pretty(&record)?.as_bytes(),
     )?;
     Ok(Some(record.measurement))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_differs_in_the_settings_named_and_an_older_run_lacks_none() {
+        let cfg = TrainConfig::default();
+        let mut saved = serde_json::to_value(&cfg).unwrap();
+        assert!(differing(&saved, &cfg).unwrap().is_empty());
+        // From before the seeds were split: no data_seed, the same run.
+        saved.as_object_mut().unwrap().remove("data_seed");
+        assert!(differing(&saved, &cfg).unwrap().is_empty());
+        let other = TrainConfig {
+            data_seed: Some(3),
+            crop: (64, 128),
+            ..cfg.clone()
+        };
+        assert_eq!(differing(&saved, &other).unwrap(), ["crop", "data_seed"]);
+        // From before --losses: another objective.
+        saved.as_object_mut().unwrap().remove("losses");
+        assert_eq!(differing(&saved, &cfg).unwrap(), ["losses"]);
+    }
 }

@@ -283,7 +283,7 @@ fn run_plan(
         Ok(())
     };
     std::thread::scope(|s| {
-        let handles: Vec<_> = (0..args.jobs).map(|_| s.spawn(&worker)).collect();
+        let handles: Vec<_> = (0..args.jobs).map(|_| s.spawn(worker)).collect();
         for h in handles {
             if let Err(e) = h.join().expect("a run's thread panicked") {
                 failures

@@ -44,7 +44,8 @@ struct Args {
     data: DataSource,
     #[command(flatten)]
     pairs: PairsFlags,
-    /// With --data synthetic: the seed of the generated set (`train --seed`).
+    /// With --data synthetic: the seed of the generated set (`train --seed`,
+    /// or `--data-seed` where given).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// With --data synthetic: where generated sets are kept.

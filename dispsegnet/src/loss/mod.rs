@@ -38,6 +38,8 @@
 mod builtin;
 mod diff;
 mod occlusion;
+#[cfg(test)]
+mod semantic_weight_tests;
 mod ssim;
 mod table;
 mod term;

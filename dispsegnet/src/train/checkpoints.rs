@@ -129,7 +129,7 @@ pub struct Resumed {
 /// The configuration keys whose change alters what a resumed run learns
 /// (the others, such as the step count, intervals, workers or device, may
 /// change freely).
-const LEARNING_KEYS: [&str; 12] = [
+const LEARNING_KEYS: [&str; 13] = [
     "data",
     "synth_count",
     "synth_size",
@@ -138,6 +138,7 @@ const LEARNING_KEYS: [&str; 12] = [
     "lr",
     "lr_halve_every",
     "seed",
+    "data_seed",
     "weights",
     "losses",
     "parallel",

@@ -7,9 +7,13 @@ pub mod log;
 pub mod replicas;
 pub mod resources;
 mod run;
+#[cfg(test)]
+mod seed_tests;
 pub mod step;
 
 pub use config::{parse_size, DataSource, TrainConfig, WeightConfig};
 pub use replicas::{ParallelConfig, Replicas};
-pub use run::{data_root, open_data, open_split, train, train_with, Progress, Summary};
+pub use run::{
+    data_root, initial_model, open_data, open_split, train, train_with, Progress, Summary,
+};
 pub use step::StepOutcome;

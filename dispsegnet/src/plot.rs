@@ -1,12 +1,18 @@
-//! Line plots of training curves as PNG: panels stacked vertically, each
-//! with axes, tick labels, a title and a legend; and bar charts with a
-//! whisker per bar (the ablation's spread over seeds). Text uses the 8×8
-//! bitmap font of `font8x8`, so no system font is needed.
+//! Line plots of training curves as PNG, drawn with `plotters` on its
+//! bitmap backend: panels stacked vertically, each with its axes, the unit
+//! of its values, a title and a legend; and bar charts with a whisker per
+//! bar (the ablation's spread over seeds). Text is set in DejaVu Sans,
+//! embedded (`assets/`, cut down to the characters a plot uses), so no
+//! system font or font library is needed.
 
 use std::path::Path;
+use std::sync::Once;
 
-use font8x8::legacy::BASIC_LEGACY;
-use image::{Rgb, RgbImage};
+use image::RgbImage;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{register_font, FontStyle};
 
 use crate::Error;
 
@@ -17,71 +23,39 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-/// One panel: a title and its curves; `log_y` plots log10 of positive y.
+/// One panel: a title, the quantity and unit of its y axis, and its
+/// curves; `log_y` plots y on a log scale (only positive values).
 #[derive(Clone, Debug, Default)]
 pub struct Panel {
     pub title: String,
+    pub y_label: String,
     pub series: Vec<Series>,
     pub log_y: bool,
 }
 
-const PALETTE: [[u8; 3]; 8] = [
-    [31, 119, 180],
-    [255, 127, 14],
-    [44, 160, 44],
-    [214, 39, 40],
-    [148, 103, 189],
-    [140, 86, 75],
-    [227, 119, 194],
-    [23, 190, 207],
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
 ];
-const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
-const GRID: Rgb<u8> = Rgb([225, 225, 225]);
-const MARGIN_LEFT: i64 = 80;
-const MARGIN_RIGHT: i64 = 200;
-const MARGIN_TOP: i64 = 28;
-const MARGIN_BOTTOM: i64 = 28;
 
-fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, c);
-    }
-}
+/// The family the embedded font is registered under.
+const FONT: &str = "sans-serif";
 
-fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
-    for (i, ch) in s.chars().enumerate() {
-        let glyph = BASIC_LEGACY[(ch as usize).min(127)];
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    put(img, x + 8 * i as i64 + col, y + row as i64, c);
-                }
-            }
+/// Make the embedded font known to plotters (once per process).
+fn register_embedded_font() {
+    static REGISTER: Once = Once::new();
+    REGISTER.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans-subset.ttf");
+        if register_font(FONT, FontStyle::Normal, bytes).is_err() {
+            panic!("the embedded font assets/DejaVuSans-subset.ttf does not parse");
         }
-    }
-}
-
-/// Bresenham line, two pixels thick for legibility.
-fn line(img: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: Rgb<u8>) {
-    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-    let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-    loop {
-        put(img, x, y, c);
-        put(img, x, y + 1, c);
-        if x == x1 && y == y1 {
-            break;
-        }
-        let e2 = 2 * err;
-        if e2 >= dy {
-            err += dy;
-            x += sx;
-        }
-        if e2 <= dx {
-            err += dx;
-            y += sy;
-        }
-    }
+    });
 }
 
 /// A short label for a tick value.
@@ -98,14 +72,12 @@ fn tick_label(v: f64) -> String {
     }
 }
 
-/// The span of the finite values, widened by `pad` of its length on each
-/// side (and to a unit span where all values are equal).
+/// The span of the values, widened by `pad` of its length on each side
+/// (and to a unit span where all values are equal).
 fn range(values: impl Iterator<Item = f64>, pad: f64) -> Option<(f64, f64)> {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(v), hi.max(v))
-        });
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
     if lo > hi {
         return None;
     }
@@ -117,78 +89,128 @@ fn range(values: impl Iterator<Item = f64>, pad: f64) -> Option<(f64, f64)> {
     Some((lo - pad, hi + pad))
 }
 
-fn draw_panel(img: &mut RgbImage, panel: &Panel, top: i64, width: i64, height: i64) {
-    let (x0, x1) = (MARGIN_LEFT, width - MARGIN_RIGHT);
-    let (y0, y1) = (top + MARGIN_TOP, top + height - MARGIN_BOTTOM);
-    let ty = |y: f64| if panel.log_y { y.max(1e-12).log10() } else { y };
-    text(img, x0, top + 8, &panel.title, BLACK);
-    let pts = || panel.series.iter().flat_map(|s| s.points.iter());
-    let (Some((xmin, xmax)), Some((ymin, ymax))) = (
-        range(pts().map(|p| p.0), 0.0),
-        range(pts().map(|p| ty(p.1)), 0.05),
-    ) else {
-        text(img, x0 + 20, (y0 + y1) / 2, "no data yet", BLACK);
-        return;
+/// What a plotting call into a memory bitmap returns. It fails only where
+/// this module asks plotters for something impossible: a program bug.
+type Drawn<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) -> Drawn<DB> {
+    // Only the positive values on a log panel.
+    let shown = |y: f64| y.is_finite() && (!panel.log_y || y > 0.0);
+    let curves: Vec<Vec<(f64, f64)>> = panel
+        .series
+        .iter()
+        .map(|s| {
+            s.points
+                .iter()
+                .copied()
+                .filter(|p| p.0.is_finite() && shown(p.1))
+                .collect()
+        })
+        .collect();
+    let all = || curves.iter().flatten();
+    let title = (FONT, 17).into_font();
+    let ys = || all().map(|p| if panel.log_y { p.1.log10() } else { p.1 });
+    let (Some((xmin, xmax)), Some((ymin, ymax))) =
+        (range(all().map(|p| p.0), 0.0), range(ys(), 0.05))
+    else {
+        area.draw(&Text::new(panel.title.clone(), (70, 8), title))?;
+        let (w, h) = area.dim_in_pixel();
+        let note = (FONT, 15).into_font();
+        area.draw(&Text::new(
+            "no data yet",
+            (w as i32 / 2 - 40, h as i32 / 2),
+            note,
+        ))?;
+        return Ok(());
     };
-    let px = |x: f64| x0 + ((x - xmin) / (xmax - xmin) * (x1 - x0) as f64).round() as i64;
-    let py = |y: f64| y1 - ((ty(y) - ymin) / (ymax - ymin) * (y1 - y0) as f64).round() as i64;
-    // Grid and tick labels: five divisions per axis.
-    for i in 0..=5 {
-        let f = i as f64 / 5.0;
-        let (gx, gy) = (
-            x0 + ((x1 - x0) as f64 * f) as i64,
-            y1 - ((y1 - y0) as f64 * f) as i64,
-        );
-        for y in y0..=y1 {
-            put(img, gx, y, GRID);
-        }
-        for x in x0..=x1 {
-            put(img, x, gy, GRID);
-        }
-        let xv = xmin + f * (xmax - xmin);
-        let label = tick_label(xv);
-        text(img, gx - 4 * label.len() as i64, y1 + 6, &label, BLACK);
-        let yv = ymin + f * (ymax - ymin);
-        let label = tick_label(if panel.log_y { 10f64.powf(yv) } else { yv });
-        text(img, x0 - 8 * label.len() as i64 - 6, gy - 4, &label, BLACK);
-    }
-    line(img, (x0, y1), (x1, y1), BLACK);
-    line(img, (x0, y0), (x0, y1), BLACK);
-    for (k, s) in panel.series.iter().enumerate() {
-        let c = Rgb(PALETTE[k % PALETTE.len()]);
-        let finite: Vec<(i64, i64)> = s
-            .points
+    let chart = ChartBuilder::on(area)
+        .caption(&panel.title, title)
+        .margin(10)
+        .margin_right(20)
+        .x_label_area_size(36)
+        .y_label_area_size(70)
+        .build_cartesian_2d(xmin..xmax, ymin..ymax)?;
+    // A log panel plots log10 of its values on a linear axis, labelled
+    // with the values (plotters' own log axis labels no value below 1).
+    if panel.log_y {
+        let logs: Vec<Vec<(f64, f64)>> = curves
             .iter()
-            .filter(|p| p.0.is_finite() && ty(p.1).is_finite())
-            .map(|&(x, y)| (px(x), py(y)))
+            .map(|c| c.iter().map(|&(x, y)| (x, y.log10())).collect())
             .collect();
-        for w in finite.windows(2) {
-            line(img, w[0], w[1], c);
-        }
-        if let [only] = finite[..] {
-            line(img, (only.0 - 2, only.1), (only.0 + 2, only.1), c);
-        }
-        // Legend entry on the right.
-        let ly = y0 + 14 * k as i64;
-        line(img, (x1 + 12, ly + 3), (x1 + 30, ly + 3), c);
-        text(img, x1 + 36, ly, &s.name, BLACK);
+        draw_curves(chart, panel, &logs, &|v| tick_label(10f64.powf(*v)))
+    } else {
+        draw_curves(chart, panel, &curves, &|v| tick_label(*v))
     }
+}
+
+/// The axes, grid, curves and legend of a panel on `chart`, its y ticks
+/// labelled by `y_label`.
+fn draw_curves<'a, DB: DrawingBackend + 'a>(
+    mut chart: ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    panel: &Panel,
+    curves: &[Vec<(f64, f64)>],
+    y_label: &dyn Fn(&f64) -> String,
+) -> Drawn<DB> {
+    chart
+        .configure_mesh()
+        .light_line_style(WHITE)
+        .bold_line_style(RGBColor(225, 225, 225))
+        .x_desc("step")
+        .y_desc(panel.y_label.as_str())
+        .x_label_formatter(&|v| tick_label(*v))
+        .y_label_formatter(y_label)
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 14))
+        .draw()?;
+    for (k, (s, points)) in panel.series.iter().zip(curves).enumerate() {
+        let colour = PALETTE[k % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().copied(),
+                colour.stroke_width(2),
+            ))?
+            .label(s.name.as_str())
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], colour.stroke_width(2)));
+        // Few points (validations): each one marked.
+        if points.len() <= 64 {
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .label_font((FONT, 13))
+        .draw()
+}
+
+/// Draw `draw` into a white `width × height` image.
+fn rendered(
+    width: u32,
+    height: u32,
+    draw: impl for<'a> FnOnce(&DrawingArea<BitMapBackend<'a>, Shift>) -> Drawn<BitMapBackend<'a>>,
+) -> RgbImage {
+    register_embedded_font();
+    let mut buf = vec![255u8; width as usize * height as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
+        draw(&root)
+            .and_then(|()| root.present())
+            .expect("drawing into a memory bitmap");
+    }
+    RgbImage::from_raw(width, height, buf).expect("the buffer holds width × height pixels")
 }
 
 /// Draw the panels one above the other.
 pub fn render(panels: &[Panel], width: u32, panel_height: u32) -> RgbImage {
-    let height = panel_height * panels.len().max(1) as u32;
-    let mut img = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
-    for (i, p) in panels.iter().enumerate() {
-        draw_panel(
-            &mut img,
-            p,
-            i as i64 * panel_height as i64,
-            width as i64,
-            panel_height as i64,
-        );
-    }
-    img
+    let rows = panels.len().max(1);
+    rendered(width, panel_height * rows as u32, |root| {
+        for (area, panel) in root.split_evenly((rows, 1)).iter().zip(panels) {
+            draw_panel(area, panel)?;
+        }
+        Ok(())
+    })
 }
 
 /// One bar: its label under the axis, its height, and a whisker from `lo`
@@ -204,76 +226,68 @@ pub struct Bar {
 /// A bar chart with a zero baseline: bars in palette order, whiskers in
 /// black, the value above each bar.
 pub fn render_bars(title: &str, bars: &[Bar], width: u32, height: u32) -> RgbImage {
-    let mut img = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
-    let (x0, x1) = (MARGIN_LEFT, width as i64 - 40);
-    let (y0, y1) = (MARGIN_TOP + 16, height as i64 - MARGIN_BOTTOM - 8);
-    text(&mut img, x0, 8, title, BLACK);
     let top = bars
         .iter()
         .flat_map(|b| [b.value, b.hi])
         .filter(|v| v.is_finite())
         .fold(0.0f64, f64::max);
     let ymax = if top > 0.0 { top * 1.15 } else { 1.0 };
-    let py = |y: f64| y1 - (y.max(0.0) / ymax * (y1 - y0) as f64).round() as i64;
-    for i in 0..=5 {
-        let yv = ymax * i as f64 / 5.0;
-        let gy = py(yv);
-        for x in x0..=x1 {
-            put(&mut img, x, gy, GRID);
-        }
-        let label = tick_label(yv);
-        text(
-            &mut img,
-            x0 - 8 * label.len() as i64 - 6,
-            gy - 4,
-            &label,
-            BLACK,
-        );
-    }
-    line(&mut img, (x0, y1), (x1, y1), BLACK);
-    line(&mut img, (x0, y0), (x0, y1), BLACK);
-    let slot = (x1 - x0) / bars.len().max(1) as i64;
-    for (k, b) in bars.iter().enumerate() {
-        let c = Rgb(PALETTE[k % PALETTE.len()]);
-        let (left, right) = (
-            x0 + slot * k as i64 + slot / 5,
-            x0 + slot * (k as i64 + 1) - slot / 5,
-        );
-        let mid = (left + right) / 2;
-        if b.value.is_finite() {
-            for x in left..=right {
-                for y in py(b.value)..y1 {
-                    put(&mut img, x, y, c);
-                }
+    let n = bars.len().max(1) as f64;
+    rendered(width, height, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, (FONT, 17))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.5..n - 0.5, 0.0..ymax)?;
+        let label_of = |x: &f64| {
+            let k = x.round();
+            let at_bar = (x - k).abs() < 1e-6 && k >= 0.0;
+            bars.get(k as usize)
+                .filter(|_| at_bar)
+                .map_or_else(String::new, |b| b.label.clone())
+        };
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .light_line_style(WHITE)
+            .bold_line_style(RGBColor(225, 225, 225))
+            .x_labels(bars.len().max(1))
+            .x_label_formatter(&label_of)
+            .y_label_formatter(&|v| tick_label(*v))
+            .label_style((FONT, 13))
+            .draw()?;
+        for (k, b) in bars.iter().enumerate() {
+            let (x, colour) = (k as f64, PALETTE[k % PALETTE.len()]);
+            if b.value.is_finite() {
+                chart.draw_series([Rectangle::new(
+                    [(x - 0.3, 0.0), (x + 0.3, b.value.max(0.0))],
+                    colour.filled(),
+                )])?;
+                let label_at = (x, b.value.max(b.hi).max(0.0) + ymax * 0.02);
+                let text = Text::new(tick_label(b.value), label_at, (FONT, 13));
+                chart.draw_series([text])?;
             }
-            let v = tick_label(b.value);
-            text(
-                &mut img,
-                mid - 4 * v.len() as i64,
-                py(b.value.max(b.hi)) - 12,
-                &v,
-                BLACK,
-            );
+            if b.lo.is_finite() && b.hi.is_finite() && b.hi > b.lo {
+                let whisker = [
+                    vec![(x, b.lo), (x, b.hi)],
+                    vec![(x - 0.08, b.hi), (x + 0.08, b.hi)],
+                    vec![(x - 0.08, b.lo), (x + 0.08, b.lo)],
+                ];
+                chart.draw_series(
+                    whisker
+                        .into_iter()
+                        .map(|p| PathElement::new(p, BLACK.stroke_width(2))),
+                )?;
+            }
         }
-        if b.lo.is_finite() && b.hi.is_finite() && b.hi > b.lo {
-            line(&mut img, (mid, py(b.hi)), (mid, py(b.lo)), BLACK);
-            line(&mut img, (mid - 6, py(b.hi)), (mid + 6, py(b.hi)), BLACK);
-            line(&mut img, (mid - 6, py(b.lo)), (mid + 6, py(b.lo)), BLACK);
-        }
-        text(
-            &mut img,
-            mid - 4 * b.label.len() as i64,
-            y1 + 8,
-            &b.label,
-            BLACK,
-        );
-    }
-    img
+        Ok(())
+    })
 }
 
 /// Render and write a PNG, atomically (a reader never sees half a file).
 pub fn save_png(panels: &[Panel], path: &Path) -> Result<(), Error> {
-    write_png(&render(panels, 960, 320), path)
+    write_png(&render(panels, 960, 300), path)
 }
 
 /// Write `img` as a PNG, atomically (encoded in memory, then
@@ -292,10 +306,15 @@ pub fn write_png(img: &RgbImage, path: &Path) -> Result<(), Error> {
 mod tests {
     use super::*;
 
+    fn count(img: &RgbImage, c: RGBColor) -> usize {
+        img.pixels().filter(|p| p.0 == [c.0, c.1, c.2]).count()
+    }
+
     #[test]
     fn curves_are_drawn_in_their_colour() {
         let panel = Panel {
             title: "loss".into(),
+            y_label: "loss".into(),
             series: vec![Series {
                 name: "total".into(),
                 points: (0..50)
@@ -306,11 +325,18 @@ mod tests {
         };
         let img = render(&[panel, Panel::default()], 400, 200);
         assert_eq!((img.width(), img.height()), (400, 400));
-        let coloured = img.pixels().filter(|p| p.0 == PALETTE[0]).count();
+        let coloured = count(&img, PALETTE[0]);
         assert!(
             coloured > 200,
             "only {coloured} pixels of the curve's colour"
         );
+        // Text was set: the title, ticks and legend leave dark pixels
+        // (anti-aliased, so not only black).
+        let dark = img
+            .pixels()
+            .filter(|p| p.0.iter().all(|&c| c < 100))
+            .count();
+        assert!(dark > 300, "only {dark} dark pixels: no text?");
     }
 
     #[test]
@@ -330,10 +356,10 @@ mod tests {
             },
         ];
         let img = render_bars("D1-all", &bars, 400, 300);
-        let count = |c: [u8; 3]| img.pixels().filter(|p| p.0 == c).count();
-        let (a, b) = (count(PALETTE[0]), count(PALETTE[1]));
+        let (a, b) = (count(&img, PALETTE[0]), count(&img, PALETTE[1]));
         assert!(a > 0 && b > 0);
-        // Same widths: the areas go as the heights, 2 to 1.
+        // Same widths: the areas go as the heights, 2 to 1 (the whisker
+        // covers a little of the first).
         let ratio = a as f64 / b as f64;
         assert!((ratio - 2.0).abs() < 0.1, "areas {a} and {b}");
     }

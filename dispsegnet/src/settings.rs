@@ -12,6 +12,8 @@
 //! A variable is on when its value is `1`; unset or anything else is off.
 //! Without the `cuda` feature the two GPU settings have nothing to act on.
 
+use tensor::{DType, Device};
+
 /// The variable that turns on the op profile.
 pub const PROFILE_VAR: &str = "DISPSEGNET_PROFILE";
 /// The variable that allows TF32 convolutions.
@@ -55,9 +57,10 @@ impl Settings {
     }
 }
 
-/// The arithmetic of f32 convolutions and matrix products on a GPU, as
-/// the programs' `--precision` flag chooses it (given, it overrides
-/// `DISPSEGNET_TF32`). The CPU always computes in strict FP32.
+/// The arithmetic of f32 convolutions on a GPU, as the programs'
+/// `--precision` flag chooses it (given, it overrides `DISPSEGNET_TF32`).
+/// Matrix products (`matmul`) on a GPU, and everything on the CPU, always
+/// compute in strict FP32 (f64 in f64).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Precision {
     /// Strict IEEE FP32 (the default).
@@ -68,13 +71,17 @@ pub enum Precision {
 }
 
 impl Precision {
-    /// The precision the process computes in now.
-    pub fn current() -> Precision {
-        #[cfg(feature = "cuda")]
-        if tensor::cuda::allow_tf32() {
-            return Precision::Tf32;
+    /// What the convolutions of a network in `dtype` on `device` compute
+    /// in now, as `bench-model` labels its figures: `fp64` for f64, `tf32`
+    /// for f32 on a GPU with TF32 allowed, `fp32` otherwise (the CPU
+    /// always, whatever `--precision` says).
+    pub fn in_effect(device: Device, dtype: DType) -> &'static str {
+        match (dtype, device) {
+            (DType::F64, _) => "fp64",
+            #[cfg(feature = "cuda")]
+            (DType::F32, Device::Cuda(_)) if tensor::cuda::allow_tf32() => Precision::Tf32.name(),
+            (DType::F32, _) => Precision::Fp32.name(),
         }
-        Precision::Fp32
     }
 
     /// Compute in this precision from now on, for the whole process.
@@ -138,13 +145,13 @@ mod tests {
         }
     }
 
-    #[cfg(feature = "cuda")]
     #[test]
-    fn a_precision_applies_for_the_process_and_reads_back() {
-        for p in [Precision::Tf32, Precision::Fp32] {
-            p.apply();
-            assert_eq!(Precision::current(), p);
-        }
+    fn the_cpu_and_f64_never_compute_in_tf32() {
+        // Whatever the process-wide TF32 switch says (no test flips it:
+        // `tests/cuda_precision.rs`, a process of its own, does).
+        assert_eq!(Precision::in_effect(Device::Cpu, DType::F32), "fp32");
+        assert_eq!(Precision::in_effect(Device::Cpu, DType::F64), "fp64");
+        assert_eq!(Precision::in_effect(Device::Cuda(0), DType::F64), "fp64");
     }
 
     #[test]

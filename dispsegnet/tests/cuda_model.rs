@@ -132,6 +132,32 @@ fn in_f64(inputs: &LossInputs) -> LossInputs {
     }
 }
 
+/// Batch-norm statistics, γ and β other than the initial 0, 1, 1 and 0
+/// (the same for every network built with one seed): with fresh ones the
+/// evaluation's folded bias is 0 and every channel's scale the same, so a
+/// fold that mixed up channels or dropped the bias would go unseen.
+fn randomise_batch_norms(m: &DispSegNet) {
+    let mut rng = Rng::new(11);
+    let mut draw = |t: &Tensor, lo: f64| {
+        Tensor::rand_uniform(t.shape(), lo, lo + 1.0, t.dtype(), &mut rng).to_device(t.device())
+    };
+    let params = m.named_params();
+    for (name, b) in m.named_buffers() {
+        if let Some(bn) = name.strip_suffix(".running_mean") {
+            b.set(draw(&b.get(), -0.5));
+            for (suffix, lo) in [(".weight", 0.5), (".bias", -0.5)] {
+                let (_, p) = params
+                    .iter()
+                    .find(|(n, _)| *n == format!("{bn}{suffix}"))
+                    .unwrap_or_else(|| panic!("{bn}{suffix}: no such parameter"));
+                p.set_value(draw(&p.value(), lo));
+            }
+        } else if name.ends_with(".running_var") {
+            b.set(draw(&b.get(), 0.5));
+        }
+    }
+}
+
 #[test]
 fn tiny_model_matches_cpu() {
     let Some(dev) = gpu() else { return };
@@ -139,6 +165,8 @@ fn tiny_model_matches_cpu() {
         DispSegNet::preset(Preset::Tiny, 7),
         DispSegNet::preset(Preset::Tiny, 7),
     );
+    randomise_batch_norms(&cpu);
+    randomise_batch_norms(&cuda);
     cuda.to_device(dev);
     let host = pair(64, 128, 1);
     let inputs = on(&host, dev);
@@ -183,6 +211,7 @@ fn tiny_model_matches_cpu() {
         &mut worst,
     );
     let exact = DispSegNet::preset(Preset::Tiny, 7);
+    randomise_batch_norms(&exact);
     exact.to_dtype(DType::F64);
     exact.train();
     step(&exact, &in_f64(&host));

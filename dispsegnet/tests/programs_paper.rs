@@ -10,10 +10,10 @@ use std::sync::Arc;
 
 use autograd::Var;
 use dispsegnet::data::{Loader, LoaderConfig};
-use dispsegnet::evaluate::{predict, sample_images};
+use dispsegnet::evaluate::{evaluate, predict, sample_images};
 use dispsegnet::loss::{total_loss, LossInputs};
 use dispsegnet::output::write_disparity_png;
-use dispsegnet::train::log::{Record, StepRecord};
+use dispsegnet::train::log::{Record, StepRecord, ValidationRecord};
 use dispsegnet::train::{open_data, TrainConfig};
 use dispsegnet::weights::load_model;
 use layers::checkpoint::Checkpoint;
@@ -38,6 +38,18 @@ fn first_step(run: &Path) -> StepRecord {
             _ => None,
         })
         .expect("a step in the log")
+}
+
+/// The first validation record of a run's log.
+fn first_validation(run: &Path) -> ValidationRecord {
+    let log = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    log.lines()
+        .filter_map(|l| serde_json::from_str::<Record>(l).ok())
+        .find_map(|r| match r {
+            Record::Validation(v) => Some(v),
+            _ => None,
+        })
+        .expect("a validation in the log")
 }
 
 /// The `losses` a checkpoint's run recorded, and whether it has tensors
@@ -195,6 +207,41 @@ fn a_fine_tune_starts_from_the_checkpoints_weights_with_a_fresh_optimiser() {
         (first.loss - expected).abs() <= 1e-6 * expected.abs(),
         "first loss of the fine-tune {} against the checkpoint's loss on that pair {expected}",
         first.loss
+    );
+    // The fine-tune's step-0 validation runs in evaluation mode, on the
+    // running statistics: it equals the pretrained checkpoint's own
+    // evaluation of that pair only if --init loaded them (the first loss,
+    // in training mode, uses the batch's statistics instead).
+    let at_start = first_validation(&tune);
+    assert_eq!(at_start.validation_step, 0);
+    let pretrained_model = load_model(&pretrained, None).unwrap();
+    let epe_of = |model: &dispsegnet::model::DispSegNet| {
+        let (_, val_set) = open_data(&cfg, true).unwrap();
+        evaluate(model, val_set.as_ref(), 0..1, false, |_, _| Ok(()))
+            .unwrap()
+            .raw
+            .epe
+            .unwrap()
+    };
+    let expected = epe_of(&pretrained_model);
+    let got = at_start.epe.unwrap();
+    assert!(
+        (got - expected).abs() <= 1e-6 * expected,
+        "the fine-tune's step-0 EPE {got} against the checkpoint's {expected}"
+    );
+    // ... which the statistics change: with fresh ones it differs.
+    for (name, b) in pretrained_model.named_buffers() {
+        let fresh = if name.ends_with("running_var") {
+            1.0
+        } else {
+            0.0
+        };
+        b.set(b.get().mul_scalar(0.0).add_scalar(fresh));
+    }
+    let fresh = epe_of(&pretrained_model);
+    assert!(
+        (fresh - expected).abs() > 1e-4 * expected,
+        "fresh statistics give the same EPE {fresh}: the check above could not fail"
     );
     // A fresh optimiser: one step taken, not the pretraining's two plus one.
     let tuned = tune.join("checkpoints/step-0000001.safetensors");

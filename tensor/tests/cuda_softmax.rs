@@ -37,13 +37,15 @@ fn softmax_forward_matches_cpu() {
             let (s, gs) = (x.softmax(*dim), g.softmax(*dim));
             assert_eq!(gs.device(), dev);
             assert_close(&format!("softmax {what}"), &s, &gs, tolerance(dt) * 2.0);
-            // Probabilities span e^±16: each one against its own value.
+            // Probabilities span e^±16 (down to about 1e-11 in a row of
+            // 5000): each one against its own value, with no floor under
+            // the small ones (none is near f32's underflow).
             assert_close_elementwise(
                 &format!("softmax {what}, element by element"),
                 &s,
                 &gs,
                 tolerance(dt) * 10.0,
-                tolerance(dt),
+                0.0,
             );
             assert_close(
                 &format!("log_softmax {what}"),

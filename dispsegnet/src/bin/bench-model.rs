@@ -85,7 +85,7 @@ impl Measured {
         println!(
             "{}",
             json!({"what": what, "preset": preset, "size": format!("{h}x{w}"), "device": dev.to_string(),
-                   "precision": Precision::current().name(),
+                   "precision": Precision::in_effect(dev, DType::F32),
                    "median_s": self.median_s, "peak_mib": self.peak_mib,
                    "warmup_peak_mib": self.warmup_peak_mib, "peak_rss_mib": self.peak_rss_mib})
         );

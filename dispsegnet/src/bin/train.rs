@@ -4,9 +4,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::parser::ValueSource;
+use clap::{CommandFactory, FromArgMatches, Parser};
 use dispsegnet::loss::LossSet;
 use dispsegnet::model::Preset;
+use dispsegnet::train::resume_config::resumed_config;
 use dispsegnet::train::{parse_size, train, DataSource, ParallelConfig, TrainConfig, WeightConfig};
 use tensor::Device;
 
@@ -49,8 +51,10 @@ struct Args {
     /// Output folder: checkpoints, log.jsonl, curves.png, samples/, summary.json.
     #[arg(long, default_value = "runs/train")]
     out: PathBuf,
-    /// Continue from a checkpoint of this run (the same flags).
-    #[arg(long)]
+    /// Continue the run of this checkpoint, in its folder and with its
+    /// settings; a flag given as well replaces the checkpoint's value (a
+    /// change of what shapes learning is warned of).
+    #[arg(long, value_name = "CHECKPOINT")]
     resume: Option<PathBuf>,
     /// Start from the weights and batch-norm statistics of a `train`
     /// checkpoint or a PyTorch state_dict (safetensors), with a fresh
@@ -180,10 +184,14 @@ impl Args {
 
 fn main() -> ExitCode {
     dispsegnet::settings::apply_env();
-    dispsegnet::cli::exit_code(run(&Args::parse()))
+    let matches = Args::command().get_matches();
+    let args = Args::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    let given = |id: &str| matches.value_source(id) == Some(ValueSource::CommandLine);
+    dispsegnet::cli::exit_code(run(&args, &given))
 }
 
-fn run(args: &Args) -> anyhow::Result<()> {
+/// `given(id)`: whether the flag of clap id `id` is on the command line.
+fn run(args: &Args, given: &dyn Fn(&str) -> bool) -> anyhow::Result<()> {
     if let Some(p) = args.precision {
         p.apply();
     }
@@ -198,14 +206,22 @@ fn run(args: &Args) -> anyhow::Result<()> {
         };
         anyhow::bail!("--devices {}: {why}", list.join(","));
     }
-    let cfg = args.config();
+    // A resume continues the checkpoint's run with its settings, but for
+    // the flags given.
+    let cfg = match &args.resume {
+        Some(ckpt) => resumed_config(ckpt, &args.config(), given)?,
+        None => args.config(),
+    };
     let s = train(&cfg, args.resume.as_deref(), args.quiet)?;
     let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
+    let speed = s.steps_per_second.map_or_else(
+        || "no step left to train".to_string(),
+        |v| format!("{v:.2} steps/s"),
+    );
     println!(
-        "trained {} steps in {:.0} s ({:.2} steps/s): D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
+        "trained {} steps in {:.0} s ({speed}): D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
         s.steps,
         s.seconds,
-        s.steps_per_second,
         pct(s.d1_all),
         pct(s.d1_noc),
         s.epe.map_or("n/a".into(), |e| format!("{e:.3} px")),

@@ -21,14 +21,16 @@ fn applies<const D: usize>(bn: &BatchNorm<D>) -> bool {
 }
 
 /// The folded weight and bias of one conv → batch-norm pair, with the
-/// tensors they were made from.
+/// tensors and the `eps` they were made from.
 struct Folded {
     from: [Tensor; 5],
+    eps: f64,
     weight: Tensor,
     bias: Tensor,
 }
 
-/// One pair's folded parameters, remade when any input tensor changes.
+/// One pair's folded parameters, remade when any input tensor or `eps`
+/// changes.
 #[derive(Default)]
 pub(crate) struct FoldCache(Mutex<Option<Folded>>);
 
@@ -50,7 +52,7 @@ impl FoldCache {
             return conv(&Var::constant(w), Some(&Var::constant(b)));
         }
         if bn.is_training() {
-            *self.0.lock().unwrap_or_else(|p| p.into_inner()) = None;
+            *self.lock() = None;
         }
         bn.forward(&conv(weight, None))
     }
@@ -71,19 +73,28 @@ impl FoldCache {
             bn.running_mean.get(),
             bn.running_var.get(),
         ];
-        let mut cached = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(f) = cached.as_ref() {
-            if f.from.iter().zip(&from).all(|(a, b)| a.same_storage(b)) {
+        // The lock is held to look and to store, never while folding: the
+        // fold's kernels run on rayon, and a thread waiting for them may be
+        // handed another forward through this pair (a `par_iter` over
+        // pairs), which would then wait for a lock its own thread holds.
+        // Two threads that miss at once both fold, to the same values.
+        if let Some(f) = self.lock().as_ref() {
+            if f.eps == bn.eps && f.from.iter().zip(&from).all(|(a, b)| a.same_storage(b)) {
                 return (f.weight.clone(), f.bias.clone());
             }
         }
         let (weight, bias) = fold(&from, bn.eps, out_axis);
-        *cached = Some(Folded {
+        *self.lock() = Some(Folded {
             from,
+            eps: bn.eps,
             weight: weight.clone(),
             bias: bias.clone(),
         });
         (weight, bias)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<Folded>> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
     }
 }
 
@@ -102,6 +113,7 @@ fn fold([w, gamma, beta, mean, var]: &[Tensor; 5], eps: f64, out_axis: usize) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+    use layers::Module;
     use tensor::Rng;
 
     #[test]
@@ -135,5 +147,38 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "folded differs by {err}");
+    }
+
+    #[test]
+    fn a_change_of_eps_makes_the_fold_again() {
+        let mut rng = Rng::new(6);
+        let w = Var::constant(Tensor::randn(&[4, 3, 3, 3], 0.0, 1.0, DType::F64, &mut rng));
+        let mut bn = layers::BatchNorm2d::new(4);
+        bn.to_dtype(DType::F64);
+        bn.running_var
+            .set(Tensor::rand_uniform(&[4], 0.5, 1.5, DType::F64, &mut rng));
+        let cache = FoldCache::default();
+        let (w1, _) = cache.get(&w, &bn, 0);
+        bn.eps = 0.5;
+        let (w2, _) = cache.get(&w, &bn, 0);
+        let (want, _) = fold(
+            &[
+                w.value(),
+                bn.weight.value(),
+                bn.bias.value(),
+                bn.running_mean.get(),
+                bn.running_var.get(),
+            ],
+            0.5,
+            0,
+        );
+        assert!(
+            w1.to_vec_f64() != w2.to_vec_f64(),
+            "the fold of the old eps was kept"
+        );
+        assert!(
+            w2.to_vec_f64() == want.to_vec_f64(),
+            "not the fold of the new eps"
+        );
     }
 }

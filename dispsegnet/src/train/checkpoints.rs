@@ -113,6 +113,9 @@ pub struct Resumed {
     /// checkpoint's ("lr: 0.5 here, 0.0001 in the checkpoint"); allowed
     /// (one may lower the rate on purpose), but worth saying.
     pub changed: Vec<String>,
+    /// Why the checkpoint's settings could not be compared with this run's
+    /// (they are missing or cannot be read), if they could not.
+    pub unreadable: Option<String>,
 }
 
 /// The configuration keys whose change alters what a resumed run learns
@@ -132,22 +135,61 @@ const LEARNING_KEYS: [&str; 11] = [
     "parallel",
 ];
 
+/// The switches that checkpoints written before `--losses` record instead
+/// of the term list.
+const SWITCHES_BEFORE_LOSSES: [&str; 3] = ["no_smoothness", "no_segmentation", "no_refine"];
+
+/// A checkpoint's configuration (its JSON metadata) in today's keys, with
+/// what could not be carried over. A configuration written before
+/// `--losses` has its three switches mapped to the terms they trained on:
+/// `--no-smoothness` and `--no-segmentation` map exactly, but `--no-refine`
+/// then kept L_ref on D_init, which no term list says; it maps to today's
+/// `--no-refine` (the same network, without L_ref), and the note says so.
+/// Keys of later settings take their defaults.
+pub fn saved_config(saved: &str) -> Result<(TrainConfig, Vec<String>), String> {
+    let mut v: serde_json::Value =
+        serde_json::from_str(saved).map_err(|e| format!("not JSON: {e}"))?;
+    let m = v
+        .as_object_mut()
+        .ok_or_else(|| "not a JSON object".to_string())?;
+    let mut notes = Vec::new();
+    if !m.contains_key("losses") {
+        let [ns, nseg, nref] =
+            SWITCHES_BEFORE_LOSSES.map(|k| m.get(k).and_then(|b| b.as_bool()).unwrap_or(false));
+        if nref {
+            notes.push(
+                "--no-refine: the checkpoint's run (written before --losses) kept L_ref on D_init; \
+                 today's --no-refine drops L_ref, so the objective changes"
+                    .to_string(),
+            );
+        }
+        let losses = crate::loss::LossSet::all().without(ns, nseg, nref);
+        m.insert("losses".into(), losses.to_string().into());
+    }
+    for k in SWITCHES_BEFORE_LOSSES {
+        m.remove(k);
+    }
+    let cfg = serde_json::from_value(v).map_err(|e| e.to_string())?;
+    Ok((cfg, notes))
+}
+
 /// The learning settings of `cfg` that differ from `saved` (a checkpoint's
-/// configuration as JSON); none where `saved` cannot be read.
-fn changed_settings(saved: &str, cfg: &TrainConfig) -> Vec<String> {
-    let (Ok(saved), Ok(now)) = (
-        serde_json::from_str::<serde_json::Value>(saved),
-        serde_json::to_value(cfg),
-    ) else {
-        return Vec::new();
-    };
-    LEARNING_KEYS
+/// configuration as JSON), or why `saved` cannot be read.
+fn changed_settings(saved: &str, cfg: &TrainConfig) -> Result<Vec<String>, String> {
+    let (saved, notes) = saved_config(saved)?;
+    let (saved, now) = (
+        serde_json::to_value(saved).map_err(|e| e.to_string())?,
+        serde_json::to_value(cfg).map_err(|e| e.to_string())?,
+    );
+    let mut changed: Vec<String> = LEARNING_KEYS
         .iter()
         .filter_map(|k| {
             let (a, b) = (now.get(*k)?, saved.get(*k)?);
             (a != b).then(|| format!("{k}: {a} here, {b} in the checkpoint"))
         })
-        .collect()
+        .collect();
+    changed.extend(notes);
+    Ok(changed)
 }
 
 /// Load a checkpoint written by `save` into `model` and `adam`. A
@@ -178,12 +220,21 @@ pub fn resume(
                 path.display()
             )
         })?;
-    let changed = meta
-        .get(CONFIG_KEY)
-        .map_or_else(Vec::new, |saved| changed_settings(saved, cfg));
+    let compared = match meta.get(CONFIG_KEY) {
+        Some(saved) => changed_settings(saved, cfg),
+        None => Err(format!("no '{CONFIG_KEY}' in its metadata")),
+    };
     ckpt.load_module(model, true)?;
     ckpt.load_optimizer(adam)?;
-    Ok(Resumed { step, changed })
+    let (changed, unreadable) = match compared {
+        Ok(changed) => (changed, None),
+        Err(why) => (Vec::new(), Some(why)),
+    };
+    Ok(Resumed {
+        step,
+        changed,
+        unreadable,
+    })
 }
 
 #[cfg(test)]
@@ -199,13 +250,56 @@ mod tests {
             assert!(fields.get(k).is_some(), "'{k}' is not a TrainConfig field");
         }
         let saved = serde_json::to_string(&cfg).unwrap();
-        assert!(changed_settings(&saved, &cfg).is_empty());
+        assert!(changed_settings(&saved, &cfg).unwrap().is_empty());
         let faster = TrainConfig {
             lr: cfg.lr * 2.0,
             ..cfg.clone()
         };
-        let changed = changed_settings(&saved, &faster);
+        let changed = changed_settings(&saved, &faster).unwrap();
         assert_eq!(changed.len(), 1, "{changed:?}");
         assert!(changed[0].starts_with("lr: "), "{changed:?}");
+    }
+
+    /// A configuration as `train` wrote it before `--losses`: the three
+    /// ablation switches instead of the term list.
+    fn before_losses(no_smoothness: bool, no_segmentation: bool, no_refine: bool) -> String {
+        let mut v = serde_json::to_value(TrainConfig::default()).unwrap();
+        let m = v.as_object_mut().unwrap();
+        m.remove("losses");
+        m.insert("no_smoothness".into(), no_smoothness.into());
+        m.insert("no_segmentation".into(), no_segmentation.into());
+        m.insert("no_refine".into(), no_refine.into());
+        v.to_string()
+    }
+
+    #[test]
+    fn a_checkpoint_from_before_losses_is_compared_by_its_terms() {
+        let with = |losses: &str| TrainConfig {
+            losses: losses.parse().unwrap(),
+            ..TrainConfig::default()
+        };
+        // --no-smoothness then is the same terms as --no-smoothness now.
+        let saved = before_losses(true, false, false);
+        let same = with("init.p,init.c,init.r,ref.p,ref.c,seg");
+        assert_eq!(changed_settings(&saved, &same), Ok(Vec::new()));
+        let changed = changed_settings(&saved, &TrainConfig::default()).unwrap();
+        assert_eq!(changed.len(), 1, "{changed:?}");
+        assert!(changed[0].starts_with("losses: "), "{changed:?}");
+        // --no-refine then kept L_ref on D_init; now it drops L_ref.
+        let saved = before_losses(false, false, true);
+        let changed = changed_settings(&saved, &with("init.p,init.c,init.r,seg")).unwrap();
+        assert_eq!(changed.len(), 1, "{changed:?}");
+        assert!(
+            changed[0].contains("--no-refine") && changed[0].contains("L_ref"),
+            "{changed:?}"
+        );
+    }
+
+    #[test]
+    fn unreadable_settings_are_said_to_be_unreadable() {
+        let why = changed_settings("{\"lr\": 0.1,", &TrainConfig::default()).unwrap_err();
+        assert!(why.contains("not JSON"), "{why}");
+        let why = changed_settings("{\"lr\": 0.1}", &TrainConfig::default()).unwrap_err();
+        assert!(why.contains("missing field"), "{why}");
     }
 }

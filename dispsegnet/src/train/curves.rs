@@ -96,11 +96,9 @@ pub struct Curves {
     /// Each kind of loss (photometric, consistency, …) summed over stages
     /// and views.
     kinds: BTreeMap<String, StepCurve>,
-    /// D1-all, EPE/10 and 1 − mIoU at each validation (few: kept whole).
-    validation: [Vec<(f64, f64)>; 3],
+    /// D1-all, D1-noc, EPE and mIoU at each validation (few: kept whole).
+    validation: [Vec<(f64, f64)>; 4],
 }
-
-const VALIDATION_NAMES: [&str; 3] = ["D1-all", "EPE/10", "1 - mIoU"];
 
 impl Curves {
     pub fn add(&mut self, record: &Record) {
@@ -125,7 +123,7 @@ impl Curves {
             }
             Record::Validation(v) => {
                 let x = v.validation_step as f64;
-                let values = [v.d1_all, v.epe.map(|e| e / 10.0), v.miou.map(|m| 1.0 - m)];
+                let values = [v.d1_all, v.d1_noc, v.epe, v.miou];
                 for (points, value) in self.validation.iter_mut().zip(values) {
                     if let Some(value) = value {
                         points.push((x, value));
@@ -136,33 +134,53 @@ impl Curves {
         }
     }
 
-    /// The two panels of `curves.png`: the loss with its terms, and the
-    /// validation metrics.
-    pub fn panels(&self) -> [Panel; 2] {
+    /// The panels of `curves.png`: the loss with each of its terms found
+    /// in the log (built-in or not), then each validation metric in its
+    /// own unit: D1 (all and non-occluded pixels) in %, EPE in pixels,
+    /// mIoU in %.
+    pub fn panels(&self) -> [Panel; 4] {
         let series = |name: &str, points: Vec<(f64, f64)>| Series {
             name: name.to_string(),
             points,
         };
         let mut loss = vec![series("total", self.total.points())];
         loss.extend(self.kinds.iter().map(|(k, c)| series(k, c.points())));
-        let validation = VALIDATION_NAMES
-            .iter()
-            .zip(&self.validation)
-            .map(|(name, points)| series(name, points.clone()))
-            .collect();
+        let [d1_all, d1_noc, epe, miou] = &self.validation;
+        let percent = |p: &[(f64, f64)]| p.iter().map(|&(x, y)| (x, 100.0 * y)).collect();
+        let panel = |title: &str, y_label: &str, series: Vec<Series>, log_y| Panel {
+            title: title.into(),
+            y_label: y_label.into(),
+            series,
+            log_y,
+        };
         [
-            Panel {
-                title:
-                    "training loss and its terms (summed over stages and views; log scale) vs step"
-                        .into(),
-                series: loss,
-                log_y: true,
-            },
-            Panel {
-                title: "validation vs step: D1-all, EPE/10 (pixels), 1 - mIoU".into(),
-                series: validation,
-                log_y: false,
-            },
+            panel(
+                "training loss and its terms (each summed over stages and views)",
+                "loss (log scale)",
+                loss,
+                true,
+            ),
+            panel(
+                "validation: D1, pixels with error > 3 px and > 5 %",
+                "D1 (%)",
+                vec![
+                    series("D1-all", percent(d1_all)),
+                    series("D1-noc", percent(d1_noc)),
+                ],
+                false,
+            ),
+            panel(
+                "validation: end-point error",
+                "EPE (px)",
+                vec![series("EPE", epe.clone())],
+                false,
+            ),
+            panel(
+                "validation: mean IoU of the segmentation",
+                "mIoU (%)",
+                vec![series("mIoU", percent(miou))],
+                false,
+            ),
         ]
     }
 }
@@ -234,7 +252,7 @@ mod tests {
             s.skipped = true;
         }
         c.add(&skipped);
-        let [loss, _] = c.panels();
+        let [loss, ..] = c.panels();
         let got: Vec<(&str, Vec<(f64, f64)>)> = loss
             .series
             .iter()
@@ -247,6 +265,59 @@ mod tests {
                 ("photometric", vec![(1.0, 7.0)]),
                 ("smooth", vec![(1.0, 0.5)]),
             ]
+        );
+    }
+
+    #[test]
+    fn terms_of_any_name_are_plotted() {
+        // A term of one's own need not follow the built-in names.
+        let mut c = Curves::default();
+        c.add(&step(1, 3.0, &[("edge-aware", 1.0), ("mine.left", 2.0)]));
+        let [loss, ..] = c.panels();
+        let names: Vec<&str> = loss.series.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names, ["total", "edge-aware", "mine"]);
+    }
+
+    #[test]
+    fn each_validation_metric_has_its_panel_and_unit() {
+        let mut c = Curves::default();
+        c.add(&Record::Validation(crate::train::log::ValidationRecord {
+            validation_step: 100,
+            pairs: 8,
+            d1_all: Some(0.25),
+            d1_noc: Some(0.125),
+            epe: Some(2.5),
+            miou: Some(0.4),
+        }));
+        let [_, d1, epe, miou] = c.panels();
+        let of = |p: &Panel| {
+            let v: Vec<(String, Vec<(f64, f64)>)> = p
+                .series
+                .iter()
+                .map(|s| (s.name.clone(), s.points.clone()))
+                .collect();
+            (p.y_label.clone(), v)
+        };
+        assert_eq!(
+            of(&d1),
+            (
+                "D1 (%)".into(),
+                vec![
+                    ("D1-all".into(), vec![(100.0, 25.0)]),
+                    ("D1-noc".into(), vec![(100.0, 12.5)])
+                ]
+            )
+        );
+        assert_eq!(
+            of(&epe),
+            ("EPE (px)".into(), vec![("EPE".into(), vec![(100.0, 2.5)])])
+        );
+        assert_eq!(
+            of(&miou),
+            (
+                "mIoU (%)".into(),
+                vec![("mIoU".into(), vec![(100.0, 40.0)])]
+            )
         );
     }
 }

@@ -3,13 +3,16 @@
 pub mod checkpoints;
 pub mod config;
 pub mod curves;
+pub mod data_folder;
 pub mod log;
 pub mod replicas;
 pub mod resources;
+pub mod resume_config;
 mod run;
 pub mod step;
 
 pub use config::{parse_size, DataSource, TrainConfig, WeightConfig};
+pub use data_folder::data_root;
 pub use replicas::{ParallelConfig, Replicas};
-pub use run::{data_root, open_data, train, train_with, Progress, Summary};
+pub use run::{open_data, train, train_with, Progress, Summary};
 pub use step::StepOutcome;

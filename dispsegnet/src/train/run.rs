@@ -11,7 +11,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use layers::Module;
 use serde::Serialize;
 
-use crate::data::synth::{write_dataset, SynthConfig};
 use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, Split, StereoSample};
 use crate::evaluate::{evaluate, EvalReport, Prediction};
 use crate::loss::TableTerm;
@@ -20,7 +19,8 @@ use crate::output::{write_disparity_color_png, write_error_map_png, write_segmen
 use crate::plot::save_png;
 
 use super::checkpoints;
-use super::config::{DataSource, TrainConfig};
+use super::config::TrainConfig;
+use super::data_folder::data_root;
 use super::log::{Log, Record, StepRecord, ValidationRecord};
 use super::replicas::{default_threads, optimizer, Replicas};
 use super::resources::ResourceRecord;
@@ -32,27 +32,15 @@ pub struct Summary {
     pub steps: u64,
     pub seconds: f64,
     /// Training speed of this process: its steps over the time they took
-    /// (data loading included; validation and checkpoints not).
-    pub steps_per_second: f64,
+    /// (data loading included; validation and checkpoints not); `None`
+    /// where it trained no step (resumed from the run's final checkpoint).
+    pub steps_per_second: Option<f64>,
     pub d1_all: Option<f64>,
     pub d1_noc: Option<f64>,
     pub epe: Option<f64>,
     pub miou: Option<f64>,
     pub validation_pairs: usize,
     pub checkpoint: PathBuf,
-}
-
-/// The folder of a run's data: the generated set (made here if it is not
-/// there yet), or the folder given.
-pub fn data_root(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
-    Ok(match &cfg.data {
-        DataSource::Synthetic => synthetic_folder(cfg, quiet)?,
-        DataSource::Cityscapes(p) if !p.join("leftImg8bit").is_dir() => bail!(
-            "--data cityscapes:{}: not a Cityscapes root (no leftImg8bit folder)",
-            p.display()
-        ),
-        DataSource::Kitti(p) | DataSource::Cityscapes(p) => p.clone(),
-    })
 }
 
 /// The data sets of a run: training pairs and validation pairs.
@@ -64,37 +52,6 @@ pub fn open_data(cfg: &TrainConfig, quiet: bool) -> Result<(Arc<dyn Dataset>, Ar
         bail!("{}: no training pairs", root.display());
     }
     Ok((train, val))
-}
-
-/// Generate the synthetic set once; later runs with the same parameters
-/// reuse it (a `COMPLETE` marker says it was written to the end).
-fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
-    let (h, w) = cfg.synth_size;
-    let dir = cfg.synth_dir.join(format!(
-        "synthetic-{h}x{w}-n{}-seed{}",
-        cfg.synth_count, cfg.seed
-    ));
-    let training = dir.join("training");
-    let marker = dir.join("COMPLETE");
-    if marker.exists() {
-        return Ok(training);
-    }
-    let synth = SynthConfig::new(h, w);
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(cfg.synth_count as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "generating synthetic pairs {bar:30} {pos}/{len} [{elapsed}<{eta}]",
-        )
-        .expect("valid template"),
-    );
-    write_dataset(&dir, &synth, cfg.synth_count, cfg.seed, &|| bar.inc(1))?;
-    bar.finish_and_clear();
-    layers::write_atomic(&marker, b"")?;
-    Ok(training)
 }
 
 fn write_samples(
@@ -205,6 +162,12 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
     let start = match resume {
         Some(p) => {
             let r = checkpoints::resume(p, &model, &mut adam, cfg)?;
+            if let Some(why) = &r.unreadable {
+                eprintln!(
+                    "warning: {}: the checkpoint's settings cannot be read ({why}); not compared with this run's",
+                    p.display()
+                );
+            }
             if !r.changed.is_empty() {
                 eprintln!(
                     "warning: {}: resuming with other settings than the checkpoint's run: {}",
@@ -363,7 +326,8 @@ pub fn train_with(cfg: &TrainConfig, resume: Option<&Path>, progress: Progress) 
     let summary = Summary {
         steps: cfg.steps,
         seconds: start_time.elapsed().as_secs_f64(),
-        steps_per_second: (cfg.steps - start) as f64 / step_seconds.max(f64::MIN_POSITIVE),
+        steps_per_second: (cfg.steps > start)
+            .then(|| (cfg.steps - start) as f64 / step_seconds.max(f64::MIN_POSITIVE)),
         d1_all: report.raw.d1_all,
         d1_noc: report.raw.d1_noc,
         epe: report.raw.epe,

@@ -30,6 +30,15 @@ use super::labels::map_label_ids;
 use super::png_io::{write_disparity, write_gray8, write_rgb8};
 use super::{rgb8_to_chw, DataError, Dataset, Split, StereoSample};
 
+/// The version of the generator: the scenes that a (seed, index) gives.
+/// Raise it with every change that makes other pairs from the same
+/// settings (the fingerprint test below fails until then): a generated set
+/// on disk records the version that made it, and one of another version is
+/// made again rather than reused. Version 2 is the generator since commit
+/// 57ce8aa (drawing from `tensor::Rng`); the markers of earlier builds
+/// record no version.
+pub const GENERATOR_VERSION: u32 = 2;
+
 /// Image size, disparity range and camera of generated pairs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthConfig {
@@ -380,5 +389,29 @@ impl Dataset for SynthDataset {
             cx: (self.cfg.width as f64 - 1.0) * 0.5,
             cy: (self.cfg.height as f64 - 1.0) * 0.5,
         })
+    }
+}
+
+#[cfg(test)]
+mod fingerprint {
+    use super::*;
+
+    /// FNV-1a over bytes.
+    fn fnv(bytes: impl Iterator<Item = u8>) -> u64 {
+        bytes.fold(0xcbf2_9ce4_8422_2325, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+    }
+
+    #[test]
+    fn the_generator_makes_the_pairs_of_its_version() {
+        let p = generate(&SynthConfig::new(32, 64), 3, 1);
+        let got = fnv(p.left.iter().chain(&p.right).chain(&p.labels_left).copied());
+        assert_eq!(
+            (GENERATOR_VERSION, got),
+            (2, 0xd5ab_b991_2f7c_f426),
+            "the generator makes other pairs than version {GENERATOR_VERSION}'s: raise \
+             GENERATOR_VERSION and record the new fingerprint here"
+        );
     }
 }

@@ -16,11 +16,13 @@
 //! [`Error::AuditNotFloat64`] or, where the gradients disagree,
 //! [`Error::AuditMismatch`].
 
-use autograd::{grad, gradcheck, no_grad, GradcheckError, GradcheckOptions, Var};
+use autograd::{
+    grad, gradcheck, gradcheck_named, no_grad, GradcheckError, GradcheckOptions, Location, Var,
+};
 use layers::Module;
 use tensor::{DType, Tensor};
 
-use crate::loss::{Detached, LossInputs, LossTerms, LossWeights};
+use crate::loss::{Loss, LossCache, LossInputs};
 use crate::model::{DispSegNet, Outputs, ViewOutputs};
 use crate::Error;
 
@@ -69,13 +71,18 @@ fn check_inputs(inputs: &LossInputs) -> Result<(), Error> {
 
 /// `"name"`, or `"name[i, j, …]"` for an element in full mode.
 fn locate(names: &[String], sizes: &[Vec<usize>], e: &GradcheckError) -> String {
-    let Some(flat) = e.input_index.as_ref().map(|i| i[0]) else {
+    let worst = e
+        .report()
+        .and_then(|r| r.failures().next())
+        .and_then(|i| i.worst.as_ref());
+    let Some((Location::Element { input, .. }, _)) = worst else {
         return if names.len() <= 3 {
             format!("{} (a random projection)", names.join(", "))
         } else {
             format!("the {} parameters given (a random projection)", names.len())
         };
     };
+    let flat = input[0];
     let mut start = 0;
     for (name, shape) in names.iter().zip(sizes) {
         let n: usize = shape.iter().product();
@@ -99,7 +106,7 @@ fn locate(names: &[String], sizes: &[Vec<usize>], e: &GradcheckError) -> String 
 pub fn audit_params(
     model: &DispSegNet,
     inputs: &LossInputs,
-    weights: &LossWeights,
+    loss: &Loss,
     names: &[&str],
     opts: &GradcheckOptions,
 ) -> Result<(), Error> {
@@ -132,11 +139,12 @@ pub fn audit_params(
     );
     let left = Var::constant(inputs.left.clone());
     let right = Var::constant(inputs.right.clone());
-    let mut detached = Detached::default();
+    let mut cache = LossCache::default();
     no_grad(|| {
         let outputs = model.forward(&left, &right);
-        LossTerms::compute_with(&outputs, inputs, weights, &mut detached)
+        loss.compute_with(&outputs, inputs, &mut cache)
     });
+    let weights = loss.weights();
 
     let loss_of = |x: &[Var]| -> Var {
         let v = x[0].value();
@@ -147,15 +155,16 @@ pub fn audit_params(
             start += n;
         }
         let outputs = model.forward(&left, &right);
-        let loss = LossTerms::compute_with(&outputs, inputs, weights, &mut detached.clone())
-            .total(weights);
-        let value = loss.value();
+        let total = loss
+            .compute_with(&outputs, inputs, &mut cache.constants_only())
+            .total(&weights);
+        let value = total.value();
         let wrt = params.clone();
         // Link the flat input to the model's own parameters: the backward
         // of this op is the backward of the whole network.
         Var::from_op("audit_params", value, &[&x[0]], move |g| {
             let refs: Vec<&Var> = wrt.iter().collect();
-            let gs = grad(&loss, g, &refs);
+            let gs = grad(&total, g, &refs);
             let parts: Vec<Tensor> = gs
                 .into_iter()
                 .zip(&wrt)
@@ -176,7 +185,7 @@ pub fn audit_params(
         b.set(t);
     }
     let names: Vec<String> = names.iter().map(|s| s.to_string()).collect();
-    result.map_err(|source| Error::AuditMismatch {
+    result.map(|_| ()).map_err(|source| Error::AuditMismatch {
         location: locate(&names, &shapes, &source),
         source,
     })
@@ -188,7 +197,7 @@ pub fn audit_params(
 pub fn audit_outputs(
     model: &DispSegNet,
     inputs: &LossInputs,
-    weights: &LossWeights,
+    loss: &Loss,
     names: &[&str],
     opts: &GradcheckOptions,
 ) -> Result<(), Error> {
@@ -215,20 +224,28 @@ pub fn audit_outputs(
         check_f64(name, &t)?;
         start.push(t);
     }
-    let mut detached = Detached::default();
-    no_grad(|| LossTerms::compute_with(&fixed, inputs, weights, &mut detached));
+    let mut cache = LossCache::default();
+    no_grad(|| loss.compute_with(&fixed, inputs, &mut cache));
+    let weights = loss.weights();
     let loss_of = |x: &[Var]| -> Var {
         let mut o = fixed.clone();
         for (&name, v) in names.iter().zip(x) {
             *output_slot(&mut o, name).expect("names checked above") = v.clone();
         }
-        LossTerms::compute_with(&o, inputs, weights, &mut detached.clone()).total(weights)
+        loss.compute_with(&o, inputs, &mut cache.constants_only())
+            .total(&weights)
     };
-    gradcheck(loss_of, &start, opts).map_err(|source| Error::AuditMismatch {
-        location: match &source.input_index {
-            Some(i) => format!("{}{i:?}", names[source.input]),
-            None => format!("{} (a random projection)", names[source.input]),
-        },
-        source,
-    })
+    let named: Vec<(&str, Tensor)> = names.iter().copied().zip(start).collect();
+    gradcheck_named(loss_of, &named, opts)
+        .map(|_| ())
+        .map_err(|source| Error::AuditMismatch {
+            location: match source.report().and_then(|r| r.failures().next()) {
+                Some(i) => match &i.worst {
+                    Some((Location::Element { input, .. }, _)) => format!("{}{input:?}", i.name),
+                    _ => format!("{} (a random projection)", i.name),
+                },
+                None => "the inputs".to_string(),
+            },
+            source,
+        })
 }

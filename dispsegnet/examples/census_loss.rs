@@ -159,7 +159,7 @@ fn check_gradient(term: &Census) -> Result<()> {
         &opts,
     );
     match result {
-        Ok(()) => {
+        Ok(_) => {
             println!(
                 "gradcheck of '{}' (float64, full Jacobian into disp.left and disp.right, 2 x 192 elements, eps {:e}, atol {:e}, rtol {:e}): passed",
                 term.name(),

@@ -294,8 +294,9 @@ pub fn write_chart(runs: &[RunFigures], path: &Path) -> Result<(), crate::Error>
             });
             Panel {
                 title: format!(
-                    "{name}: row with more terms - row with fewer, points, mean over seeds and 95% interval"
+                    "{name}: row with more terms - row with fewer, mean over seeds and 95% interval"
                 ),
+                y_label: "difference in D1 (points)".into(),
                 series,
                 log_y: false,
             }

@@ -193,7 +193,12 @@ pub fn run(
         let Some(progress) = train else {
             return Ok(None);
         };
-        train_with(cfg, newest.as_deref(), progress, &crate::loss::Loss::default())?;
+        train_with(
+            cfg,
+            newest.as_deref(),
+            progress,
+            &crate::loss::Loss::default(),
+        )?;
     }
     if let Some(r) = record.filter(|r| r.measurement.source == validation.source) {
         return Ok(Some(r.measurement));

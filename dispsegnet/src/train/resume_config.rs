@@ -14,8 +14,9 @@ use super::config::TrainConfig;
 
 /// Each setting (its place in the configuration's JSON) with the `train`
 /// flag that sets it (clap's id: the flag without `--`, `_` for `-`).
-/// `losses` is set by four flags and handled on its own.
-pub const FLAGS: [(&str, &str); 32] = [
+/// `losses` is set by four flags and handled on its own; a setting that
+/// two flags set (the seeds) has a line for each.
+pub const FLAGS: [(&str, &str); 36] = [
     ("preset", "preset"),
     ("data", "data"),
     ("synth_count", "synth_count"),
@@ -26,6 +27,10 @@ pub const FLAGS: [(&str, &str); 32] = [
     ("lr", "lr"),
     ("lr_halve_every", "lr_halve_every"),
     ("seed", "seed"),
+    ("seed", "init_seed"),
+    ("data_seed", "seed"),
+    ("data_seed", "data_seed"),
+    ("maxdisp", "maxdisp"),
     ("out", "out"),
     ("checkpoint_every", "checkpoint_every"),
     ("keep_checkpoints", "keep_checkpoints"),
@@ -141,13 +146,14 @@ mod tests {
             "",
             &mut all,
         );
-        let mapped: Vec<&str> = FLAGS.iter().map(|(p, _)| *p).collect();
+        let mut mapped: Vec<&str> = FLAGS.iter().map(|(p, _)| *p).collect();
+        mapped.dedup();
         for p in &all {
             assert!(
                 mapped.contains(&p.as_str()),
                 "setting {p} has no flag in FLAGS"
             );
         }
-        assert_eq!(all.len(), FLAGS.len(), "{all:?}");
+        assert_eq!(all.len(), mapped.len(), "{all:?}");
     }
 }

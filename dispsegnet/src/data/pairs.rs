@@ -173,22 +173,34 @@ fn left_right_folders(dir: &Path) -> Result<Vec<PairFiles>, DataError> {
         .into_iter()
         .map(|left| {
             let name = stem(&left);
-            let right = with_stem(&rdir, &name, &IMAGE_EXTENSIONS).ok_or_else(|| {
-                DataError::MissingPair {
-                    left: left.clone(),
-                    right: rdir.join(format!("{name}.{{png,jpg,jpeg}}")),
-                }
-            })?;
-            let disp = ground_truth(&disp_dir, &name, &left)?;
-            Ok(PairFiles {
-                name,
-                scale: 1.0,
-                left,
-                right,
-                disp,
-            })
+            matched(name.clone(), left, &rdir, &name, &disp_dir)
         })
         .collect()
+}
+
+/// The pair of `left` named `name`: its right image (`right_stem` in
+/// `right_dir`, any image extension) and its ground truth, if any.
+fn matched(
+    name: String,
+    left: PathBuf,
+    right_dir: &Path,
+    right_stem: &str,
+    disp_dir: &Option<PathBuf>,
+) -> Result<PairFiles, DataError> {
+    let right = with_stem(right_dir, right_stem, &IMAGE_EXTENSIONS).ok_or_else(|| {
+        DataError::MissingPair {
+            left: left.clone(),
+            right: right_dir.join(format!("{right_stem}.{{png,jpg,jpeg}}")),
+        }
+    })?;
+    let disp = ground_truth(disp_dir, &name, &left)?;
+    Ok(PairFiles {
+        name,
+        scale: 1.0,
+        left,
+        right,
+        disp,
+    })
 }
 
 /// `NAME_left.EXT` + `NAME_right.EXT` in one folder, matched both ways.
@@ -216,21 +228,8 @@ fn suffixes(dir: &Path, files: &[PathBuf]) -> Result<Vec<PairFiles>, DataError> 
     lefts
         .into_iter()
         .map(|(name, left)| {
-            let right =
-                with_stem(dir, &format!("{name}_right"), &IMAGE_EXTENSIONS).ok_or_else(|| {
-                    DataError::MissingPair {
-                        left: left.clone(),
-                        right: dir.join(format!("{name}_right.{{png,jpg,jpeg}}")),
-                    }
-                })?;
-            let disp = ground_truth(&disp_dir, &name, &left)?;
-            Ok(PairFiles {
-                name,
-                scale: 1.0,
-                left,
-                right,
-                disp,
-            })
+            let right_stem = format!("{name}_right");
+            matched(name, left, dir, &right_stem, &disp_dir)
         })
         .collect()
 }

@@ -62,13 +62,13 @@ if ls "$STATE"/ablation-runs.tgz* >/dev/null 2>&1; then
     echo "state restored: $(ls "$RUNS" | grep -c '^row') run folders" | tee -a "$LOG"
 fi
 common=(--steps "$STEPS" --val-count "$VAL_COUNT" --out "$RUNS" --synth-dir runs/data
-        --device "$MODE" --threads "$THREADS")
+        --device "$MODE")
 # shellcheck disable=SC2206
 common+=($EXTRA)
 plan=(--rows "$ROWS" --seeds "$SEEDS" --first-seed "$FIRST_SEED")
 # Every scene set once, before processes that share one start; and the
 # table of what is finished already.
-"$BIN" "${plan[@]}" "${common[@]}" --no-train >"$OUT/report.tmp" 2>&1 ||
+"$BIN" "${plan[@]}" "${common[@]}" --threads "$(nproc)" --no-train >"$OUT/report.tmp" 2>&1 ||
     { echo "the plan was refused:" >&2; grep "^error" "$OUT/report.tmp" | tee -a "$LOG" >&2; exit 1; }
 grep "not finished" "$OUT/report.tmp" | wc -l | xargs echo "runs to train:" | tee -a "$LOG"
 echo "data ready after $(( $(date +%s) - start )) s" | tee -a "$LOG"
@@ -83,7 +83,7 @@ for ((p = 0; p < PROCS; p++)); do
             r=${units[k]%%:*}
             s=${units[k]##*:}
             t0=$(date +%s)
-            "$BIN" --rows "$r" --first-seed "$s" --seeds 1 "${common[@]}" >"$OUT/proc$p.tmp" 2>&1
+            "$BIN" --rows "$r" --first-seed "$s" --seeds 1 "${common[@]}" --threads "$THREADS" >"$OUT/proc$p.tmp" 2>&1
             rc=$?
             grep -E "^(row |error|warning)" "$OUT/proc$p.tmp" | sed "s/^/[proc $p] /"
             echo "[proc $p] row $r seed $s: exit $rc after $(( $(date +%s) - t0 )) s"
@@ -103,7 +103,7 @@ for pid in $running; do pkill -TERM -P "$pid"; kill -TERM "$pid" 2>/dev/null; do
 wait
 for ((p = 0; p < PROCS; p++)); do cat "$LOG.proc$p" >>"$LOG" 2>/dev/null; rm -f "$LOG.proc$p" "$OUT/proc$p.tmp"; done
 # The table of every run finished so far.
-"$BIN" "${plan[@]}" "${common[@]}" --no-train >"$OUT/report.tmp" 2>&1
+"$BIN" "${plan[@]}" "${common[@]}" --threads "$(nproc)" --no-train >"$OUT/report.tmp" 2>&1
 grep -E "not finished|^error" "$OUT/report.tmp" | tee -a "$LOG"
 missing=$(grep -c "not finished" "$OUT/report.tmp")
 rm -f "$OUT/report.tmp"

@@ -149,6 +149,11 @@ fn folded_inference_equals_the_unfolded_network_and_follows_every_change() {
 /// its own parallel kernels, and a thread waiting for them may be handed
 /// another pair's forward, which reaches the same fold. Holding the
 /// fold's lock while computing would deadlock that thread on itself.
+/// On two threads rayon never does hand such a forward over (a thread
+/// whose task was stolen has no other task left to give, and the thief
+/// runs a leaf of the fold), so this passed on the code that held the
+/// lock too; `model::fold`'s unit test `the_fold_runs_outside_the_lock`
+/// makes the re-entry happen and failed there.
 #[test]
 fn parallel_evaluation_through_one_network_does_not_deadlock() {
     use rayon::prelude::*;

@@ -66,6 +66,19 @@ impl FoldCache {
         bn: &BatchNorm<D>,
         out_axis: usize,
     ) -> (Tensor, Tensor) {
+        self.get_with(weight, bn, out_axis, fold)
+    }
+
+    /// `get` with the fold given: the tests pass one that re-enters the
+    /// cache on its own thread, as a rayon task handed to a waiting thread
+    /// would.
+    fn get_with<const D: usize>(
+        &self,
+        weight: &Var,
+        bn: &BatchNorm<D>,
+        out_axis: usize,
+        fold: impl FnOnce(&[Tensor; 5], f64, usize) -> (Tensor, Tensor),
+    ) -> (Tensor, Tensor) {
         let from = [
             weight.value(),
             bn.weight.value(),
@@ -180,5 +193,43 @@ mod tests {
             w2.to_vec_f64() == want.to_vec_f64(),
             "not the fold of the new eps"
         );
+    }
+
+    /// The fold's kernels run on rayon, and a thread waiting for them may
+    /// be handed another forward through the same pair (a `par_iter` over
+    /// pairs). Modelled without rayon's timing: the fold itself asks the
+    /// same cache again on its own thread. Holding the lock while folding
+    /// deadlocks here (seen: the 10 s timeout fires on the code that did).
+    #[test]
+    fn the_fold_runs_outside_the_lock() {
+        use std::sync::{mpsc, Arc};
+        use std::time::Duration;
+        let mut rng = Rng::new(7);
+        let w = Var::constant(Tensor::randn(&[4, 3, 3, 3], 0.0, 1.0, DType::F64, &mut rng));
+        let bn = layers::BatchNorm2d::new(4);
+        bn.to_dtype(DType::F64);
+        let (w, bn) = (Arc::new(w), Arc::new(bn));
+        let cache = Arc::new(FoldCache::default());
+        let (done, finished) = mpsc::channel();
+        {
+            let (w, bn, cache) = (w.clone(), bn.clone(), cache.clone());
+            std::thread::spawn(move || {
+                let inner = |from: &[Tensor; 5], eps, axis| {
+                    // The task handed over: another forward reaching this
+                    // pair before the first fold is stored.
+                    let again = cache.get(&w, &bn, 0);
+                    let here = fold(from, eps, axis);
+                    assert_eq!(again.0.to_vec_f64(), here.0.to_vec_f64());
+                    here
+                };
+                let got = cache.get_with(&w, &bn, 0, inner);
+                done.send(got).unwrap();
+            });
+        }
+        let (weight, _) = finished
+            .recv_timeout(Duration::from_secs(10))
+            .expect("a fold that asks its own cache again did not finish in 10 s: the lock is held while folding");
+        let (want, _) = cache.get(&w, &bn, 0);
+        assert_eq!(weight.to_vec_f64(), want.to_vec_f64());
     }
 }

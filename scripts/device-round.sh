@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call, up to three jobs side by side:
-#   - the loss ablation (scripts/ablation-device.sh), on the CPU cores
+#   - the loss ablation (scripts/ablation-device.sh), unless ABL=0, on the CPU cores
 #     (ABL_MODE=cpu, the default: PROCS runs of THREADS threads each) or on
 #     the GPU (ABL_MODE=cuda);
 #   - the Aloe levers on the CPU cores (scripts/aloe-levers-device.sh), only
@@ -39,19 +39,21 @@ if [ "${TESTS:-1}" = 1 ]; then
             left=$((deadline - SECONDS))
             [ "$left" -le 5 ] && { echo "=== $(basename "$t"): NOT RUN (time box)"; continue; }
             echo "=== $(basename "$t")"
-            RAYON_NUM_THREADS=1 timeout "$left" "$t" --test-threads=1 2>&1
+            RAYON_NUM_THREADS=${TEST_THREADS:-1} timeout "$left" "$t" --test-threads=1 2>&1
             echo "=== $(basename "$t") exit $?"
         done >/tmp/tests/tests.log
         grep -E "^=== .* exit|^test result|NOT RUN|FAILED|panicked" /tmp/tests/tests.log >/tmp/tests/summary.txt
     ) &
     tests=$!
 fi
-OUT=$final MODE=${ABL_MODE:-cpu} ABLATION_BIN=.device-carry/abl/ablation \
-    BUDGET=${BUDGET:-500} PROCS=${PROCS:-4} VAL_COUNT=${VAL_COUNT:-400} \
-    bash scripts/ablation-device.sh >/tmp/ablation-job.log 2>&1
+if [ "${ABL:-1}" = 1 ]; then
+    OUT=$final MODE=${ABL_MODE:-cpu} ABLATION_BIN=.device-carry/abl/ablation \
+        BUDGET=${BUDGET:-500} PROCS=${PROCS:-4} VAL_COUNT=${VAL_COUNT:-400} \
+        bash scripts/ablation-device.sh >/tmp/ablation-job.log 2>&1
+fi
 # shellcheck disable=SC2086
 wait $tests $aloe
-cp /tmp/ablation-job.log /tmp/tests/
+cp /tmp/ablation-job.log /tmp/tests/ 2>/dev/null
 tar -C /tmp -czf "$final/tests.tgz" tests
 [ -n "$aloe" ] && tar -C /tmp -czf "$final/aloe.tgz" aloe
 cat /tmp/tests/summary.txt 2>/dev/null

@@ -25,6 +25,10 @@ fn a_run_resumed_from_its_final_checkpoint_reports_no_speed_of_zero() {
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(!stdout.contains("0.00 steps/s"), "{stdout}");
+    assert!(
+        stdout.contains("resumed at its last step, 2 in"),
+        "{stdout}"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_ne!(summary["steps_per_second"].as_f64(), Some(0.0), "{summary}");
@@ -81,6 +85,11 @@ fn resume_alone_continues_the_run_in_its_folder_with_its_settings() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        stdout.contains("trained steps 5-6 (resumed at step 4) in"),
+        "{stdout}"
+    );
     assert!(out.join("checkpoints/step-0000006.safetensors").is_file());
     let six = out.join("checkpoints/step-0000006.safetensors");
     let o = run(

@@ -280,9 +280,17 @@ fn run(args: &Args, given: &dyn Fn(&str) -> bool) -> anyhow::Result<()> {
         || "no step left to train".to_string(),
         |v| format!("{v:.2} steps/s"),
     );
+    let what = match s.resumed_from {
+        0 => format!("trained {} steps", s.steps),
+        from if from == s.steps => format!("resumed at its last step, {from}"),
+        from => format!(
+            "trained steps {}-{} (resumed at step {from})",
+            from + 1,
+            s.steps
+        ),
+    };
     println!(
-        "trained {} steps in {:.0} s ({speed}): D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
-        s.steps,
+        "{what} in {:.0} s ({speed}): D1-all {}, D1-noc {}, EPE {}, mIoU {} on {} validation pairs",
         s.seconds,
         pct(s.d1_all),
         pct(s.d1_noc),

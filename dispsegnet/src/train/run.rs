@@ -30,6 +30,9 @@ use super::step::StepOutcome;
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
     pub steps: u64,
+    /// The step this process started from: 0, or the step of the
+    /// checkpoint it resumed.
+    pub resumed_from: u64,
     pub seconds: f64,
     /// Training speed of this process: its steps over the time they took
     /// (data loading included; validation and checkpoints not); `None`
@@ -406,6 +409,7 @@ pub fn train_with(
     };
     let summary = Summary {
         steps: cfg.steps,
+        resumed_from: start,
         seconds: start_time.elapsed().as_secs_f64(),
         steps_per_second: (cfg.steps > start)
             .then(|| (cfg.steps - start) as f64 / step_seconds.max(f64::MIN_POSITIVE)),

@@ -23,14 +23,27 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-/// One panel: a title, the quantity and unit of its y axis, and its
-/// curves; `log_y` plots y on a log scale (only positive values).
+/// One panel: a title, the quantity and unit of its y axis, what its x
+/// axis is, and its curves; `log_y` plots y on a log scale (only positive
+/// values).
 #[derive(Clone, Debug, Default)]
 pub struct Panel {
     pub title: String,
     pub y_label: String,
+    pub x_axis: XAxis,
     pub series: Vec<Series>,
     pub log_y: bool,
+}
+
+/// The x axis of a panel.
+#[derive(Clone, Debug, Default)]
+pub enum XAxis {
+    /// Training steps, numbered.
+    #[default]
+    Step,
+    /// Places without a scale (one per series, named by the legend): this
+    /// description and no numbers.
+    Unnumbered(String),
 }
 
 const PALETTE: [RGBColor; 8] = [
@@ -155,9 +168,15 @@ fn draw_curves<'a, DB: DrawingBackend + 'a>(
         .configure_mesh()
         .light_line_style(WHITE)
         .bold_line_style(RGBColor(225, 225, 225))
-        .x_desc("step")
+        .x_desc(match &panel.x_axis {
+            XAxis::Step => "step",
+            XAxis::Unnumbered(what) => what.as_str(),
+        })
         .y_desc(panel.y_label.as_str())
-        .x_label_formatter(&|v| tick_label(*v))
+        .x_label_formatter(&|v| match panel.x_axis {
+            XAxis::Step => tick_label(*v),
+            XAxis::Unnumbered(_) => String::new(),
+        })
         .y_label_formatter(y_label)
         .label_style((FONT, 13))
         .axis_desc_style((FONT, 14))
@@ -322,6 +341,7 @@ mod tests {
                     .collect(),
             }],
             log_y: true,
+            ..Panel::default()
         };
         let img = render(&[panel, Panel::default()], 400, 200);
         assert_eq!((img.width(), img.height()), (400, 400));

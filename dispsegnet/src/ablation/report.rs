@@ -10,7 +10,7 @@ use super::paired::{compare, d1_all, d1_all_counts, d1_noc, d1_noc_counts, Figur
 use super::stats::MeanInterval;
 use super::{terms_added, Row, RunFigures, Varied, COMPARISONS, PER_CLASS_COMPARISONS, ROWS};
 use crate::loss::TableTerm;
-use crate::plot::{save_png, Panel, Series};
+use crate::plot::{save_png, Panel, Series, XAxis};
 
 /// What the runs of one table share, for its reader.
 pub struct Setup {
@@ -297,6 +297,7 @@ pub fn write_chart(runs: &[RunFigures], path: &Path) -> Result<(), crate::Error>
                     "{name}: row with more terms - row with fewer, mean over seeds and 95% interval"
                 ),
                 y_label: "difference in D1 (points)".into(),
+                x_axis: XAxis::Unnumbered("comparison (named in the legend)".into()),
                 series,
                 log_y: false,
             }

@@ -152,6 +152,7 @@ impl Curves {
             y_label: y_label.into(),
             series,
             log_y,
+            ..Panel::default()
         };
         [
             panel(

@@ -283,6 +283,7 @@ fn run(args: &Args, given: &dyn Fn(&str) -> bool) -> anyhow::Result<()> {
     let what = match s.resumed_from {
         0 => format!("trained {} steps", s.steps),
         from if from == s.steps => format!("resumed at its last step, {from}"),
+        from if from + 1 == s.steps => format!("trained step {} (resumed at step {from})", s.steps),
         from => format!(
             "trained steps {}-{} (resumed at step {from})",
             from + 1,

@@ -4,7 +4,12 @@
 #   1. every CUDA test binary with DISPSEGNET_REQUIRE_CUDA=1 (a skip fails);
 #   2. bench-model --device cuda for both presets, fp32 and tf32, each
 #      beside the PyTorch peer's bench_ref.py (cudnn.benchmark on and off);
-#   3. the default `train --device cuda` run, its D1 and steps/s.
+#   3. the default `train --device cuda` run, its D1 and steps/s;
+#   4. with ALOE=1, beside the tests: the paper preset trained on the Aloe
+#      pair on the GPU under the issue's protocol (docs/real-pairs.md),
+#      scored by `eval` on the CPU cores (carry .device-carry/aloe too).
+# BENCH=0 leaves the benchmarks out (their timings beside the Aloe run
+# would mean nothing).
 #
 # Here (no GPU needed):
 #     scripts/cuda-build.sh
@@ -23,6 +28,25 @@ fi
 bin=.device-carry/bin
 peers=.device-carry/peers
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv; date; } >"$OUT/device.txt" 2>&1
+
+# 4. (started first, it runs beside the tests) The paper preset on Aloe.
+aloe=
+if [ "${ALOE:-0}" = 1 ]; then
+    (
+        a=.device-carry/aloe
+        timeout "${ALOE_S:-420}" "$bin/train" --device cuda --preset paper --data "pairs:$a/half" \
+            --crop 128x256 --steps 1600 --lr-halve-every 800 --checkpoint-every 100 \
+            --keep-checkpoints 1 --validate-every 100000 --quiet --out /tmp/aloe-paper \
+            >"$OUT/aloe-paper-train.log" 2>&1
+        echo "train exit $?" >>"$OUT/aloe-paper-train.log"
+        cp /tmp/aloe-paper/log.jsonl "$OUT/aloe-paper-log.jsonl" 2>/dev/null
+        ckpt=$(ls /tmp/aloe-paper/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
+        [ -n "$ckpt" ] && timeout 120 "$a/bin/eval" --checkpoint "$ckpt" --data "pairs:$a/half" \
+            --split all --out "$OUT/aloe-paper-eval.json" >"$OUT/aloe-paper-eval.log" 2>&1
+        echo "scored $ckpt" >>"$OUT/aloe-paper-eval.log"
+    ) &
+    aloe=$!
+fi
 
 # 1. CUDA tests.
 export DISPSEGNET_REQUIRE_CUDA=1
@@ -49,7 +73,7 @@ run_box() { # label, command...
     [ "$left" -le 5 ] && { echo "{\"label\":\"$label\",\"skipped\":\"time box\"}" >>"$OUT/bench.jsonl"; return; }
     timeout "$left" "$@" 2>>"$OUT/bench.err" | sed "s/^{/{\"label\":\"$label\",/" >>"$OUT/bench.jsonl"
 }
-for preset in paper tiny; do
+[ "${BENCH:-1}" = 1 ] && for preset in paper tiny; do
     for prec in fp32 tf32; do
         tf=""
         [ "$prec" = tf32 ] && tf="--tf32"
@@ -64,5 +88,8 @@ timeout "${TRAIN_S:-150}" "$bin/train" --device cuda --out /tmp/train-cuda >"$OU
 echo "train exit $?" >>"$OUT/train.log"
 cp /tmp/train-cuda/summary.json "$OUT/train-summary.json" 2>/dev/null
 cp /tmp/train-cuda/validation.json "$OUT/train-validation.json" 2>/dev/null
+# shellcheck disable=SC2086
+wait $aloe
 tail -c 3000 "$OUT/train.log"
+tail -n 30 "$OUT/aloe-paper-eval.log" 2>/dev/null
 cat "$OUT/tests-summary.txt"

@@ -47,8 +47,9 @@ DATA=pairs:$CARRY/half
 # 128x256 crops, 1600 steps halved at 800), then each lever by itself,
 # then together, and the paper preset under the same protocol (slow on 2
 # threads: checkpointed often, scored wherever the limit cuts it). Last, L_s
-# at a tenth of its weight and without it: on a folder of pairs without
-# labels its semantic weight comes from an embedding that only L_s trains.
+# at a tenth of its weight, without it and at ten times its weight: on a
+# folder of pairs without labels its semantic weight comes from an
+# embedding that only L_s trains.
 BASE="--crop 128x256 --steps 1600 --lr-halve-every 800"
 ALL_LEVERS="baseline|100|$BASE
 occlusion|100|$BASE --occlusion-mask
@@ -59,7 +60,8 @@ longer|100|--crop 128x256 --steps 4000 --lr-halve-every 2000
 combined|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
 paper|10|--preset paper $BASE
 smoothtenth|100|$BASE --w-ref-smoothness 0.0005
-smoothoff|100|$BASE --w-ref-smoothness 0"
+smoothoff|100|$BASE --w-ref-smoothness 0
+smoothten|100|$BASE --w-ref-smoothness 0.05"
 
 # Logs and figures go to $OUT/NAME; the run folders (checkpoints, tens of
 # MB for the paper preset) stay in $RUNS, and only their log.jsonl and

@@ -44,7 +44,8 @@ DATA=pairs:$CARRY/half
     echo "no carried binaries or pair in $CARRY (run '$0 prepare' here and carry it)" >&2; exit 1; }
 
 # name|checkpoint interval|flags: the issue's protocol (tiny preset,
-# 128x256 crops, 1600 steps halved at 800), then each lever by itself,
+# 128x256 crops, 1600 steps halved at 800), at two more seeds (the spread a
+# lever's one run is to be read against), then each lever by itself,
 # then together, and the paper preset under the same protocol (slow on 2
 # threads: checkpointed often, scored wherever the limit cuts it). Last, L_s
 # at a tenth of its weight, without it and at ten times its weight: on a
@@ -52,6 +53,8 @@ DATA=pairs:$CARRY/half
 # embedding that only L_s trains.
 BASE="--crop 128x256 --steps 1600 --lr-halve-every 800"
 ALL_LEVERS="baseline|100|$BASE
+baseline1|100|$BASE --seed 1
+baseline2|100|$BASE --seed 2
 occlusion|100|$BASE --occlusion-mask
 maxdisp128|100|$BASE --maxdisp 128
 cropscales|100|$BASE --crop-scales 1,0.5

@@ -11,6 +11,10 @@
                             scores it under the same rules as our network.
   aloe.py score SCENE PFM   bad-1/2/4, D1 and avgerr of PFM against
                             SCENE/disp0GT.pfm (a cross-check of `eval`).
+  aloe.py regions SCENE PFM where PFM's bad-2.0 pixels lie: near a depth
+                            discontinuity of the ground truth, at the left
+                            border (no match in the right image), beyond
+                            64 px (the tiny preset's range), elsewhere.
 
 Needs numpy and opencv-python-headless (`pip install opencv-python-headless
 numpy`); without them it exits with status 3 and says so.
@@ -132,8 +136,41 @@ def score(scene, pfm):
     print(f"{pfm}: {line}, avgerr {err[~bad_value].mean():.3f} px over {mask.sum()} pixels")
 
 
+# A ground-truth discontinuity: neighbours (x or y) more than this apart, px.
+DISCONTINUITY = 3.0
+
+
+def regions(scene, pfm):
+    gt = read_pfm(Path(scene) / "disp0GT.pfm")
+    d = read_pfm(pfm)
+    known = np.isfinite(gt) & (gt > 0)
+    g = np.where(known, gt, 0).astype(np.float32)
+    jump = np.zeros(g.shape, np.uint8)
+    jump[:, 1:] |= np.abs(np.diff(g, axis=1)) > DISCONTINUITY
+    jump[1:, :] |= np.abs(np.diff(g, axis=0)) > DISCONTINUITY
+    # Both sides of a jump count as near it (an unknown pixel is no jump).
+    jump[:, :-1] |= jump[:, 1:]
+    jump[:-1, :] |= jump[1:, :]
+    bad = known & ~(np.abs(d - gt) <= 2)
+    print(f"{pfm}: bad-2.0 {bad.sum() / known.sum():.2%} of {known.sum()} pixels with ground truth")
+
+    def line(name, where):
+        where = where & known
+        print(f"  {name:<34} {where.sum() / known.sum():6.1%} of the pixels, "
+              f"{(bad & where).sum() / max(where.sum(), 1):6.1%} bad there, "
+              f"{(bad & where).sum() / max(bad.sum(), 1):6.1%} of all bad")
+
+    for r in (3, 6, 10):
+        near = cv2.dilate(jump, np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
+        line(f"within {r} px of a discontinuity", near)
+    line("farther than 10 px from one", ~near)
+    columns = np.arange(gt.shape[1])[None, :]
+    line("left border (x < disparity)", columns < g)
+    line("disparity above 64 px", g > 64)
+
+
 def main(argv):
-    commands = {"convert": convert, "sgbm": sgbm, "score": score}
+    commands = {"convert": convert, "sgbm": sgbm, "score": score, "regions": regions}
     if len(argv) != 3 or argv[0] not in commands:
         print(__doc__, file=sys.stderr)
         return 2

@@ -145,10 +145,11 @@ def regions(scene, pfm):
     d = read_pfm(pfm)
     known = np.isfinite(gt) & (gt > 0)
     g = np.where(known, gt, 0).astype(np.float32)
+    # A jump between two known neighbours (next to an unknown pixel is none).
     jump = np.zeros(g.shape, np.uint8)
-    jump[:, 1:] |= np.abs(np.diff(g, axis=1)) > DISCONTINUITY
-    jump[1:, :] |= np.abs(np.diff(g, axis=0)) > DISCONTINUITY
-    # Both sides of a jump count as near it (an unknown pixel is no jump).
+    jump[:, 1:] |= known[:, 1:] & known[:, :-1] & (np.abs(np.diff(g, axis=1)) > DISCONTINUITY)
+    jump[1:, :] |= known[1:, :] & known[:-1, :] & (np.abs(np.diff(g, axis=0)) > DISCONTINUITY)
+    # Both sides of a jump count as near it.
     jump[:, :-1] |= jump[:, 1:]
     jump[:-1, :] |= jump[1:, :]
     bad = known & ~(np.abs(d - gt) <= 2)

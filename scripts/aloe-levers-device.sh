@@ -45,8 +45,8 @@ DATA=pairs:$CARRY/half
 
 # name|checkpoint interval|flags: the protocol (tiny preset,
 # 128x256 crops, 1600 steps halved at 800), at two more seeds (the spread a
-# lever's one run is to be read against), then each lever by itself, a
-# longer schedule fitted to 15 minutes (3600 steps at about 0.24 s, the
+# lever's one run is to be read against), then each lever by itself (the
+# longer schedule at seed 1 too), a longer schedule fitted to 15 minutes (3600 steps at about 0.24 s, the
 # rate halved twice), all levers together, and the paper preset under the
 # issue's protocol (slow on 2 threads: checkpointed often, scored wherever
 # the limit cuts it). Last, L_s at a tenth of its weight, without it and at
@@ -62,6 +62,7 @@ cropscales|100|$BASE --crop-scales 1,0.5
 fullres|20|--crop 576x640 --steps 400 --lr-halve-every 200
 longer|100|--crop 128x256 --steps 4000 --lr-halve-every 2000
 longerfit|100|--crop 128x256 --steps 3600 --lr-halve-every 1200
+longer1|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --seed 1
 combined|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
 paper|10|--preset paper $BASE
 smoothtenth|100|$BASE --w-ref-smoothness 0.0005

@@ -46,12 +46,13 @@ DATA=pairs:$CARRY/half
 # name|checkpoint interval|flags: the issue's protocol (tiny preset,
 # 128x256 crops, 1600 steps halved at 800), at two more seeds (the spread a
 # lever's one run is to be read against), then each lever by itself (the
-# longer schedule at seed 1 too), a longer schedule fitted to 15 minutes (3600 steps at about 0.24 s, the
-# rate halved twice), all levers together, and the paper preset under the
-# issue's protocol (slow on 2 threads: checkpointed often, scored wherever
-# the limit cuts it). Last, L_s at a tenth of its weight, without it and at
-# ten times its weight: on a folder of pairs without labels its semantic
-# weight comes from an embedding that only L_s trains.
+# longer schedule at seed 1 too, and fitted to 15 minutes: 3600 steps at
+# about 0.24 s, the rate halved twice), all levers together, and the paper
+# preset under the issue's protocol (slow on 2 threads: checkpointed
+# often, scored wherever the limit cuts it). Last, L_s at a tenth of its
+# weight, without it and at ten times its weight: on a folder of pairs
+# without labels its semantic weight comes from an embedding that only L_s
+# trains.
 BASE="--crop 128x256 --steps 1600 --lr-halve-every 800"
 ALL_LEVERS="baseline|100|$BASE
 baseline1|100|$BASE --seed 1

@@ -47,7 +47,9 @@ DATA=pairs:$CARRY/half
 # 128x256 crops, 1600 steps halved at 800), at two more seeds (the spread a
 # lever's one run is to be read against), then each lever by itself (the
 # longer schedule at seed 1 too, and fitted to 15 minutes: 3600 steps at
-# about 0.24 s, the rate halved twice), all levers together, and the paper
+# about 0.24 s, the rate halved twice; and two stages, 64 px then 128 px
+# of range from the first stage's weights, since --maxdisp 128 from scratch
+# starts beyond most of Aloe's disparities), all levers together, and the paper
 # preset under the issue's protocol (slow on 2 threads: checkpointed
 # often, scored wherever the limit cuts it). Last, L_s at a tenth of its
 # weight, without it and at ten times its weight: on a folder of pairs
@@ -64,6 +66,7 @@ fullres|20|--crop 576x640 --steps 400 --lr-halve-every 200
 longer|100|--crop 128x256 --steps 4000 --lr-halve-every 2000
 longerfit|100|--crop 128x256 --steps 3600 --lr-halve-every 1200
 longer1|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --seed 1
+range2stage|100|--crop 128x256 --steps 2000 --lr-halve-every 1000 then --crop 128x256 --maxdisp 128 --steps 800 --lr 0.0005 --lr-halve-every 400
 combined|100|--crop 128x256 --steps 4000 --lr-halve-every 2000 --occlusion-mask --maxdisp 128 --crop-scales 1,0.5
 paper|10|--preset paper $BASE
 smoothtenth|100|$BASE --w-ref-smoothness 0.0005
@@ -75,26 +78,49 @@ smoothten|100|$BASE --w-ref-smoothness 0.05"
 # summary come back.
 RUNS=${RUNS:-/tmp/aloe-levers-runs}
 
+# The last checkpoint a run folder holds, and its step.
+last_ckpt() { ls "$1"/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1; }
+ckpt_step() { local s=${1##*/step-}; echo $((10#${s%.safetensors})); }
+
+# train NAME-DIR RUN-FOLDER SECONDS FLAGS...: one training, cut at SECONDS.
+train_for() {
+    local dir=$1 run=$2 secs=$3
+    shift 3
+    RAYON_NUM_THREADS=2 timeout "$secs" "$BIN/train" --data "$DATA" "$@" \
+        --validate-every 100000 --keep-checkpoints 1 --quiet --out "$run" >>"$dir/train.log" 2>&1
+}
+
+# A lever's flags may be two stages, "FLAGS1 then FLAGS2": the second
+# starts from the first one's last checkpoint (--init), in the time left.
 one() {
     local name=$1 every=$2 flags=$3 dir=$OUT/$1 run=$RUNS/$1
     rm -rf "$dir" "$run" && mkdir -p "$dir" "$RUNS"
-    local t0=$SECONDS
-    # shellcheck disable=SC2086
-    RAYON_NUM_THREADS=2 timeout "$TRAIN_LIMIT" "$BIN/train" --data "$DATA" $flags \
-        --checkpoint-every "$every" --keep-checkpoints 1 --validate-every 100000 --quiet \
-        --out "$run" >"$dir/train.log" 2>&1
-    local rc=$? t1=$SECONDS
+    local t0=$SECONDS rc steps=0 ckpt
+    if [[ $flags == *" then "* ]]; then
+        # shellcheck disable=SC2086
+        train_for "$dir" "$run/stage1" "$TRAIN_LIMIT" ${flags%% then *} --checkpoint-every "$every"
+        ckpt=$(last_ckpt "$run/stage1")
+        [ -n "$ckpt" ] && steps=$(ckpt_step "$ckpt")
+        local left=$((TRAIN_LIMIT - (SECONDS - t0)))
+        if [ -n "$ckpt" ] && [ "$left" -gt 10 ]; then
+            # shellcheck disable=SC2086
+            train_for "$dir" "$run" "$left" ${flags#* then } --init "$ckpt" --checkpoint-every "$every"
+        fi
+    else
+        # shellcheck disable=SC2086
+        train_for "$dir" "$run" "$TRAIN_LIMIT" $flags --checkpoint-every "$every"
+    fi
+    rc=$?
+    local t1=$SECONDS
     cp "$run/log.jsonl" "$run/summary.json" "$dir/" 2>/dev/null
-    local ckpt
-    ckpt=$(ls "$run"/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
+    ckpt=$(last_ckpt "$run")
     if [ -z "$ckpt" ]; then
         echo "$name|$flags|no checkpoint (train status $rc)|$((t1 - t0))" >"$dir/row"
         return
     fi
     RAYON_NUM_THREADS=2 timeout 100 "$BIN/eval" --checkpoint "$ckpt" --data "$DATA" --split all \
         --out "$dir/eval.json" >"$dir/eval.log" 2>&1
-    local steps=${ckpt##*/step-}
-    steps=$((10#${steps%.safetensors}))
+    steps=$((steps + $(ckpt_step "$ckpt")))
     echo "$name|$flags|$steps|$((t1 - t0))|$rc" >"$dir/row"
 }
 

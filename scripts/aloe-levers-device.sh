@@ -72,9 +72,11 @@ paper|10|--preset paper $BASE
 smoothtenth|100|$BASE --w-ref-smoothness 0.0005
 smoothoff|100|$BASE --w-ref-smoothness 0
 smoothten|100|$BASE --w-ref-smoothness 0.05"
-# A synthetic start, where a checkpoint of the default run is given.
+# A synthetic start, where a checkpoint of the default run is given (also
+# with the schedule lengthened to fill the 15 minutes).
 [ -n "${INIT_CKPT:-}" ] && ALL_LEVERS="$ALL_LEVERS
-synthinit|100|$BASE --init $INIT_CKPT"
+synthinit|100|$BASE --init $INIT_CKPT
+synthlonger|100|--crop 128x256 --steps 3000 --lr-halve-every 1500 --init $INIT_CKPT"
 
 # Logs and figures go to $OUT/NAME; the run folders (checkpoints, tens of
 # MB for the paper preset) stay in $RUNS, and only their log.jsonl and

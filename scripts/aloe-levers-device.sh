@@ -104,18 +104,20 @@ one() {
     if [[ $flags == *" then "* ]]; then
         # shellcheck disable=SC2086
         train_for "$dir" "$run/stage1" "$TRAIN_LIMIT" ${flags%% then *} --checkpoint-every "$every"
+        rc=$?
         ckpt=$(last_ckpt "$run/stage1")
         [ -n "$ckpt" ] && steps=$(ckpt_step "$ckpt")
         local left=$((TRAIN_LIMIT - (SECONDS - t0)))
         if [ -n "$ckpt" ] && [ "$left" -gt 10 ]; then
             # shellcheck disable=SC2086
             train_for "$dir" "$run" "$left" ${flags#* then } --init "$ckpt" --checkpoint-every "$every"
+            rc=$?
         fi
     else
         # shellcheck disable=SC2086
         train_for "$dir" "$run" "$TRAIN_LIMIT" $flags --checkpoint-every "$every"
+        rc=$?
     fi
-    rc=$?
     local t1=$SECONDS
     cp "$run/log.jsonl" "$run/summary.json" "$dir/" 2>/dev/null
     ckpt=$(last_ckpt "$run")

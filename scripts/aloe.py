@@ -161,10 +161,12 @@ def regions(scene, pfm):
               f"{(bad & where).sum() / max(where.sum(), 1):6.1%} bad there, "
               f"{(bad & where).sum() / max(bad.sum(), 1):6.1%} of all bad")
 
+    def within(r):
+        return cv2.dilate(jump, np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
+
     for r in (3, 6, 10):
-        near = cv2.dilate(jump, np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
-        line(f"within {r} px of a discontinuity", near)
-    line("farther than 10 px from one", ~near)
+        line(f"within {r} px of a discontinuity", within(r))
+    line("farther than 10 px from one", ~within(10))
     columns = np.arange(gt.shape[1])[None, :]
     line("left border (x < disparity)", columns < g)
     line("disparity above 64 px", g > 64)

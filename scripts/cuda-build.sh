@@ -23,10 +23,15 @@ cargo test --workspace --features cuda --no-run --message-format=json 2>/dev/nul
         ${filter}*) cp "$exe" "$out/${name%-*}" ;;
         esac
     done
-cargo build --release --features cuda -p dispsegnet --bins 2>/dev/null
+# The programs in the release profile, or with BIN_PROFILE=test in the
+# tests' (optimised too, and its dependencies are built already: a quick
+# build for a verification run, not for the benchmarks).
+profile=${BIN_PROFILE:-release}
+dir=$([ "$profile" = test ] && echo debug || echo "$profile")
+cargo build --profile "$profile" --features cuda -p dispsegnet --bins 2>/dev/null
 # What travels must stay small (a device call carries at most 64 MiB).
-for b in train bench-model ablation; do
-    [ -f "target/release/$b" ] && cp "target/release/$b" "$out/"
+for b in train bench-model ablation infer eval; do
+    [ -f "target/$dir/$b" ] && cp "target/$dir/$b" "$out/"
 done
 strip "$out"/* 2>/dev/null || true
 ls -la "$out"

@@ -52,17 +52,29 @@ fi
 export DISPSEGNET_REQUIRE_CUDA=1
 deadline=$((SECONDS + ${TESTS_S:-200}))
 : >"$OUT/tests.log"
+failed=0 not_run=0 binaries=0
 for t in "$bin"/cuda_*; do
+    name=$(basename "$t")
+    binaries=$((binaries + 1))
     left=$((deadline - SECONDS))
     if [ "$left" -le 5 ]; then
-        echo "=== $(basename "$t"): NOT RUN (time box)" >>"$OUT/tests.log"
+        echo "=== $name: NOT RUN (time box)" >>"$OUT/tests.log"
+        not_run=$((not_run + 1))
         continue
     fi
-    echo "=== $(basename "$t")" >>"$OUT/tests.log"
-    timeout "$left" "$t" --test-threads=1 >>"$OUT/tests.log" 2>&1
-    echo "=== $(basename "$t") exit $?" >>"$OUT/tests.log"
+    echo "=== $name" >>"$OUT/tests.log"
+    # The status is read on the next line, before anything else runs (a
+    # command substitution in the echo would replace it with its own).
+    # --nocapture: the tests' figures (errors against float64, ...) too.
+    timeout "$left" "$t" --test-threads=1 --nocapture >>"$OUT/tests.log" 2>&1
+    status=$?
+    [ "$status" -ne 0 ] && failed=$((failed + 1))
+    echo "=== $name exit $status" >>"$OUT/tests.log"
 done
-grep -E "^=== .* exit|^test result|NOT RUN" "$OUT/tests.log" >"$OUT/tests-summary.txt"
+{
+    grep -E "^=== .* exit|^test result|NOT RUN|^---- |panicked" "$OUT/tests.log"
+    echo "=== CUDA test binaries: $binaries, $failed failed, $not_run not run"
+} >"$OUT/tests-summary.txt"
 
 # 2. Benchmarks, ours and PyTorch's interleaved.
 deadline=$((SECONDS + ${BENCH_S:-240}))
@@ -88,8 +100,24 @@ timeout "${TRAIN_S:-150}" "$bin/train" --device cuda --out /tmp/train-cuda >"$OU
 echo "train exit $?" >>"$OUT/train.log"
 cp /tmp/train-cuda/summary.json "$OUT/train-summary.json" 2>/dev/null
 cp /tmp/train-cuda/validation.json "$OUT/train-validation.json" 2>/dev/null
+# 3b. Its last checkpoint scored by `eval` on the GPU and on the CPU, and
+# one validation pair through `infer --device cuda`.
+ckpt=$(ls /tmp/train-cuda/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
+if [ -n "$ckpt" ] && [ -x "$bin/eval" ]; then
+    for d in cuda cpu; do
+        /usr/bin/time -f "eval --device $d: %e s" timeout 120 "$bin/eval" --checkpoint "$ckpt" \
+            --device "$d" --out "$OUT/eval-$d.json" >"$OUT/eval-$d.log" 2>&1
+    done
+    pair=$(ls -d runs/data/*/ 2>/dev/null | head -n 1)
+    left=$(ls "$pair"/training/image_2/*.png 2>/dev/null | tail -n 1)
+    [ -n "$left" ] && /usr/bin/time -f "infer --device cuda: %e s" timeout 60 "$bin/infer" \
+        --checkpoint "$ckpt" --device cuda --left "$left" --right "${left/image_2/image_3}" \
+        --out "$OUT/infer-cuda" >"$OUT/infer-cuda.log" 2>&1
+fi
 # shellcheck disable=SC2086
 wait $aloe
 tail -c 3000 "$OUT/train.log"
 tail -n 30 "$OUT/aloe-paper-eval.log" 2>/dev/null
+tail -n 4 "$OUT"/eval-*.log "$OUT/infer-cuda.log" 2>/dev/null
 cat "$OUT/tests-summary.txt"
+[ "$failed" -eq 0 ] && [ "$not_run" -eq 0 ]

@@ -63,3 +63,41 @@ impl PairsFlags {
         }
     }
 }
+
+/// Where `infer` and `eval` run the network, and in what arithmetic.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunFlags {
+    /// cpu, or cuda / cuda:N (needs a build with --features cuda).
+    #[arg(long, default_value = "cpu")]
+    pub device: tensor::Device,
+    /// GPU arithmetic of f32 convolutions: fp32 (strict IEEE, the
+    /// default) or tf32 (tensor cores); overrides DISPSEGNET_TF32.
+    #[arg(long, value_enum)]
+    pub precision: Option<crate::settings::Precision>,
+}
+
+impl RunFlags {
+    /// Check that `--device` can be used (an error naming the flag) and put
+    /// `--precision` in effect: the first thing a program does.
+    pub fn apply(&self) -> anyhow::Result<()> {
+        tensor::device::check_available(self.device)
+            .map_err(|e| anyhow::anyhow!("--device {}: {e}", self.device))?;
+        if let Some(p) = self.precision {
+            p.apply();
+        }
+        Ok(())
+    }
+
+    /// The network of `checkpoint` (see [`crate::weights::load_model`]) on
+    /// `--device`.
+    pub fn load_model(
+        &self,
+        checkpoint: &std::path::Path,
+        preset: Option<crate::model::Preset>,
+    ) -> anyhow::Result<crate::model::DispSegNet> {
+        use layers::Module;
+        let model = crate::weights::load_model(checkpoint, preset)?;
+        model.to_device(self.device);
+        Ok(model)
+    }
+}

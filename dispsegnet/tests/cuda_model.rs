@@ -14,14 +14,22 @@
 //!   backward cancels, and the CPU's own f32 gradients are up to 4.7e-3
 //!   from float64 here (the stem's weight 1.6e-3; 4.4e-4 at worst in
 //!   evaluation mode). Two runs each ε from the exact value may differ by
-//!   2ε, so a gradient is asked to agree within 1e-3 or, where larger,
-//!   twice the CPU's own error.
+//!   2ε, so each side is measured against float64, not against the other:
+//!   the GPU's gradient is asked to be within 1e-3 of the exact one or,
+//!   where larger, within twice the CPU's own error. (Compared with each
+//!   other, the CPU and the GPU once differed by 1.04e-2 on
+//!   `trunk.layer2.0.c.bn.bias`, a sum that cancels, with both sides about
+//!   equally far from float64: rounding, not an error of either side.)
 #![cfg(feature = "cuda")]
+
+mod support;
 
 use autograd::{no_grad, Var};
 use dispsegnet::loss::{total_loss, LossInputs, LossWeights};
 use dispsegnet::model::{DispSegNet, Outputs, Preset};
 use layers::Module;
+use support::batch_norm::randomise_batch_norms;
+use support::gpu::gpu;
 use tensor::{DType, Device, Rng, Tensor};
 
 /// Agreement asked of the f32 model: the relative error of the golden
@@ -36,20 +44,6 @@ const EXACT_ZERO: f64 = 1e-9;
 /// ... and is then rounding-sized in f32 below this fraction (the CPU's
 /// cost.out.bias: 4e-7).
 const ROUNDING: f64 = 1e-5;
-
-/// The GPU, or `None` with the reason printed; where
-/// `DISPSEGNET_REQUIRE_CUDA=1` asks for CUDA (`scripts/cuda-run.sh`), a
-/// missing GPU fails the test instead.
-fn gpu() -> Option<Device> {
-    let Err(why) = tensor::device::check_available(Device::Cuda(0)) else {
-        return Some(Device::Cuda(0));
-    };
-    if std::env::var("DISPSEGNET_REQUIRE_CUDA").as_deref() == Ok("1") {
-        panic!("DISPSEGNET_REQUIRE_CUDA=1, but {why}");
-    }
-    eprintln!("skipped: {why}");
-    None
-}
 
 fn max_abs(t: &Tensor) -> f64 {
     t.to_vec_f64().iter().fold(0f64, |m, x| m.max(x.abs()))
@@ -78,17 +72,18 @@ fn check(what: &str, cpu: &Tensor, gpu: &Tensor, worst: &mut f64) {
     *worst = worst.max(d);
 }
 
-/// The widest gradient tolerance: twice 5e-3. The CPU's f32 gradients of
-/// the tiny model sit up to 6e-3 from float64, and f32 rounding of the
-/// weights alone moves the exact gradients by as much (the golden runner
-/// measures it: 5.9e-3); a CPU error beyond that is a CPU bug, which must
-/// not loosen the GPU's check to match.
+/// Twice the most the CPU's f32 gradients may be from float64: they sit up
+/// to 6e-3 from it on the tiny model, and f32 rounding of the weights
+/// alone moves the exact gradients by as much (the golden runner measures
+/// it: 5.9e-3); a CPU error beyond 5e-3 is a CPU bug, which must not
+/// loosen the GPU's check to match.
 const GRAD_CAP: f64 = 1e-2;
 
-/// The tolerance of a gradient whose float64 value is `exact`: 1e-3, or
-/// twice the CPU's own f32 error where that is larger, at most `GRAD_CAP`.
-fn gradient_tolerance(exact: &Tensor, cpu: &Tensor) -> f64 {
-    RTOL.max(2.0 * rel_error(exact, cpu)).min(GRAD_CAP)
+/// How far the GPU's gradient may be from its float64 value, given the
+/// CPU's own f32 error `cpu_error` against that value: 1e-3, or twice the
+/// CPU's error where that is larger.
+fn gradient_tolerance(cpu_error: f64) -> f64 {
+    RTOL.max(2.0 * cpu_error)
 }
 
 fn outputs_of(o: &Outputs) -> Vec<(String, Tensor)> {
@@ -132,32 +127,6 @@ fn in_f64(inputs: &LossInputs) -> LossInputs {
     }
 }
 
-/// Batch-norm statistics, γ and β other than the initial 0, 1, 1 and 0
-/// (the same for every network built with one seed): with fresh ones the
-/// evaluation's folded bias is 0 and every channel's scale the same, so a
-/// fold that mixed up channels or dropped the bias would go unseen.
-fn randomise_batch_norms(m: &DispSegNet) {
-    let mut rng = Rng::new(11);
-    let mut draw = |t: &Tensor, lo: f64| {
-        Tensor::rand_uniform(t.shape(), lo, lo + 1.0, t.dtype(), &mut rng).to_device(t.device())
-    };
-    let params = m.named_params();
-    for (name, b) in m.named_buffers() {
-        if let Some(bn) = name.strip_suffix(".running_mean") {
-            b.set(draw(&b.get(), -0.5));
-            for (suffix, lo) in [(".weight", 0.5), (".bias", -0.5)] {
-                let (_, p) = params
-                    .iter()
-                    .find(|(n, _)| *n == format!("{bn}{suffix}"))
-                    .unwrap_or_else(|| panic!("{bn}{suffix}: no such parameter"));
-                p.set_value(draw(&p.value(), lo));
-            }
-        } else if name.ends_with(".running_var") {
-            b.set(draw(&b.get(), 0.5));
-        }
-    }
-}
-
 #[test]
 fn tiny_model_matches_cpu() {
     let Some(dev) = gpu() else { return };
@@ -165,8 +134,8 @@ fn tiny_model_matches_cpu() {
         DispSegNet::preset(Preset::Tiny, 7),
         DispSegNet::preset(Preset::Tiny, 7),
     );
-    randomise_batch_norms(&cpu);
-    randomise_batch_norms(&cuda);
+    randomise_batch_norms(&cpu, 11);
+    randomise_batch_norms(&cuda, 11);
     cuda.to_device(dev);
     let host = pair(64, 128, 1);
     let inputs = on(&host, dev);
@@ -211,7 +180,7 @@ fn tiny_model_matches_cpu() {
         &mut worst,
     );
     let exact = DispSegNet::preset(Preset::Tiny, 7);
-    randomise_batch_norms(&exact);
+    randomise_batch_norms(&exact, 11);
     exact.to_dtype(DType::F64);
     exact.train();
     step(&exact, &in_f64(&host));
@@ -239,18 +208,24 @@ fn tiny_model_matches_cpu() {
             exact_zeros.push(name.clone());
             continue;
         }
-        let (d, tol) = (rel_error(&ga, &gb), gradient_tolerance(&ge, &ga));
+        let (cpu_error, gpu_error) = (rel_error(&ge, &ga), rel_error(&ge, &gb));
         assert!(
-            d <= tol,
-            "gradient of {name}: CUDA differs from CPU by {d:.3e} (relative), more than {tol:.3e} (1e-3, or twice the CPU's own error against float64, at most 1e-2)"
+            cpu_error <= GRAD_CAP / 2.0,
+            "gradient of {name}: the CPU's f32 gradient is {cpu_error:.3e} from float64 (relative), more than {:e}: a CPU error",
+            GRAD_CAP / 2.0
         );
-        if d > RTOL {
+        let tol = gradient_tolerance(cpu_error);
+        let between = rel_error(&ga, &gb);
+        assert!(
+            gpu_error <= tol,
+            "gradient of {name}: CUDA is {gpu_error:.3e} from float64 (relative), more than {tol:.3e} (1e-3, or twice the CPU's own error {cpu_error:.3e}); CUDA and CPU differ by {between:.3e}"
+        );
+        if gpu_error > RTOL || between > RTOL {
             widened.push(format!(
-                "{name} {d:.2e} (CPU against float64 {:.2e})",
-                tol / 2.0
+                "{name}: CUDA {gpu_error:.2e} and CPU {cpu_error:.2e} from float64, {between:.2e} apart"
             ));
         } else {
-            worst = worst.max(d);
+            worst = worst.max(between);
         }
     }
     for ((name, a), (_, b)) in cpu.named_buffers().iter().zip(cuda.named_buffers()) {
@@ -258,7 +233,7 @@ fn tiny_model_matches_cpu() {
     }
 
     eprintln!(
-        "tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, buffers and {} of {} gradients; beyond 1e-3 but within twice the CPU's own f32 error: {widened:?}; zero in exact arithmetic, rounding-sized on both sides: {exact_zeros:?}",
+        "tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, buffers and {} of {} gradients; beyond 1e-3 from float64 or from each other, within twice the CPU's own f32 error: {widened:?}; zero in exact arithmetic, rounding-sized on both sides: {exact_zeros:?}",
         gc.len() - exact_zeros.len() - widened.len(),
         gc.len()
     );

@@ -3,10 +3,31 @@
 
 mod common;
 
-use common::{assert_close, gpu, rand, tolerance};
+use common::{assert_close, close_or_same_non_finite, gpu, largest_finite, rand, tolerance};
 use tensor::{BinaryOp, DType, Device, Tensor, UnaryOp};
 
 const DTYPES: [DType; 2] = [DType::F32, DType::F64];
+
+/// The comparison itself (no GPU needed): equal infinities are equal and
+/// leave the scale to the finite values; a different infinity, a finite
+/// value against an infinite one, or NaN against a number is a difference.
+#[test]
+fn the_comparison_takes_equal_infinities_as_equal() {
+    let (inf, nan) = (f64::INFINITY, f64::NAN);
+    assert!(close_or_same_non_finite(-inf, -inf, 0.0));
+    assert!(close_or_same_non_finite(nan, nan, 0.0));
+    assert!(!close_or_same_non_finite(inf, -inf, 1e30));
+    assert!(!close_or_same_non_finite(inf, 1.0, 1e30));
+    assert!(!close_or_same_non_finite(1.0, inf, 1e30));
+    assert!(!close_or_same_non_finite(1.0, nan, 1e30));
+    assert!(!close_or_same_non_finite(nan, 1.0, 1e30));
+    assert_eq!(largest_finite(&[-inf, 2.0, nan, -3.0]), 3.0);
+    let cpu = Tensor::from_vec(vec![-inf, 1.0, 2.0], &[3]);
+    assert_close("same infinity", &cpu, &cpu.clone(), 1e-12);
+    let off = Tensor::from_vec(vec![-inf, 1.0, 2.001], &[3]);
+    let caught = std::panic::catch_unwind(|| assert_close("off", &cpu, &off, 1e-5));
+    assert!(caught.is_err(), "a finite difference beside an infinity went unseen");
+}
 
 #[test]
 fn copies_round_trip_and_fill() {

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use dispsegnet::cli::PairsFlags;
+use dispsegnet::cli::{PairsFlags, RunFlags};
 use dispsegnet::data::pfm::read_pfm;
 use dispsegnet::data::png_io::read_disparity;
 use dispsegnet::data::{Dataset, Split};
@@ -17,7 +17,6 @@ use dispsegnet::evaluate::{evaluate, DisparityFigures, EvalReport};
 use dispsegnet::metrics::StereoMetrics;
 use dispsegnet::model::Preset;
 use dispsegnet::train::{data_root, open_split, parse_size, DataSource, TrainConfig};
-use dispsegnet::weights::load_model;
 use indicatif::{ProgressBar, ProgressStyle};
 use tensor::Tensor;
 
@@ -70,10 +69,8 @@ struct Args {
     /// Where to write the figures as JSON.
     #[arg(long, default_value = "eval.json")]
     out: PathBuf,
-    /// GPU arithmetic of f32 convolutions: fp32 (strict IEEE, the
-    /// default) or tf32 (tensor cores); overrides DISPSEGNET_TF32.
-    #[arg(long, value_enum)]
-    precision: Option<dispsegnet::settings::Precision>,
+    #[command(flatten)]
+    run: RunFlags,
 }
 
 /// `train --data`'s forms, or a plain folder (its layout guessed).
@@ -233,9 +230,7 @@ fn score_predicted(dir: &Path, ds: &dyn Dataset, n: usize, tick: &dyn Fn()) -> R
 }
 
 fn run(args: &Args) -> Result<()> {
-    if let Some(p) = args.precision {
-        p.apply();
-    }
+    args.run.apply()?;
     if args.out.is_dir() {
         bail!(
             "--out {}: is a folder; give a file name for the JSON",
@@ -271,7 +266,7 @@ fn run(args: &Args) -> Result<()> {
     );
     let report = match (&args.checkpoint, &args.predicted) {
         (Some(checkpoint), _) => {
-            let model = load_model(checkpoint, args.preset)?;
+            let model = args.run.load_model(checkpoint, args.preset)?;
             evaluate(&model, ds.as_ref(), 0..n, true, |_, _| {
                 bar.inc(1);
                 Ok(())

@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use dispsegnet::cli::PairsFlags;
+use dispsegnet::cli::{PairsFlags, RunFlags};
 use dispsegnet::data::image_file::{
     read_color, read_disparity_file, resize_area, resize_bilinear, resize_nearest, scaled_size,
 };
@@ -23,7 +23,6 @@ use dispsegnet::output::{
     write_segmentation_png, CloudSource, PlyFormat,
 };
 use dispsegnet::train::{open_split, DataSource, TrainConfig};
-use dispsegnet::weights::load_model;
 use tensor::Tensor;
 
 /// Run DispSegNet on one stereo pair, or on every pair of a data set.
@@ -73,10 +72,8 @@ struct Args {
     /// disparity PNGs, the error map and the point cloud show it.
     #[arg(long)]
     postprocess: bool,
-    /// GPU arithmetic of f32 convolutions: fp32 (strict IEEE, the
-    /// default) or tf32 (tensor cores); overrides DISPSEGNET_TF32.
-    #[arg(long, value_enum)]
-    precision: Option<dispsegnet::settings::Precision>,
+    #[command(flatten)]
+    run: RunFlags,
 }
 
 fn positive(s: &str) -> Result<f64, String> {
@@ -223,9 +220,7 @@ fn read_pair(args: &Args, left: &Path, right: &Path) -> Result<Pair> {
 }
 
 fn run(args: &Args) -> Result<()> {
-    if let Some(p) = args.precision {
-        p.apply();
-    }
+    args.run.apply()?;
     if args.out.exists() && !args.out.is_dir() {
         bail!("--out {}: exists and is not a folder", args.out.display());
     }
@@ -256,7 +251,7 @@ fn run(args: &Args) -> Result<()> {
         };
         // Read and check every input before anything is written.
         let pair = read_pair(args, left, right)?;
-        let model = load_model(&args.checkpoint, args.preset)?;
+        let model = args.run.load_model(&args.checkpoint, args.preset)?;
         let points = infer_pair(&model, args, &pair, &args.out)?;
         println!(
             "wrote {} ({points} points in points.ply)",
@@ -282,7 +277,7 @@ fn run(args: &Args) -> Result<()> {
             args.split.name()
         );
     }
-    let model = load_model(&args.checkpoint, args.preset)?;
+    let model = args.run.load_model(&args.checkpoint, args.preset)?;
     for i in 0..ds.len() {
         let s = ds.get(i)?;
         let (w, h) = (s.width, s.height);

@@ -3,6 +3,8 @@
 //! and checkpoints. (Each test file uses a part of them.)
 #![allow(dead_code)]
 
+pub mod batch_norm;
+pub mod gpu;
 pub mod mutate;
 
 use std::collections::BTreeMap;

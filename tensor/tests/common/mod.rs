@@ -51,10 +51,10 @@ pub fn assert_close(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64) {
 pub fn assert_close_elementwise(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64, floor: f64) {
     assert_eq!(cpu.shape(), gpu.shape(), "{what}: shapes differ");
     let (a, b) = (cpu.to_vec_f64(), gpu.to_vec_f64());
-    let scale = a.iter().fold(0f64, |m, x| m.max(x.abs()));
+    let scale = largest_finite(&a);
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
         assert!(
-            (x - y).abs() <= rtol * x.abs() + floor * scale,
+            close_or_same_non_finite(*x, *y, rtol * x.abs() + floor * scale),
             "{what}: element {i}: cpu {x}, cuda {y} (rtol {rtol} of the element, floor {floor} of {scale})"
         );
     }
@@ -62,17 +62,36 @@ pub fn assert_close_elementwise(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f6
 
 /// As `assert_close`, relative to at least `min_scale`: for results that
 /// are zero in exact arithmetic, where both sides hold only rounding of
-/// terms of that size.
+/// terms of that size. Non-finite values (a division by zero, say) must
+/// be the same on both sides (both NaN, or the same infinity) and do not
+/// count towards the scale, which is the largest finite magnitude.
 pub fn assert_close_scaled(what: &str, cpu: &Tensor, gpu: &Tensor, rtol: f64, min_scale: f64) {
     assert_eq!(cpu.shape(), gpu.shape(), "{what}: shapes differ");
     assert_eq!(cpu.dtype(), gpu.dtype(), "{what}: dtypes differ");
     let (a, b) = (cpu.to_vec_f64(), gpu.to_vec_f64());
-    let scale = a.iter().fold(0f64, |m, x| m.max(x.abs())).max(min_scale);
+    let scale = largest_finite(&a).max(min_scale);
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-        let same_nan = x.is_nan() && y.is_nan();
         assert!(
-            same_nan || (x - y).abs() <= rtol * scale,
+            close_or_same_non_finite(*x, *y, rtol * scale),
             "{what}: element {i}: cpu {x}, cuda {y} (rtol {rtol}, scale {scale})"
         );
+    }
+}
+
+/// The largest magnitude among the finite values of `values` (0 if none).
+pub fn largest_finite(values: &[f64]) -> f64 {
+    values
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold(0f64, |m, x| m.max(x.abs()))
+}
+
+/// `x` and `y` within `tol` of each other where `x` is finite; otherwise
+/// the same non-finite value (both NaN, or the same infinity).
+pub fn close_or_same_non_finite(x: f64, y: f64, tol: f64) -> bool {
+    if x.is_finite() {
+        (x - y).abs() <= tol
+    } else {
+        (x.is_nan() && y.is_nan()) || x == y
     }
 }

@@ -16,8 +16,11 @@
 //! f32 is strict by default: the descriptor's math type is
 //! `CUDNN_FMA_MATH`, which keeps cuDNN off TF32 tensor cores (its default
 //! math allows TF32 on Ampere and later), and only algorithms reporting FMA
-//! math are taken. With `set_allow_tf32(true)` the search starts from
-//! `CUDNN_DEFAULT_MATH` and takes whatever math the winner reports.
+//! math are taken. With `set_allow_tf32(true)` the search runs under
+//! `CUDNN_TENSOR_OP_MATH` and takes the fastest algorithm that reports
+//! tensor-op math, an FMA one only where the problem has none: left to
+//! the fastest of all, small forward problems went to FMA kernels, so that
+//! `--precision tf32` did not reach the forward convolutions.
 //!
 //! `set_cudnn_log(true)` prints each search's outcome (algorithm, math,
 //! workspace, time) on stderr.
@@ -85,6 +88,9 @@ const _: () = {
 };
 
 const FMA_MATH: u32 = sys::cudnnMathType_t::CUDNN_FMA_MATH as u32;
+const TENSOR_OP_MATH: u32 = sys::cudnnMathType_t::CUDNN_TENSOR_OP_MATH as u32;
+/// Tensor cores with f32 data converted to f16: never taken.
+const CONVERSION_MATH: u32 = sys::cudnnMathType_t::CUDNN_TENSOR_OP_MATH_ALLOW_CONVERSION as u32;
 const DETERMINISTIC: u32 = sys::cudnnDeterminism_t::CUDNN_DETERMINISTIC as u32;
 
 /// The algorithm taken for one direction of one problem.
@@ -371,6 +377,8 @@ fn search(
     let strict = dtype == DType::F32 && !tf32;
     let start_math = if strict {
         sys::cudnnMathType_t::CUDNN_FMA_MATH
+    } else if tf32 {
+        sys::cudnnMathType_t::CUDNN_TENSOR_OP_MATH
     } else {
         sys::cudnnMathType_t::CUDNN_DEFAULT_MATH
     };
@@ -475,12 +483,22 @@ fn search(
                 && r.algo < op.algorithms()
                 && r.memory <= WORKSPACE_LIMIT
                 && r.math <= FMA_MATH
+                && r.math != CONVERSION_MATH
                 && (!strict || r.math == FMA_MATH)
                 && (!deterministic || r.determinism == DETERMINISTIC)
         })
         .collect();
-    // The records come fastest first.
-    let Some(best) = usable.first() else {
+    // The records come fastest first; under TF32 the tensor-core ones go
+    // before the others.
+    let best = if tf32 {
+        usable
+            .iter()
+            .find(|r| r.math == TENSOR_OP_MATH)
+            .or(usable.first())
+    } else {
+        usable.first()
+    };
+    let Some(best) = best else {
         if settings::cudnn_log() {
             eprintln!(
                 "cuDNN {op:?} {dtype} {}: none of {found} algorithms usable; im2col path",

@@ -105,14 +105,14 @@ cp /tmp/train-cuda/validation.json "$OUT/train-validation.json" 2>/dev/null
 ckpt=$(ls /tmp/train-cuda/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
 if [ -n "$ckpt" ] && [ -x "$bin/eval" ]; then
     for d in cuda cpu; do
-        /usr/bin/time -f "eval --device $d: %e s" timeout 120 "$bin/eval" --checkpoint "$ckpt" \
+        /usr/bin/time -f "eval --device $d: %e s" timeout 120 "$bin/eval" --checkpoint "$ckpt" --data synthetic \
             --device "$d" --out "$OUT/eval-$d.json" >"$OUT/eval-$d.log" 2>&1
     done
     pair=$(ls -d runs/data/*/ 2>/dev/null | head -n 1)
     left=$(ls "$pair"/training/image_2/*.png 2>/dev/null | tail -n 1)
     [ -n "$left" ] && /usr/bin/time -f "infer --device cuda: %e s" timeout 60 "$bin/infer" \
         --checkpoint "$ckpt" --device cuda --left "$left" --right "${left/image_2/image_3}" \
-        --out "$OUT/infer-cuda" >"$OUT/infer-cuda.log" 2>&1
+        --out /tmp/infer-cuda >"$OUT/infer-cuda.log" 2>&1
 fi
 # shellcheck disable=SC2086
 wait $aloe

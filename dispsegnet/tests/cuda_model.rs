@@ -16,10 +16,13 @@
 //!   evaluation mode). Two runs each ε from the exact value may differ by
 //!   2ε, so each side is measured against float64, not against the other:
 //!   the GPU's gradient is asked to be within 1e-3 of the exact one or,
-//!   where larger, within twice the CPU's own error. (Compared with each
-//!   other, the CPU and the GPU once differed by 1.04e-2 on
-//!   `trunk.layer2.0.c.bn.bias`, a sum that cancels, with both sides about
-//!   equally far from float64: rounding, not an error of either side.)
+//!   where larger, within twice the CPU's own error.
+//! - a sum that cancels: `refine.out.bias` is the sum of ∂L/∂D over both
+//!   views' pixels, whose terms cancel (Σ|∂L/∂D| / |Σ ∂L/∂D| = 2.2e3 here),
+//!   so each term's f32 rounding is multiplied by that ratio. Measured on an
+//!   H200: CUDA 5.7e-3 and CPU 9.0e-5 from float64, while CUDA's ∂L/∂D
+//!   itself is within rounding of float64. Its bound is the triangle
+//!   inequality, |Σĝ − Σg| ≤ Σ|ĝ − g|, with the terms' errors measured.
 #![cfg(feature = "cuda")]
 
 mod support;
@@ -72,11 +75,12 @@ fn check(what: &str, cpu: &Tensor, gpu: &Tensor, worst: &mut f64) {
     *worst = worst.max(d);
 }
 
-/// Twice the most the CPU's f32 gradients may be from float64: they sit up
+/// The most the CPU's f32 gradients may be from float64 here: they sit up
 /// to 6e-3 from it on the tiny model, and f32 rounding of the weights
 /// alone moves the exact gradients by as much (the golden runner measures
-/// it: 5.9e-3); a CPU error beyond 5e-3 is a CPU bug, which must not
-/// loosen the GPU's check to match.
+/// it: 5.9e-3); a CPU error beyond 1e-2 is a CPU bug (the golden tests
+/// hold the CPU to PyTorch's own f32 error), which must not loosen the
+/// GPU's check to match.
 const GRAD_CAP: f64 = 1e-2;
 
 /// How far the GPU's gradient may be from its float64 value, given the
@@ -84,6 +88,42 @@ const GRAD_CAP: f64 = 1e-2;
 /// CPU's error where that is larger.
 fn gradient_tolerance(cpu_error: f64) -> f64 {
     RTOL.max(2.0 * cpu_error)
+}
+
+/// The parameter whose gradient is Σ ∂L/∂D over both views' pixels.
+const DISP_BIAS: &str = "refine.out.bias";
+
+/// ∂L/∂D of the training loss for both views, concatenated.
+fn disp_gradient(m: &DispSegNet, i: &LossInputs, weights: &LossWeights) -> Vec<f64> {
+    let out = m.forward(
+        &Var::constant(i.left.clone()),
+        &Var::constant(i.right.clone()),
+    );
+    let (loss, _) = total_loss(&out, i, weights);
+    autograd::grad(
+        &loss,
+        &loss.value().ones_like(),
+        &[&out.left.disp, &out.right.disp],
+    )
+    .into_iter()
+    .flat_map(|g| {
+        g.expect("the loss depends on both disparities")
+            .to_vec_f64()
+    })
+    .collect()
+}
+
+/// The most f32 rounding can move Σ ∂L/∂D, relative to its exact value:
+/// the terms' measured errors Σ|ĝ − g| (plus the f32 rounding of the sum
+/// itself, 1e-6 of Σ|ĝ|) over |Σ g|.
+fn cancelling_sum_bound(exact: &[f64], f32_terms: &[f64]) -> f64 {
+    let term_errors: f64 = exact
+        .iter()
+        .zip(f32_terms)
+        .map(|(g, h)| (g - h).abs())
+        .sum();
+    let magnitude: f64 = f32_terms.iter().map(|h| h.abs()).sum();
+    (term_errors + 1e-6 * magnitude) / exact.iter().sum::<f64>().abs()
 }
 
 fn outputs_of(o: &Outputs) -> Vec<(String, Tensor)> {
@@ -194,7 +234,7 @@ fn tiny_model_matches_cpu() {
         .iter()
         .map(|(_, p)| max_abs(&grad(p)))
         .fold(0.0, f64::max);
-    let (mut exact_zeros, mut widened) = (Vec::new(), Vec::new());
+    let (mut exact_zeros, mut widened, mut measured) = (Vec::new(), Vec::new(), Vec::new());
     for (((name, a), (_, b)), (_, e)) in gc.iter().zip(&gg).zip(&ge) {
         let (ga, gb, ge) = (grad(a), grad(b), grad(e));
         if max_abs(&ge) <= EXACT_ZERO * largest {
@@ -209,31 +249,70 @@ fn tiny_model_matches_cpu() {
             continue;
         }
         let (cpu_error, gpu_error) = (rel_error(&ge, &ga), rel_error(&ge, &gb));
-        assert!(
-            cpu_error <= GRAD_CAP / 2.0,
-            "gradient of {name}: the CPU's f32 gradient is {cpu_error:.3e} from float64 (relative), more than {:e}: a CPU error",
-            GRAD_CAP / 2.0
-        );
-        let tol = gradient_tolerance(cpu_error);
-        let between = rel_error(&ga, &gb);
-        assert!(
-            gpu_error <= tol,
-            "gradient of {name}: CUDA is {gpu_error:.3e} from float64 (relative), more than {tol:.3e} (1e-3, or twice the CPU's own error {cpu_error:.3e}); CUDA and CPU differ by {between:.3e}"
-        );
-        if gpu_error > RTOL || between > RTOL {
-            widened.push(format!(
-                "{name}: CUDA {gpu_error:.2e} and CPU {cpu_error:.2e} from float64, {between:.2e} apart"
-            ));
-        } else {
-            worst = worst.max(between);
-        }
+        measured.push((name.clone(), cpu_error, gpu_error, rel_error(&ga, &gb)));
     }
+    // Every gradient's figures first, the worst on top, so that a failure
+    // shows which side is off and by how much.
+    measured.sort_by(|a, b| b.2.total_cmp(&a.2));
+    for (name, cpu_error, gpu_error, between) in measured.iter().take(8) {
+        eprintln!("gradient of {name}: CUDA {gpu_error:.3e}, CPU {cpu_error:.3e} from float64; {between:.3e} apart");
+    }
+    // The running statistics of the one training forward, before the next.
     for ((name, a), (_, b)) in cpu.named_buffers().iter().zip(cuda.named_buffers()) {
         check(&format!("buffer {name}"), &a.get(), &b.get(), &mut worst);
     }
+    // The cancelling sum's terms: CUDA's ∂L/∂D within rounding of float64,
+    // and from their errors the most rounding can move their sum. (A second
+    // training forward: batch statistics, not the running ones, are used.)
+    let exact_terms = disp_gradient(&exact, &in_f64(&host), &weights);
+    let (cpu_terms, gpu_terms) = (
+        disp_gradient(&cpu, &host, &weights),
+        disp_gradient(&cuda, &inputs, &weights),
+    );
+    let as_tensor = |v: &[f64]| Tensor::from_vec(v.to_vec(), &[v.len()]);
+    let terms_error = rel_error(&as_tensor(&exact_terms), &as_tensor(&gpu_terms));
+    assert!(
+        terms_error <= RTOL,
+        "∂L/∂D: CUDA is {terms_error:.3e} from float64 (relative), more than {RTOL:e}"
+    );
+    let sum_bound = |terms: &[f64]| cancelling_sum_bound(&exact_terms, terms);
+    let (cpu_bound, gpu_bound) = (sum_bound(&cpu_terms), sum_bound(&gpu_terms));
+    eprintln!(
+        "{DISP_BIAS} = Σ ∂L/∂D: cancellation Σ|g| / |Σg| = {:.3e}; ∂L/∂D on CUDA {terms_error:.3e} from float64; rounding bound of the sum CUDA {gpu_bound:.3e}, CPU {cpu_bound:.3e}",
+        exact_terms.iter().map(|g| g.abs()).sum::<f64>() / exact_terms.iter().sum::<f64>().abs()
+    );
+    for (name, cpu_error, gpu_error, between) in &measured {
+        if name == DISP_BIAS {
+            for (side, error, bound) in [
+                ("CPU", cpu_error, cpu_bound),
+                ("CUDA", gpu_error, gpu_bound),
+            ] {
+                assert!(
+                    *error <= bound,
+                    "gradient of {name}: the {side}'s is {error:.3e} from float64 (relative), more than its terms' rounding allows ({bound:.3e})"
+                );
+            }
+            widened.push(name.clone());
+            continue;
+        }
+        assert!(
+            *cpu_error <= GRAD_CAP,
+            "gradient of {name}: the CPU's f32 gradient is {cpu_error:.3e} from float64 (relative), more than {GRAD_CAP:e}: a CPU error"
+        );
+        let tol = gradient_tolerance(*cpu_error);
+        assert!(
+            gpu_error <= &tol,
+            "gradient of {name}: CUDA is {gpu_error:.3e} from float64 (relative), more than {tol:.3e} (1e-3, or twice the CPU's own error {cpu_error:.3e}); CUDA and CPU differ by {between:.3e}"
+        );
+        if *gpu_error > RTOL || *between > RTOL {
+            widened.push(name.clone());
+        } else {
+            worst = worst.max(*between);
+        }
+    }
 
     eprintln!(
-        "tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, buffers and {} of {} gradients; beyond 1e-3 from float64 or from each other, within twice the CPU's own f32 error: {widened:?}; zero in exact arithmetic, rounding-sized on both sides: {exact_zeros:?}",
+        "tiny model on CUDA: worst relative difference {worst:.3e} over outputs, loss, buffers and {} of {} gradients; beyond 1e-3 from float64 or from each other, within twice the CPU's own f32 error or the bound of a cancelling sum: {widened:?}; zero in exact arithmetic, rounding-sized on both sides: {exact_zeros:?}",
         gc.len() - exact_zeros.len() - widened.len(),
         gc.len()
     );

@@ -86,7 +86,9 @@ fn the_precision_flag_reaches_the_gpus_convolutions() {
                 pb.directions(Some(dev))
                     .into_iter()
                     .zip(exact)
-                    .map(|((dir, got), (_, want))| (format!("{} {dir}", pb.name), rel_error(&got, &want)))
+                    .map(|((dir, got), (_, want))| {
+                        (format!("{} {dir}", pb.name), rel_error(&got, &want))
+                    })
                     .collect::<Vec<_>>()
             })
             .collect::<Vec<_>>()

@@ -13,8 +13,8 @@ use dispsegnet::data::{KittiDataset, Split};
 use dispsegnet::evaluate::{evaluate, model_device, predict};
 use dispsegnet::model::{DispSegNet, Preset};
 use dispsegnet::settings::Precision;
-use support::gpu::gpu;
 use support::batch_norm::randomise_batch_norms;
+use support::gpu::gpu;
 use tensor::{DType, Device, Rng, Tensor};
 
 /// The float32 rule of the golden README for the whole model's outputs.

@@ -26,7 +26,10 @@ fn the_comparison_takes_equal_infinities_as_equal() {
     assert_close("same infinity", &cpu, &cpu.clone(), 1e-12);
     let off = Tensor::from_vec(vec![-inf, 1.0, 2.001], &[3]);
     let caught = std::panic::catch_unwind(|| assert_close("off", &cpu, &off, 1e-5));
-    assert!(caught.is_err(), "a finite difference beside an infinity went unseen");
+    assert!(
+        caught.is_err(),
+        "a finite difference beside an infinity went unseen"
+    );
 }
 
 #[test]

@@ -18,9 +18,11 @@
 //! math allows TF32 on Ampere and later), and only algorithms reporting FMA
 //! math are taken. With `set_allow_tf32(true)` the search runs under
 //! `CUDNN_TENSOR_OP_MATH` and takes the fastest algorithm that reports
-//! tensor-op math, an FMA one only where the problem has none: left to
-//! the fastest of all, small forward problems went to FMA kernels, so that
-//! `--precision tf32` did not reach the forward convolutions.
+//! tensor-op math, another only where the problem has none. Left to the
+//! fastest of all, a forward convolution could go to an FMA kernel, and
+//! `--precision tf32` did not reach it: on an H200, 64 → 64 channels 3×3
+//! at 32×32, implicit GEMM (algorithm 0, reporting default math) took
+//! 0.050 ms against the tensor-op algorithm 1's 0.051 ms.
 //!
 //! `set_cudnn_log(true)` prints each search's outcome (algorithm, math,
 //! workspace, time) on stderr.

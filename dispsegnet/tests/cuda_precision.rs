@@ -1,8 +1,9 @@
 //! `--precision` reaches the GPU's convolutions: with TF32 allowed an f32
 //! convolution rounds its products to TF32 (errors near 1e-3 against
 //! float64) in each direction (forward, input and weight gradients) of a
-//! 2-D and a 3-D convolution, with FP32 it is strict (near 1e-7), and `Precision::in_effect`
-//! (what `bench-model` labels its figures with) says which. The switch is
+//! 2-D and a 3-D convolution, with FP32 it is strict (near 1e-7), and
+//! `Precision::in_effect` (what `bench-model` labels its figures with)
+//! says which. The switch is
 //! process-wide, so this file holds one test: no other test runs in its
 //! process while it flips it. Skips without a GPU.
 #![cfg(feature = "cuda")]
@@ -32,7 +33,10 @@ struct Problem {
 }
 
 impl Problem {
-    /// Sums of 576 (2-D) and 864 (3-D) products, shapes like the model's.
+    /// Sums of 1152 (2-D) and 1728 (3-D) products, large enough that
+    /// tensor cores pay in every direction (TF32 takes the fastest
+    /// algorithm but for near ties: at 64 channels and 32×32 an FMA kernel
+    /// was twice as fast for the input gradient).
     fn all(rng: &mut Rng) -> Vec<Problem> {
         let mut make = |name, x: &[usize], w: &[usize], spatial: usize| {
             let x = Tensor::randn(x, 0.0, 1.0, DType::F64, rng);
@@ -43,8 +47,8 @@ impl Problem {
             Problem { name, x, w, gy, p }
         };
         vec![
-            make("conv2d", &[1, 64, 32, 32], &[64, 64, 3, 3], 2),
-            make("conv3d", &[1, 32, 8, 16, 16], &[32, 32, 3, 3, 3], 3),
+            make("conv2d", &[2, 128, 64, 64], &[128, 128, 3, 3], 2),
+            make("conv3d", &[1, 64, 16, 32, 32], &[64, 64, 3, 3, 3], 3),
         ]
     }
 

@@ -17,12 +17,17 @@
 //! `CUDNN_FMA_MATH`, which keeps cuDNN off TF32 tensor cores (its default
 //! math allows TF32 on Ampere and later), and only algorithms reporting FMA
 //! math are taken. With `set_allow_tf32(true)` the search runs under
-//! `CUDNN_TENSOR_OP_MATH` and takes the fastest algorithm that reports
-//! tensor-op math, another only where the problem has none. Left to the
-//! fastest of all, a forward convolution could go to an FMA kernel, and
-//! `--precision tf32` did not reach it: on an H200, 64 → 64 channels 3×3
-//! at 32×32, implicit GEMM (algorithm 0, reporting default math) took
-//! 0.050 ms against the tensor-op algorithm 1's 0.051 ms.
+//! `CUDNN_TENSOR_OP_MATH` and takes the fastest algorithm, a tensor-op one
+//! where it is within 10% of the fastest (a near tie, as PyTorch's TF32
+//! switch permits tensor cores rather than requiring them). Two costs
+//! measured on an H100 set that rule. Left to the fastest of all, small
+//! forward convolutions went to FMA kernels by a hair, so that
+//! `--precision tf32` seemed not to reach them (64 → 64 channels 3×3 at
+//! 32×32: implicit GEMM, default math, 0.051 ms against the tensor-op
+//! algorithm 1's 0.054 ms). Always taking a tensor-op algorithm made the
+//! paper preset's 3-D forward convolutions at 384×1280 slower than in FP32
+//! (28 of them: 53.0 ms against 40.2 ms) and a 2-D input gradient twice as
+//! slow (0.068 ms against 0.036 ms).
 //!
 //! `set_cudnn_log(true)` prints each search's outcome (algorithm, math,
 //! workspace, time) on stderr.
@@ -91,6 +96,9 @@ const _: () = {
 
 const FMA_MATH: u32 = sys::cudnnMathType_t::CUDNN_FMA_MATH as u32;
 const TENSOR_OP_MATH: u32 = sys::cudnnMathType_t::CUDNN_TENSOR_OP_MATH as u32;
+/// How much slower than the fastest algorithm a tensor-op one may be and
+/// still be taken under TF32.
+const TENSOR_OP_MARGIN: f32 = 1.1;
 /// Tensor cores with f32 data converted to f16: never taken.
 const CONVERSION_MATH: u32 = sys::cudnnMathType_t::CUDNN_TENSOR_OP_MATH_ALLOW_CONVERSION as u32;
 const DETERMINISTIC: u32 = sys::cudnnDeterminism_t::CUDNN_DETERMINISTIC as u32;
@@ -490,15 +498,14 @@ fn search(
                 && (!deterministic || r.determinism == DETERMINISTIC)
         })
         .collect();
-    // The records come fastest first; under TF32 the tensor-core ones go
-    // before the others.
-    let best = if tf32 {
-        usable
+    // The records come fastest first; under TF32 a tensor-core one within
+    // `TENSOR_OP_MARGIN` of the fastest is taken before it.
+    let best = match (tf32, usable.first()) {
+        (true, Some(fastest)) => usable
             .iter()
-            .find(|r| r.math == TENSOR_OP_MATH)
-            .or(usable.first())
-    } else {
-        usable.first()
+            .find(|r| r.math == TENSOR_OP_MATH && r.time <= TENSOR_OP_MARGIN * fastest.time)
+            .or(Some(fastest)),
+        (_, fastest) => fastest,
     };
     let Some(best) = best else {
         if settings::cudnn_log() {

@@ -9,8 +9,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 /// writing one path never share one.
 static NEXT_TEMPORARY: AtomicU64 = AtomicU64::new(0);
 
-/// Write `bytes` to `path.tmp-<pid>-<n>` beside `path` (`n` unique within
-/// the process), sync it, rename it over `path`, and sync the folder. On
+/// Write `bytes` to `path.tmp-<host>-<pid>-<n>` beside `path` (`n` unique
+/// within the process), sync it, rename it over `path`, and sync the folder. On
 /// failure the temporary file is removed and `path` is as it was; the error
 /// keeps the I/O error's kind and its message names `path` and the stage
 /// that failed (`<path>: cannot write: renaming the temporary file: …`).
@@ -18,9 +18,9 @@ static NEXT_TEMPORARY: AtomicU64 = AtomicU64::new(0);
 /// Once the rename is done the new file is in place, so what follows
 /// cannot fail the write: the folder's sync (which makes the rename
 /// survive a power cut, and which some file systems refuse) is best
-/// effort, and so is the removal of the temporary files that killed
-/// writers of any file in the folder left (on Linux, those of processes
-/// that are no longer running).
+/// effort. Nothing else in the folder is touched: the temporary file of a
+/// killed write stays until its owner deletes it
+/// ([`remove_dead_temporaries`], in a folder the owner keeps).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     write_atomic_with(path, bytes, sync_folder)
 }
@@ -47,7 +47,11 @@ fn write_atomic_with(
         })?
         .to_string_lossy();
     let n = NEXT_TEMPORARY.fetch_add(1, Ordering::Relaxed);
-    let tmp = path.with_file_name(format!("{file_name}.tmp-{}-{n}", std::process::id()));
+    let tmp = path.with_file_name(format!(
+        "{file_name}.tmp-{}-{}-{n}",
+        this_host(),
+        std::process::id()
+    ));
     let result = (|| {
         let mut f =
             std::fs::File::create(&tmp).map_err(|e| err("creating the temporary file", e))?;
@@ -67,7 +71,6 @@ fn write_atomic_with(
         _ => Path::new("."),
     };
     let _ = sync(dir);
-    remove_stale_temporaries(dir);
     Ok(())
 }
 
@@ -80,17 +83,63 @@ fn sync_folder(dir: &Path) -> io::Result<()> {
     Ok(())
 }
 
-/// The process that wrote a temporary file `<name>.tmp-<pid>[-<n>]`.
-fn temporary_owner(name: &str) -> Option<u32> {
-    let (_, tail) = name.rsplit_once(".tmp-")?;
-    let pid = tail.split_once('-').map_or(tail, |(pid, _)| pid);
-    pid.parse().ok()
+/// This machine's name as the temporary files' names give it (its
+/// letters, digits, `.` and `-`; another character is `_`), or `host`
+/// where it cannot be read.
+fn this_host() -> String {
+    let name = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    let name: String = name
+        .trim()
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '.' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if name.is_empty() {
+        "host".into()
+    } else {
+        name
+    }
 }
 
-/// Delete the temporary files in `dir` of processes that are no longer
-/// running (a write killed before its rename). Linux only: elsewhere there
-/// is no cheap way to ask whether a process runs, and nothing is deleted.
-fn remove_stale_temporaries(dir: &Path) {
+/// A temporary file's name as [`write_atomic`] makes it: the file it
+/// was for, and the host and process that wrote it.
+#[derive(Debug, PartialEq)]
+struct Temporary<'a> {
+    target: &'a str,
+    host: &'a str,
+    pid: u32,
+}
+
+/// `name` read as `<target>.tmp-<host>-<pid>-<n>`, if it is of that form
+/// exactly.
+fn temporary(name: &str) -> Option<Temporary<'_>> {
+    let (target, tail) = name.rsplit_once(".tmp-")?;
+    let mut parts = tail.rsplitn(3, '-');
+    let (n, pid, host) = (parts.next()?, parts.next()?, parts.next()?);
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    if target.is_empty() || host.is_empty() || !digits(n) || !digits(pid) {
+        return None;
+    }
+    Some(Temporary {
+        target,
+        host,
+        pid: pid.parse().ok()?,
+    })
+}
+
+/// Delete the temporary files in `dir` that killed writes of this host
+/// left: names of [`write_atomic`]'s form exactly, for a file that
+/// `is_ours` accepts, written by a process of this host that is no
+/// longer running. Meant for a folder the caller keeps (a writer on
+/// another host, or a file of the user's, is never touched). Linux only:
+/// elsewhere there is no cheap way to ask whether a process runs, and
+/// nothing is deleted. Best effort: a file that cannot be deleted stays.
+pub fn remove_dead_temporaries(dir: &Path, is_ours: impl Fn(&str) -> bool) {
     let proc_fs = Path::new("/proc");
     if !cfg!(target_os = "linux") || !proc_fs.join("self").exists() {
         return;
@@ -98,13 +147,14 @@ fn remove_stale_temporaries(dir: &Path) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };
-    let me = std::process::id();
+    let (host, me) = (this_host(), std::process::id());
     for e in entries.flatten() {
         let name = e.file_name();
-        let Some(pid) = name.to_str().and_then(temporary_owner) else {
+        let Some(t) = name.to_str().and_then(temporary) else {
             continue;
         };
-        if pid != me && !proc_fs.join(pid.to_string()).exists() {
+        let dead = t.pid != me && !proc_fs.join(t.pid.to_string()).exists();
+        if t.host == host && dead && is_ours(t.target) {
             let _ = std::fs::remove_file(e.path());
         }
     }
@@ -201,23 +251,51 @@ mod tests {
 
     #[cfg(target_os = "linux")]
     #[test]
-    fn temporary_files_of_killed_writes_are_removed() {
+    fn dead_writers_temporaries_of_the_callers_files_are_removed() {
         let dir = scratch("killed");
         // A process that has ended: its temporary files are garbage.
         let mut child = std::process::Command::new("true").spawn().unwrap();
         let dead = child.id();
         child.wait().unwrap();
-        for name in [
-            format!("summary.json.tmp-{dead}"),
-            format!("log.jsonl.tmp-{dead}-3"),
-        ] {
+        let host = this_host();
+        let garbage = format!("step-1.bin.tmp-{host}-{dead}-3");
+        // Not the caller's file; another host's writer; this process's
+        // own write in progress; an old form without the host.
+        let kept = [
+            format!("notes.txt.tmp-{host}-{dead}-0"),
+            format!("step-2.bin.tmp-other-host-{dead}-0"),
+            format!("step-3.bin.tmp-{host}-{}-9", std::process::id()),
+            format!("step-4.bin.tmp-{dead}"),
+        ];
+        for name in kept.iter().chain([&garbage]) {
             std::fs::write(dir.join(name), b"half").unwrap();
         }
-        // A live process's (this one's) is another writer's, in progress.
-        let live = format!("curves.png.tmp-{}-999999", std::process::id());
-        std::fs::write(dir.join(&live), b"busy").unwrap();
+        remove_dead_temporaries(&dir, |target| target.starts_with("step-"));
+        let mut want: Vec<&str> = kept.iter().map(String::as_str).collect();
+        want.sort();
+        assert_eq!(entries(&dir), want);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn files_it_did_not_write_are_left_alone() {
+        let dir = scratch("others");
+        // A process that has ended, so that its number names no writer.
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let dead = child.id();
+        child.wait().unwrap();
+        // A user's file that looks like a temporary one, and a temporary
+        // of another writer (another host, or another PID namespace, on a
+        // shared folder: its number means nothing here).
+        let theirs = [format!("notes.tmp-{dead}"), format!("a.json.tmp-{dead}-0")];
+        for name in &theirs {
+            std::fs::write(dir.join(name), b"theirs").unwrap();
+        }
         write_atomic(&dir.join("summary.json"), b"{}").unwrap();
-        assert_eq!(entries(&dir), [live.as_str(), "summary.json"]);
+        let mut want: Vec<&str> = theirs.iter().map(String::as_str).collect();
+        want.push("summary.json");
+        want.sort();
+        assert_eq!(entries(&dir), want);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -232,10 +310,28 @@ mod tests {
     }
 
     #[test]
-    fn temporary_names_give_their_writer() {
-        assert_eq!(temporary_owner("a.json.tmp-123-4"), Some(123));
-        assert_eq!(temporary_owner("step-0000002.safetensors.tmp-77"), Some(77));
-        assert_eq!(temporary_owner("a.json"), None);
-        assert_eq!(temporary_owner("a.tmp-x"), None);
+    fn temporary_names_give_their_file_host_and_writer() {
+        let t = |target, host, pid| Some(Temporary { target, host, pid });
+        assert_eq!(
+            temporary("a.json.tmp-box-1-123-4"),
+            t("a.json", "box-1", 123)
+        );
+        assert_eq!(
+            temporary("step-0000002.safetensors.tmp-h.lan-77-0"),
+            t("step-0000002.safetensors", "h.lan", 77)
+        );
+        for other in [
+            "a.json",
+            "a.tmp-x",
+            "notes.tmp-2024",
+            "a.tmp-1-2",
+            "a.tmp-h-x-2",
+            ".tmp-h-1-2",
+        ] {
+            assert_eq!(temporary(other), None, "{other}");
+        }
+        // What write_atomic names its files is of that form.
+        let made = format!("x.tmp-{}-{}-0", this_host(), std::process::id());
+        assert_eq!(temporary(&made).map(|t| t.pid), Some(std::process::id()));
     }
 }

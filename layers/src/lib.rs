@@ -51,7 +51,7 @@ pub mod sequential;
 pub mod size;
 
 pub use activation::LeakyReLU;
-pub use atomic_file::write_atomic;
+pub use atomic_file::{remove_dead_temporaries, write_atomic};
 pub use autograd::Var;
 pub use checkpoint::{Checkpoint, CheckpointError, Mismatch};
 pub use conv::{Conv, Conv2d, Conv3d, ConvTranspose3d};

@@ -60,23 +60,11 @@ pub fn refuse_existing_run(out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Delete the temporary files of saves that a killed run left behind
-/// (`step-N.safetensors.tmp-PID`; see `layers::write_atomic`).
-fn remove_partial_saves(dir: &Path) -> Result<()> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return Ok(());
-    };
-    for p in entries.filter_map(|e| e.ok().map(|e| e.path())) {
-        let partial = p
-            .file_name()
-            .and_then(|n| n.to_str())
-            .is_some_and(|n| n.starts_with("step-") && n.contains(".safetensors.tmp-"));
-        if partial {
-            std::fs::remove_file(&p)
-                .with_context(|| format!("{}: cannot delete a partial save", p.display()))?;
-        }
-    }
-    Ok(())
+/// Delete the temporary files of saves that killed runs of this host
+/// left behind (`step-N.safetensors.tmp-<host>-<pid>-<n>`, see
+/// `layers::write_atomic`); a live writer's stay.
+fn remove_partial_saves(dir: &Path) {
+    layers::remove_dead_temporaries(dir, |target| file_step(Path::new(target)).is_some());
 }
 
 /// Save after `step` steps, recording `extra_terms` (the run's extra loss
@@ -101,7 +89,7 @@ pub fn save(
     let extra: BTreeMap<&str, f64> = extra_terms.iter().collect();
     meta.insert(EXTRA_TERMS_KEY.to_string(), serde_json::to_string(&extra)?);
     checkpoint::save(&path, model, Some(adam), &meta)?;
-    remove_partial_saves(&dir)?;
+    remove_partial_saves(&dir);
     let all = list(out);
     for (_, old) in all
         .iter()
@@ -319,6 +307,29 @@ mod tests {
             changed[0].contains("--no-refine") && changed[0].contains("L_ref"),
             "{changed:?}"
         );
+    }
+
+    #[test]
+    fn a_live_writers_partial_save_is_left_alone() {
+        let out = std::env::temp_dir().join(format!("dsn-live-save-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        std::fs::create_dir_all(folder(&out)).unwrap();
+        // Another process, still running, in the middle of its save.
+        let mut writer = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .unwrap();
+        let partial = folder(&out).join(format!("step-0000001.safetensors.tmp-{}-0", writer.id()));
+        std::fs::write(&partial, b"half").unwrap();
+        let cfg = TrainConfig::default();
+        let model = crate::model::DispSegNet::preset(cfg.preset, 0);
+        let adam = super::super::replicas::optimizer(&cfg, &model);
+        save(&out, &model, &adam, &cfg, &LossWeights::empty(), 2).unwrap();
+        let kept = partial.is_file();
+        writer.kill().unwrap();
+        writer.wait().unwrap();
+        std::fs::remove_dir_all(&out).unwrap();
+        assert!(kept, "a live writer's partial save was deleted");
     }
 
     #[test]

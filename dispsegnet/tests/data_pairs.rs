@@ -146,8 +146,9 @@ fn eight_bit_ground_truth_needs_its_scale() {
     png(&d.join("left/p.png"), 8, 4, 1);
     png(&d.join("right/p.png"), 8, 4, 2);
     write_gray8(&d.join("disp/p.png"), &[40; 32], 8, 4).unwrap();
-    let ds = open(&d, Split::All).unwrap();
-    let e = ds.get(0).unwrap_err().to_string();
+    // Refused when the folder is opened (the PNG header gives the bit
+    // depth), before a run writes anything.
+    let e = open(&d, Split::All).expect_err("refused at opening");
     assert!(
         e.contains("disp/p.png") && e.contains("--disp-scale"),
         "{e}"

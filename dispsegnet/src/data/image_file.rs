@@ -10,7 +10,7 @@ use std::path::Path;
 
 use image::ImageFormat;
 
-use super::pfm::read_pfm_disparity;
+use super::pfm::{pfm_size, read_pfm_disparity};
 use super::png_io::{read_gray16, read_gray8, read_rgb8, Image};
 use super::DataError;
 
@@ -21,10 +21,15 @@ const JPEG: &[u8] = &[0xff, 0xd8, 0xff];
 pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
 fn first_bytes(path: &Path) -> Result<Vec<u8>, DataError> {
+    first_bytes_n(path, 16)
+}
+
+/// The first `n` bytes of a file (fewer if it is shorter).
+fn first_bytes_n(path: &Path, n: u64) -> Result<Vec<u8>, DataError> {
     let mut f = std::fs::File::open(path).map_err(|e| DataError::io(path, e))?;
-    let mut buf = Vec::with_capacity(16);
+    let mut buf = Vec::with_capacity(n as usize);
     f.by_ref()
-        .take(16)
+        .take(n)
         .read_to_end(&mut buf)
         .map_err(|e| DataError::io(path, e))?;
     Ok(buf)
@@ -65,8 +70,7 @@ pub fn read_color(path: &Path) -> Result<Image<u8>, DataError> {
 /// Width and height of a PNG, JPEG or PFM file, from its header.
 pub fn dimensions(path: &Path) -> Result<(usize, usize), DataError> {
     if is_pfm(path) {
-        let d = read_pfm_disparity(path)?;
-        return Ok((d.width, d.height));
+        return pfm_size(path);
     }
     let head = first_bytes(path)?;
     let format = if head.starts_with(PNG) {
@@ -91,6 +95,30 @@ fn is_pfm(path: &Path) -> bool {
         .is_some_and(|e| e.eq_ignore_ascii_case("pfm"))
 }
 
+/// An 8-bit disparity map read without its scale.
+fn needs_disp_scale(path: &Path) -> DataError {
+    DataError::Invalid(format!(
+        "{}: an 8-bit disparity map: give --disp-scale S, its value per pixel of \
+         disparity (1 if the values are pixels; 16-bit maps are read as KITTI's, value/256)",
+        path.display()
+    ))
+}
+
+/// Refuses, from the file's header alone, a disparity map that
+/// [`read_disparity_file`] would refuse for want of `scale_8bit`: an
+/// 8-bit greyscale PNG without its scale.
+pub fn check_disparity_depth(path: &Path, scale_8bit: Option<f64>) -> Result<(), DataError> {
+    let head = first_bytes_n(path, 26)?;
+    // The PNG signature, IHDR's length and name, width, height, then its
+    // bit depth (byte 24) and colour type (byte 25; 0: greyscale).
+    let eight_bit_grey =
+        head.starts_with(PNG) && head.len() == 26 && head[24] == 8 && head[25] == 0;
+    if eight_bit_grey && scale_8bit.is_none() {
+        return Err(needs_disp_scale(path));
+    }
+    Ok(())
+}
+
 /// Reads a disparity map in pixels, 0 = no ground truth: a `.pfm` file
 /// (Middlebury: +∞ unknown), a 16-bit PNG (KITTI: value / 256), or an 8-bit
 /// PNG when `scale_8bit` gives its values per pixel of disparity (value /
@@ -107,11 +135,7 @@ pub fn read_disparity_file(path: &Path, scale_8bit: Option<f64>) -> Result<Image
         }),
         Err(DataError::WrongDepth { found, .. }) if found == "8-bit greyscale" => {
             let Some(scale) = scale_8bit else {
-                return Err(DataError::Invalid(format!(
-                    "{}: an 8-bit disparity map: give --disp-scale S, its value per pixel of \
-                     disparity (1 if the values are pixels; 16-bit maps are read as KITTI's, value/256)",
-                    path.display()
-                )));
+                return Err(needs_disp_scale(path));
             };
             let img = read_gray8(path)?;
             Ok(Image {

@@ -24,7 +24,8 @@
 //! folder is opened, so that a bad folder fails before training starts, with
 //! one error naming the file: a left image without its right one (or the
 //! reverse), a pair of two sizes, ground truth of another size, a missing
-//! ground-truth file, a folder without pairs.
+//! ground-truth file, an 8-bit ground truth without its scale, a folder
+//! without pairs.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -32,8 +33,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::image_file::{
-    dimensions, read_color, read_disparity_file, resize_area, resize_disparity, scaled_size,
-    IMAGE_EXTENSIONS,
+    check_disparity_depth, dimensions, read_color, read_disparity_file, resize_area,
+    resize_disparity, scaled_size, IMAGE_EXTENSIONS,
 };
 use super::{rgb8_to_chw, DataError, Dataset, Split, StereoSample};
 
@@ -307,21 +308,32 @@ fn find_pairs(dir: &Path) -> Result<(Layout, Vec<PairFiles>), DataError> {
 
 /// The sizes of a pair's files must agree (read from their headers).
 fn check_sizes(p: &PairFiles) -> Result<(), DataError> {
-    let (w, h) = dimensions(&p.left)?;
-    for other in std::iter::once(&p.right).chain(&p.disp) {
-        let (ow, oh) = dimensions(other)?;
-        if (ow, oh) != (w, h) {
-            return Err(DataError::SizeMismatch {
-                path: other.clone(),
-                found_w: ow,
-                found_h: oh,
-                reference: p.left.clone(),
-                ref_w: w,
-                ref_h: h,
-            });
-        }
+    let others = std::iter::once(&p.right)
+        .chain(&p.disp)
+        .map(|o| Ok((o, dimensions(o)?)))
+        .collect::<Result<Vec<_>, DataError>>()?;
+    same_size(&p.left, dimensions(&p.left)?, others)
+}
+
+/// Each of `others` (a file of the pair and its width and height) must
+/// have the size of the left image `left`, `(w, h)`; the first that has
+/// not is named.
+fn same_size<'a>(
+    left: &Path,
+    (w, h): (usize, usize),
+    others: impl IntoIterator<Item = (&'a PathBuf, (usize, usize))>,
+) -> Result<(), DataError> {
+    match others.into_iter().find(|(_, size)| *size != (w, h)) {
+        Some((path, (ow, oh))) => Err(DataError::SizeMismatch {
+            path: path.clone(),
+            found_w: ow,
+            found_h: oh,
+            reference: left.to_path_buf(),
+            ref_w: w,
+            ref_h: h,
+        }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// A folder of a user's stereo pairs.
@@ -359,6 +371,9 @@ impl PairsDataset {
         let (layout, all) = find_pairs(&src.dir)?;
         for p in &all {
             check_sizes(p)?;
+            if let Some(d) = &p.disp {
+                check_disparity_depth(d, src.disp_scale)?;
+            }
         }
         let n = all.len();
         let names: BTreeSet<&str> = all.iter().map(|p| p.name.as_str()).collect();
@@ -450,23 +465,12 @@ impl Dataset for PairsDataset {
         // The headers agreed when the folder was opened; the files may have
         // changed since.
         let (w, h) = (left.width, left.height);
-        let sizes = [(right.width, right.height, &f.right)].into_iter().chain(
+        let sizes = std::iter::once((&f.right, (right.width, right.height))).chain(
             disp.as_ref()
                 .zip(f.disp.as_ref())
-                .map(|(d, p)| (d.width, d.height, p)),
+                .map(|(d, p)| (p, (d.width, d.height))),
         );
-        for (ow, oh, path) in sizes {
-            if (ow, oh) != (w, h) {
-                return Err(DataError::SizeMismatch {
-                    path: path.clone(),
-                    found_w: ow,
-                    found_h: oh,
-                    reference: f.left.clone(),
-                    ref_w: w,
-                    ref_h: h,
-                });
-            }
-        }
+        same_size(&f.left, (w, h), sizes)?;
         if f.scale != 1.0 {
             let (nw, nh) = scaled_size(w, h, f.scale);
             left = resize_area(&left, 3, nw, nh);

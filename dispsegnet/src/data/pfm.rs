@@ -56,11 +56,19 @@ fn header(bytes: &[u8], path: &Path) -> Result<(Vec<String>, usize), DataError> 
     Ok((tokens, i + 1))
 }
 
-/// Reads a PFM file: width, height and `channels` (1 or 3) floats per
-/// pixel, interleaved, rows top to bottom.
-pub fn read_pfm(path: &Path) -> Result<(Image<f32>, usize), DataError> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    let (t, data_start) = header(&bytes, path)?;
+/// What a PFM header says: channels (1 or 3), width, height, the scale
+/// (its sign the byte order) and where the data starts.
+struct Header {
+    channels: usize,
+    width: usize,
+    height: usize,
+    scale: f32,
+    data_start: usize,
+}
+
+/// The header at the start of `bytes`, checked.
+fn parse_header(bytes: &[u8], path: &Path) -> Result<Header, DataError> {
+    let (t, data_start) = header(bytes, path)?;
     let channels = match t[0].as_str() {
         "Pf" => 1,
         "PF" => 3,
@@ -80,12 +88,44 @@ pub fn read_pfm(path: &Path) -> Result<(Image<f32>, usize), DataError> {
             )),
         }
     };
-    let (w, h) = (dim(&t[1], "width")?, dim(&t[2], "height")?);
+    let (width, height) = (dim(&t[1], "width")?, dim(&t[2], "height")?);
     let scale: f32 = t[3]
         .parse()
         .ok()
         .filter(|s: &f32| s.is_finite() && *s != 0.0)
         .ok_or_else(|| bad(path, format!("scale '{}' is not a non-zero number", t[3])))?;
+    Ok(Header {
+        channels,
+        width,
+        height,
+        scale,
+        data_start,
+    })
+}
+
+/// Width and height of a PFM file, from its header alone.
+pub fn pfm_size(path: &Path) -> Result<(usize, usize), DataError> {
+    use std::io::Read;
+    // The header's four tokens are at most 33 bytes each.
+    let mut head = Vec::with_capacity(256);
+    std::fs::File::open(path)
+        .and_then(|f| f.take(256).read_to_end(&mut head))
+        .map_err(|e| DataError::io(path, e))?;
+    let h = parse_header(&head, path)?;
+    Ok((h.width, h.height))
+}
+
+/// Reads a PFM file: width, height and `channels` (1 or 3) floats per
+/// pixel, interleaved, rows top to bottom.
+pub fn read_pfm(path: &Path) -> Result<(Image<f32>, usize), DataError> {
+    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+    let Header {
+        channels,
+        width: w,
+        height: h,
+        scale,
+        data_start,
+    } = parse_header(&bytes, path)?;
     let n = w
         .checked_mul(h)
         .and_then(|n| n.checked_mul(channels))
@@ -192,6 +232,23 @@ mod tests {
         assert_eq!(f32::from_le_bytes(data[..4].try_into().unwrap()), 0.25);
         let disp = read_pfm_disparity(&p).unwrap();
         assert_eq!(disp.data, vec![1.5, 2.0, 0.0, 0.25, 0.0, 7.0]);
+    }
+
+    #[test]
+    fn the_size_comes_from_the_header_alone() {
+        // A header of a 3000×2000 map with 8 bytes of its 24 MB of data:
+        // the size reads, the map does not.
+        let d = scratch("size");
+        let p = d.join("big.pfm");
+        std::fs::write(&p, b"Pf\n3000 2000\n-1.0\n\0\0\0\0\0\0\0\0").unwrap();
+        assert_eq!(pfm_size(&p).unwrap(), (3000, 2000));
+        assert!(read_pfm(&p).is_err());
+        let bad = d.join("bad.pfm");
+        std::fs::write(&bad, b"Pf\n3000 0\n-1.0\n\0").unwrap();
+        assert!(pfm_size(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("height '0'"));
     }
 
     #[test]

@@ -1,13 +1,17 @@
 //! The folder of a run's data: the generated set, made once under
 //! `--synth-dir` and reused, or the folder the user gave.
 //!
-//! A generated set is trusted only if its `COMPLETE` marker records the
-//! generator version and the settings that made it: the folder's name
-//! gives the settings, but not the generator, and another generator makes
-//! other scenes from the same flags. A set of another generator (or of an
-//! older build, whose marker is empty) is made again, saying why.
+//! A generated set's folder is named by the generator version and the
+//! settings that made it (`synthetic-g2-128x256-n200-seed0`), so a build
+//! of another generator makes its own beside it and never rewrites a set
+//! a process of another build may be reading. A set is generated in a
+//! folder of its own and renamed into place whole, its `COMPLETE` marker
+//! (which records the version and settings) written last: processes that
+//! find no set at once each generate one, the first rename wins and the
+//! others use it. A set whose marker disagrees with its name is refused.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -56,11 +60,12 @@ pub fn data_root(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
     })
 }
 
-/// The folder a generated set of `cfg`'s settings lives in.
+/// The folder a generated set of `cfg`'s settings and this build's
+/// generator lives in.
 pub fn synthetic_dir(cfg: &TrainConfig) -> PathBuf {
     let (h, w) = cfg.synth_size;
     cfg.synth_dir.join(format!(
-        "synthetic-{h}x{w}-n{}-seed{}",
+        "synthetic-g{GENERATOR_VERSION}-{h}x{w}-n{}-seed{}",
         cfg.synth_count,
         cfg.scene_seed()
     ))
@@ -87,6 +92,9 @@ fn stale(marker: &Path, want: &Marker) -> Option<String> {
     }
 }
 
+/// Numbers the folders this process generates sets in.
+static NEXT_GENERATION: AtomicU64 = AtomicU64::new(0);
+
 /// Generate the synthetic set once; later runs with the same settings and
 /// generator reuse it.
 fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
@@ -94,22 +102,45 @@ fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
     let training = dir.join("training");
     let marker = dir.join(MARKER);
     let want = Marker::of(cfg);
+    let made = || marker.exists() && stale(&marker, &want).is_none();
     if marker.exists() {
-        match stale(&marker, &want) {
-            None => return Ok(training),
-            Some(why) => {
-                eprintln!(
-                    "note: {}: {why}; generating its {} pairs again",
-                    dir.display(),
-                    cfg.synth_count
-                );
-                // A kill during the regeneration must not leave a marker.
-                std::fs::remove_file(&marker).with_context(|| {
-                    format!("{}: cannot remove the stale marker", marker.display())
-                })?;
-            }
+        return match stale(&marker, &want) {
+            None => Ok(training),
+            Some(why) => bail!(
+                "{}: {why}; delete the folder to generate it again",
+                dir.display()
+            ),
+        };
+    }
+    let name = dir.file_name().expect("a set's folder has a name");
+    let n = NEXT_GENERATION.fetch_add(1, Ordering::Relaxed);
+    let scratch = cfg.synth_dir.join(format!(
+        ".{}.tmp-{}-{n}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let generated = generate(cfg, &scratch, &want, quiet);
+    let placed = generated.and_then(|()| {
+        std::fs::rename(&scratch, &dir).with_context(|| {
+            format!(
+                "{}: cannot move the generated set into place from {}",
+                dir.display(),
+                scratch.display()
+            )
+        })
+    });
+    if placed.is_err() {
+        let _ = std::fs::remove_dir_all(&scratch);
+        // Another process put its set there first: that one is used.
+        if !made() {
+            placed?;
         }
     }
+    Ok(training)
+}
+
+/// Write the set of `cfg` into `dir`, its marker `want` last.
+fn generate(cfg: &TrainConfig, dir: &Path, want: &Marker, quiet: bool) -> Result<()> {
     let (h, w) = cfg.synth_size;
     let synth = SynthConfig::new(h, w);
     let bar = if quiet {
@@ -123,12 +154,12 @@ fn synthetic_folder(cfg: &TrainConfig, quiet: bool) -> Result<PathBuf> {
         )
         .expect("valid template"),
     );
-    write_dataset(&dir, &synth, cfg.synth_count, cfg.scene_seed(), &|| {
+    write_dataset(dir, &synth, cfg.synth_count, cfg.scene_seed(), &|| {
         bar.inc(1)
     })?;
     bar.finish_and_clear();
-    layers::write_atomic(&marker, serde_json::to_string(&want)?.as_bytes())?;
-    Ok(training)
+    layers::write_atomic(&dir.join(MARKER), serde_json::to_string(want)?.as_bytes())?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -406,10 +406,24 @@ mod fingerprint {
     #[test]
     fn the_generator_makes_the_pairs_of_its_version() {
         let p = generate(&SynthConfig::new(32, 64), 3, 1);
-        let got = fnv(p.left.iter().chain(&p.right).chain(&p.labels_left).copied());
+        // Everything a set holds: the images, both views' labels and the
+        // ground truth `eval` scores against (its bits).
+        let disp = p
+            .disp_occ
+            .iter()
+            .chain(&p.disp_noc)
+            .flat_map(|v| v.to_le_bytes());
+        let got = fnv(p
+            .left
+            .iter()
+            .chain(&p.right)
+            .chain(&p.labels_left)
+            .chain(&p.labels_right)
+            .copied()
+            .chain(disp));
         assert_eq!(
             (GENERATOR_VERSION, got),
-            (2, 0xd5ab_b991_2f7c_f426),
+            (2, 0x9dcb_20cf_6c28_1c7f),
             "the generator makes other pairs than version {GENERATOR_VERSION}'s: raise \
              GENERATOR_VERSION and record the new fingerprint here"
         );

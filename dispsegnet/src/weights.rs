@@ -7,8 +7,7 @@ use anyhow::{bail, Result};
 use layers::checkpoint::Checkpoint;
 
 use crate::model::{DispSegNet, ModelConfig, Preset};
-use crate::train::checkpoints::{CONFIG_KEY, PRESET_KEY};
-use crate::train::TrainConfig;
+use crate::train::checkpoints::{saved_run, PRESET_KEY};
 
 /// Load `path` into a new network. The preset comes from the checkpoint's
 /// metadata where `train` wrote it, else from `preset`, else from the
@@ -41,13 +40,14 @@ pub fn load_model(path: &Path, preset: Option<Preset>) -> Result<DispSegNet> {
             .find(|p| ModelConfig::preset(*p).width == width)
     });
     let preset = stored.or(preset).or(guessed).unwrap_or(Preset::Tiny);
-    // A run trained without the refinement stage has no `refine.*` tensors.
-    let config: ModelConfig = match meta
-        .get(CONFIG_KEY)
-        .map(|c| serde_json::from_str::<TrainConfig>(c))
-    {
-        Some(Ok(c)) => c.model_config(),
-        _ => {
+    // The run's settings give its network (a run trained without the
+    // refinement stage has no `refine.*` tensors); without them, the
+    // tensors tell.
+    let saved = saved_run(&meta)
+        .map_err(|why| anyhow::anyhow!("{}: its settings cannot be read: {why}", path.display()))?;
+    let config: ModelConfig = match saved {
+        Some(run) => run.config.model_config(),
+        None => {
             let mut c = ModelConfig::preset(preset);
             c.refine = ckpt.names().any(|n| n.starts_with("refine."));
             c

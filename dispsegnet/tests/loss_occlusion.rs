@@ -54,28 +54,32 @@ fn with_nothing_masked_it_is_the_photometric_loss() {
 
 #[test]
 fn masked_pixels_do_not_count() {
-    // Two images equal on the right half, different on the left: masking
-    // the left half (and the column next to it, for the windows) leaves 0.
-    let (h, w) = (6, 12);
+    // Two images that differ only in a hole in the middle, masked: 0 is
+    // left only if every SSIM window touching the hole is dropped (the
+    // 3×3 erosion) and every horizontal and vertical difference with one
+    // end in it (the products of neighbouring mask values): the mask is 1
+    // left of and above the hole, where a difference or window reaches
+    // into it.
+    let (h, w) = (9, 12);
+    let hole = |y: usize, x: usize| (3..6).contains(&y) && (5..8).contains(&x);
     let a = rand(&[1, 3, h, w], -1.0, 1.0, 3);
     let mut bv = a.to_vec_f64();
-    let mut mv = vec![1.0; h * w];
     for c in 0..3 {
         for y in 0..h {
-            for x in 0..6 {
-                bv[(c * h + y) * w + x] = -bv[(c * h + y) * w + x];
-                mv[y * w + x] = 0.0;
+            for x in 0..w {
+                if hole(y, x) {
+                    bv[(c * h + y) * w + x] = -bv[(c * h + y) * w + x];
+                }
             }
         }
     }
-    for y in 0..h {
-        mv[y * w + 6] = 0.0;
-    }
+    let mv: Vec<f64> = (0..h * w).map(|i| f64::from(!hole(i / w, i % w))).collect();
     let b = Tensor::from_vec(bv, &[1, 3, h, w]);
     let mask = Tensor::from_vec(mv, &[1, 1, h, w]);
     let (va, vb) = (Var::constant(a), Var::constant(b));
-    assert!(masked_photometric(&va, &vb, &mask).value().item().abs() < 1e-12);
-    assert!(photometric(&va, &vb).value().item() > 0.1);
+    let masked = masked_photometric(&va, &vb, &mask).value().item();
+    assert!(masked.abs() < 1e-12, "{masked}");
+    assert!(photometric(&va, &vb).value().item() > 0.01);
 }
 
 #[test]
@@ -101,37 +105,90 @@ fn gradcheck_through_the_warp_into_the_disparity() {
 }
 
 #[test]
-fn the_option_replaces_the_photometric_terms_at_their_weights() {
-    use dispsegnet::loss::{LossSet, OccludedPhotometric, TableTerm};
-    use dispsegnet::train::WeightConfig;
-    let w = WeightConfig::default();
-    let (kept, extra) = OccludedPhotometric::replacing(&LossSet::all(), &w).unwrap();
-    assert!(
-        !kept.contains(TableTerm::InitPhotometric) && !kept.contains(TableTerm::RefPhotometric)
-    );
-    assert_eq!(kept.iter().count(), 5);
-    let weights = extra.weights();
+fn the_option_stands_for_the_photometric_terms_at_their_weights() {
+    use dispsegnet::loss::{OccludedPhotometric, TableTerm};
+    use dispsegnet::train::TrainConfig;
+    let cfg = TrainConfig {
+        occlusion_mask: true,
+        ..TrainConfig::default()
+    };
+    let weights = cfg.loss().unwrap().weights();
     let names: Vec<&str> = weights.iter().map(|(n, _)| n).collect();
-    assert_eq!(
-        names,
-        [
+    assert!(
+        !names.iter().any(|n| n.contains(".photometric.")),
+        "{names:?}"
+    );
+    assert_eq!(names.len(), 14);
+    for (name, w, table) in [
+        (
             "init.occluded_photometric.left",
-            "init.occluded_photometric.right",
-            "ref.occluded_photometric.left",
-            "ref.occluded_photometric.right"
-        ]
-    );
+            0.3 * 0.8,
+            TableTerm::InitPhotometric,
+        ),
+        (
+            "ref.occluded_photometric.right",
+            0.7 * 0.8,
+            TableTerm::RefPhotometric,
+        ),
+    ] {
+        assert_eq!(weights.get(name), Some(w), "{name}");
+        assert_eq!(OccludedPhotometric::stands_for(name), Some(table));
+    }
     assert_eq!(
-        weights.get("init.occluded_photometric.left"),
-        Some(0.3 * 0.8)
-    );
-    assert_eq!(
-        weights.get("ref.occluded_photometric.right"),
-        Some(0.7 * 0.8)
+        OccludedPhotometric::stands_for("ref.photometric.left"),
+        None
     );
     // A run without ref.p gets no refined term.
-    let (_, extra) = OccludedPhotometric::replacing(&"init.p,init.c".parse().unwrap(), &w).unwrap();
-    assert_eq!(extra.names().count(), 2);
+    let init_only =
+        OccludedPhotometric::standing_for(&"init.p,init.c".parse().unwrap(), &cfg.weights).unwrap();
+    assert_eq!(init_only.names().count(), 2);
+}
+
+/// Each view's term of a stage on the network equals the masked loss of
+/// that view against the other warped into it (left: the right image at
+/// −D_L; right: the left image at +D_R), under that view's mask.
+#[test]
+fn on_the_network_each_view_is_its_own_masked_reconstruction() {
+    use dispsegnet::loss::{LossCache, LossInputs, LossTerm, OccludedPhotometric, Stage};
+    use dispsegnet::model::{DispSegNet, Preset};
+    use tensor::View;
+    let model = DispSegNet::preset(Preset::Tiny, 1);
+    let (l, r) = (
+        rand(&[1, 3, 64, 128], -1.0, 1.0, 9).to_dtype(DType::F32),
+        rand(&[1, 3, 64, 128], -1.0, 1.0, 10).to_dtype(DType::F32),
+    );
+    let out = model.forward(&Var::constant(l.clone()), &Var::constant(r.clone()));
+    let batch = LossInputs {
+        left: l.clone(),
+        right: r.clone(),
+        labels: None,
+    };
+    let (dl, dr) = (&out.left.disp, &out.right.disp);
+    let expect = |image: &Tensor, other: &Tensor, d: &Var, d_other: &Var, sign: f64| {
+        let mask = occlusion_mask(&d.value(), &d_other.value(), sign, 2.0);
+        masked_photometric(
+            &Var::constant(image.clone()),
+            &Var::constant(other.clone()).warp(d, sign),
+            &mask,
+        )
+        .value()
+        .item()
+    };
+    for (view, want) in [
+        (View::Left, expect(&l, &r, dl, dr, -1.0)),
+        (View::Right, expect(&r, &l, dr, dl, 1.0)),
+    ] {
+        let term = OccludedPhotometric::new(Stage::Refined, view);
+        let got = term
+            .compute(&out, &batch, &mut LossCache::default())
+            .value()
+            .item();
+        assert!((got - want).abs() < 1e-6, "{view:?}: {got} vs {want}");
+    }
+    // The two views differ, so a term of one view computed as the other's
+    // would show.
+    let (left, right) = (expect(&l, &r, dl, dr, -1.0), expect(&r, &l, dr, dl, 1.0));
+    assert!((left - right).abs() > 1e-4, "{left} vs {right}");
 }
 
 #[test]

@@ -15,7 +15,17 @@ use support::{assert_refused, run, stderr, temp_dir, tiny_kitti};
 /// first `n` of `count` generated 64×128 scenes; returns it and the
 /// KITTI-layout folder they came from.
 fn jpeg_pairs(root: &Path, count: usize, n: usize) -> (PathBuf, PathBuf) {
-    let kitti = tiny_kitti(&root.join("generated"), count, 64, 128);
+    jpeg_pairs_of(root, count, n, (64, 128))
+}
+
+/// `jpeg_pairs` of scenes of `h × w`.
+fn jpeg_pairs_of(
+    root: &Path,
+    count: usize,
+    n: usize,
+    (h, w): (usize, usize),
+) -> (PathBuf, PathBuf) {
+    let kitti = tiny_kitti(&root.join("generated"), count, h, w);
     let pairs = root.join("pairs");
     for sub in ["left", "right", "disp"] {
         std::fs::create_dir_all(pairs.join(sub)).unwrap();
@@ -213,6 +223,33 @@ fn train_on_jpeg_pairs_then_infer_on_a_new_pair() {
         !log.contains("\"ref.photometric.left\""),
         "the plain term is replaced"
     );
+}
+
+#[test]
+fn a_run_on_pairs_at_half_size_resumes_exactly_with_its_options() {
+    // Pairs of 128×256 read at half size, with a validation pair named
+    // (not the default last fifth): a resume that lost either option
+    // would train on other pairs, or refuse.
+    let dir = temp_dir("pairs-resume");
+    jpeg_pairs_of(&dir.join("work"), 5, 5, (128, 256));
+    support::resume::resumes_are_exact(
+        &dir,
+        &[
+            "--data",
+            "pairs:pairs",
+            "--scale",
+            "0.5",
+            "--val",
+            "000001_10",
+        ],
+        &[
+            &[],
+            &["--scale", "0.5"],
+            &["--val", "000001_10"],
+            &["--data", "pairs:../work/pairs"],
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -5,11 +5,8 @@
 
 mod support;
 
-use std::path::Path;
-use std::process::Command;
-
-use dispsegnet::train::log::Record;
-use support::{checkpoint_tensors, exe, run, small_train, stderr, temp_dir};
+use support::resume::{resumes_are_exact, small_relative, step_terms, train_in};
+use support::{run, small_train, stderr, temp_dir};
 
 #[test]
 fn a_run_resumed_from_its_final_checkpoint_reports_no_speed_of_zero() {
@@ -38,38 +35,12 @@ fn a_run_resumed_from_its_final_checkpoint_reports_no_speed_of_zero() {
 #[test]
 fn resume_alone_continues_the_run_in_its_folder_with_its_settings() {
     let dir = temp_dir("resume-alone");
-    let (out, data) = (dir.join("run"), dir.join("data"));
     // Flags unlike the defaults, so that a resume that took the defaults
-    // would differ: another crop, rate, seed, loss terms and data size.
+    // would differ: another rate, seed and loss terms; resumed from
+    // another working folder with no flag but --resume (and --quiet).
     let more = ["--lr", "0.002", "--seed", "3", "--no-smoothness"];
-    let o = run("train", &small_train(&out, &data, "4", ["2", "2"], &more));
-    assert!(o.status.success(), "{}", stderr(&o));
+    let out = resumes_are_exact(&dir, &more, &[&[]]);
     let last = out.join("checkpoints/step-0000004.safetensors");
-    let straight = checkpoint_tensors(&last);
-    let losses = step_losses(&out);
-
-    // From another working folder, with no flag but --resume (and --quiet).
-    let cwd = dir.join("elsewhere");
-    std::fs::create_dir_all(&cwd).unwrap();
-    let mid = out.join("checkpoints/step-0000002.safetensors");
-    let o = Command::new(exe("train"))
-        .args(["--resume", mid.to_str().unwrap(), "--quiet"])
-        .current_dir(&cwd)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
-    assert_eq!(
-        std::fs::read_dir(&cwd).unwrap().count(),
-        0,
-        "the resume wrote into the working folder"
-    );
-    assert_resumed_equals_straight_tensors(&straight, &last);
-    assert_eq!(
-        step_losses(&out),
-        losses,
-        "the resumed log differs from the uninterrupted run's"
-    );
 
     // A flag given replaces the checkpoint's value: two more steps; one
     // that shapes learning is warned of.
@@ -113,25 +84,74 @@ fn resume_alone_continues_the_run_in_its_folder_with_its_settings() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The checkpoint at `path` holds `want`'s tensors, bit for bit.
-#[track_caller]
-fn assert_resumed_equals_straight_tensors(want: &[(String, Vec<f64>)], path: &Path) {
-    let got = checkpoint_tensors(path);
-    assert_eq!(got.len(), want.len());
-    for ((na, va), (nb, vb)) in want.iter().zip(&got) {
-        assert_eq!(na, nb);
-        assert!(va == vb, "{na} differs from the uninterrupted run's");
+#[test]
+fn a_run_with_the_occlusion_mask_resumes_exactly_from_its_checkpoint_alone() {
+    let dir = temp_dir("resume-occlusion");
+    let out = resumes_are_exact(&dir, &["--occlusion-mask"], &[&[], &["--occlusion-mask"]]);
+    for (step, terms) in step_terms(&out) {
+        for name in [
+            "init.occluded_photometric.left",
+            "ref.occluded_photometric.right",
+        ] {
+            assert!(
+                terms.iter().any(|t| t == name),
+                "step {step} has no {name}: {terms:?}"
+            );
+        }
+        assert!(
+            !terms.iter().any(|t| t == "init.photometric.left"),
+            "step {step} trains the plain photometric term: {terms:?}"
+        );
     }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Each step of a run's log with its loss.
-fn step_losses(out: &Path) -> Vec<(u64, f64)> {
-    std::fs::read_to_string(out.join("log.jsonl"))
-        .unwrap()
-        .lines()
-        .filter_map(|l| match serde_json::from_str::<Record>(l).ok()? {
-            Record::Step(s) => Some((s.step, s.loss)),
-            _ => None,
-        })
-        .collect()
+#[test]
+fn a_resume_restating_the_runs_seed_flags_is_exact() {
+    let dir = temp_dir("resume-seeds");
+    resumes_are_exact(
+        &dir.join("data-seed"),
+        &["--seed", "1", "--data-seed", "3"],
+        &[&[], &["--seed", "1", "--data-seed", "3"]],
+    );
+    resumes_are_exact(
+        &dir.join("init-seed"),
+        &["--seed", "1", "--init-seed", "2"],
+        &[
+            &[],
+            &["--seed", "1", "--init-seed", "2"],
+            &["--init-seed", "2"],
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_resume_never_writes_into_another_runs_folder() {
+    let dir = temp_dir("resume-other-run");
+    let work = dir.join("work");
+    let o = train_in(&work, &small_relative(&[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The checkpoint copied away; another run then lives in the folder.
+    let copy = dir.join("copy.safetensors");
+    std::fs::copy(
+        work.join("runs/train/checkpoints/step-0000002.safetensors"),
+        &copy,
+    )
+    .unwrap();
+    std::fs::remove_dir_all(work.join("runs/train")).unwrap();
+    let o = train_in(&work, &small_relative(&["--seed", "5"]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let before = support::snapshot(&work.join("runs/train"));
+    let o = train_in(
+        &work,
+        &["--resume".to_string(), copy.to_str().unwrap().into()],
+    );
+    support::assert_refused(
+        "a resume into another run's folder",
+        &o,
+        &["runs/train", "another run", "--out"],
+    );
+    support::assert_unchanged("the other run", &work.join("runs/train"), &before);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -67,7 +67,8 @@ fn valid_files(dir: &Path) -> [Vec<u8>; 2] {
     let cfg = TrainConfig::default();
     let model = DispSegNet::new(cfg.model_config(), 2).unwrap();
     let adam = Adam::new(model.named_params(), cfg.lr);
-    let ckpt = checkpoints::save(dir, &model, &adam, &cfg, &LossWeights::empty(), 3).unwrap();
+    let ckpt =
+        checkpoints::save(dir, "a run", &model, &adam, &cfg, &LossWeights::empty(), 3).unwrap();
     let state_dict = dir.join("state_dict.safetensors");
     layers::checkpoint::save(&state_dict, &model, None, &BTreeMap::new()).unwrap();
     [

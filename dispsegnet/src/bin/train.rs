@@ -7,12 +7,10 @@ use std::process::ExitCode;
 use clap::parser::ValueSource;
 use clap::{CommandFactory, FromArgMatches, Parser};
 use dispsegnet::cli::PairsFlags;
-use dispsegnet::loss::{Loss, LossSet, OccludedPhotometric};
+use dispsegnet::loss::LossSet;
 use dispsegnet::model::Preset;
-use dispsegnet::train::resume_config::resumed_config;
-use dispsegnet::train::{
-    parse_size, train_with, DataSource, ParallelConfig, Progress, TrainConfig, WeightConfig,
-};
+use dispsegnet::train::resume_config::{resumed_config, saved_settings};
+use dispsegnet::train::{parse_size, train, DataSource, ParallelConfig, TrainConfig, WeightConfig};
 use tensor::Device;
 
 /// Train DispSegNet (disparity without ground truth, guided by semantics).
@@ -36,8 +34,9 @@ struct Args {
     /// Occlusion-aware photometric loss (beyond the SPEC): the photometric
     /// terms of --losses (init.p, ref.p) leave out the pixels whose match
     /// falls outside the other view or fails a left-right check at 2 px,
-    /// as Monodepth2's masks do; trained as the extra terms
-    /// <stage>.occluded_photometric.<view> at the photometric weights.
+    /// as Monodepth2's masks do; trained as the terms
+    /// <stage>.occluded_photometric.<view> at the photometric weights
+    /// (recorded in the checkpoints: a resume keeps it).
     #[arg(long)]
     occlusion_mask: bool,
     /// The largest disparity instead of the preset's (tiny 64, paper
@@ -168,10 +167,12 @@ struct Args {
 }
 
 impl Args {
-    fn config(&self) -> Result<TrainConfig, dispsegnet::Error> {
+    /// The configuration the flags make, their pairs options applied to
+    /// `data` (--data's, or a resumed run's).
+    fn config(&self, data: DataSource) -> Result<TrainConfig, dispsegnet::Error> {
         Ok(TrainConfig {
             preset: self.preset,
-            data: self.data()?,
+            data: self.data(data)?,
             synth_count: self.synth_count,
             synth_size: self.synth_size,
             synth_dir: self.synth_dir.clone(),
@@ -205,6 +206,7 @@ impl Args {
                 self.no_segmentation,
                 self.no_refine,
             ),
+            occlusion_mask: self.occlusion_mask,
             init: self.init.clone(),
             skip_nonfinite: self.skip_nonfinite,
             workers: self.workers,
@@ -218,8 +220,8 @@ impl Args {
         })
     }
 
-    fn data(&self) -> Result<DataSource, dispsegnet::Error> {
-        match self.pairs.apply(self.data.clone())? {
+    fn data(&self, data: DataSource) -> Result<DataSource, dispsegnet::Error> {
+        match self.pairs.apply(data)? {
             DataSource::Pairs(mut p) => {
                 p.crop_scales = self.crop_scales.clone();
                 Ok(DataSource::Pairs(p))
@@ -260,21 +262,17 @@ fn run(args: &Args, given: &dyn Fn(&str) -> bool) -> anyhow::Result<()> {
     // A resume continues the checkpoint's run with its settings, but for
     // the flags given.
     let cfg = match &args.resume {
-        Some(ckpt) => resumed_config(ckpt, &args.config()?, given)?,
-        None => args.config()?,
+        Some(ckpt) => {
+            let saved = saved_settings(ckpt)?;
+            let data = match &saved {
+                Some(s) if !given("data") => s.data.clone(),
+                _ => args.data.clone(),
+            };
+            resumed_config(ckpt, saved.as_ref(), &args.config(data)?, given)?
+        }
+        None => args.config(args.data.clone())?,
     };
-    let (cfg, extra) = if args.occlusion_mask {
-        let (losses, extra) = OccludedPhotometric::replacing(&cfg.losses, &cfg.weights)?;
-        (TrainConfig { losses, ..cfg }, extra)
-    } else {
-        (cfg, Loss::default())
-    };
-    let progress = if args.quiet {
-        Progress::Quiet
-    } else {
-        Progress::Bar
-    };
-    let s = train_with(&cfg, args.resume.as_deref(), progress, &extra)?;
+    let s = train(&cfg, args.resume.as_deref(), args.quiet)?;
     let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{:.2}%", 100.0 * v));
     let speed = s.steps_per_second.map_or_else(
         || "no step left to train".to_string(),

@@ -131,6 +131,15 @@ pub fn term_name(stage: Stage, term: Term, view: View) -> String {
     format!("{}.{}.{}", stage.name(), term.name(), view_name(view))
 }
 
+/// The kind of a term, by its name: the middle part of
+/// `<stage>.<kind>.<view>` (the built-ins' form: `photometric` of
+/// `ref.photometric.left`, `segmentation` of `segmentation.left`), or the
+/// whole name if it has no dot. The curves and the progress bar sum the
+/// terms of each kind.
+pub fn term_kind(name: &str) -> &str {
+    name.split('.').rev().nth(1).unwrap_or(name)
+}
+
 /// The name of a segmentation part: `segmentation.left` (left logits) or
 /// `segmentation.right` (right logits warped into the left view).
 pub fn segmentation_name(view: View) -> String {

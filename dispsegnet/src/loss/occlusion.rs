@@ -9,9 +9,10 @@
 //! is a constant (no gradient flows through it), recomputed at every step
 //! from the current disparities.
 //!
-//! It enters training as a [`LossTerm`] like any term of one's own:
-//! [`OccludedPhotometric::replacing`] turns a run's built-in photometric
-//! terms into masked ones at the same weights.
+//! It enters training as a [`LossTerm`] like any term of one's own: a
+//! run with `TrainConfig::occlusion_mask` trains the terms
+//! [`OccludedPhotometric::standing_for`] its photometric ones, at the
+//! same weights, instead of those.
 
 use autograd::{no_grad, Var};
 use tensor::{Tensor, View};
@@ -148,26 +149,38 @@ impl OccludedPhotometric {
         }
     }
 
-    /// `losses` without its photometric terms (`init.p`, `ref.p`), and the
-    /// occlusion-aware terms that replace them, at the weights `weights`
-    /// gives those (`train --occlusion-mask`).
-    pub fn replacing(losses: &LossSet, weights: &WeightConfig) -> Result<(LossSet, Loss), Error> {
-        let mut kept = losses.clone();
-        let mut extra = Loss::default();
-        for (table, stage) in [
-            (TableTerm::InitPhotometric, Stage::Init),
-            (TableTerm::RefPhotometric, Stage::Refined),
-        ] {
+    /// The occlusion-aware terms that stand for the photometric terms of
+    /// `losses` (`init.p`, `ref.p`), both views of each, at the weights
+    /// `weights` gives those (`train --occlusion-mask`).
+    pub fn standing_for(losses: &LossSet, weights: &WeightConfig) -> Result<Loss, Error> {
+        let mut terms = Loss::default();
+        for (table, stage) in PHOTOMETRIC {
             if losses.contains(table) {
-                kept.remove(table);
                 for view in [View::Left, View::Right] {
-                    extra = extra.with(OccludedPhotometric::new(stage, view), weights.of(table))?;
+                    terms = terms.with(OccludedPhotometric::new(stage, view), weights.of(table))?;
                 }
             }
         }
-        Ok((kept, extra))
+        Ok(terms)
+    }
+
+    /// The photometric table term (`init.p` or `ref.p`) that the term of
+    /// this name stands for, if it is one of these terms.
+    pub fn stands_for(name: &str) -> Option<TableTerm> {
+        PHOTOMETRIC.into_iter().find_map(|(table, stage)| {
+            [View::Left, View::Right]
+                .into_iter()
+                .any(|view| OccludedPhotometric::new(stage, view).name == name)
+                .then_some(table)
+        })
     }
 }
+
+/// The photometric table terms, each with its stage.
+const PHOTOMETRIC: [(TableTerm, Stage); 2] = [
+    (TableTerm::InitPhotometric, Stage::Init),
+    (TableTerm::RefPhotometric, Stage::Refined),
+];
 
 impl LossTerm for OccludedPhotometric {
     fn name(&self) -> &str {

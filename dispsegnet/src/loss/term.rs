@@ -47,9 +47,10 @@ use crate::Error;
 pub trait LossTerm: Send + Sync {
     /// The term's name in `log.jsonl`, on the progress bar, in
     /// `curves.png` and in checkpoints; unique within a loss. The curves
-    /// sum terms by kind, the middle part of `<stage>.<kind>.<view>` (the
-    /// built-ins' form) or the whole name if it has no dot: name a term
-    /// `census` or `ref.census.left`, not `my.census`.
+    /// and the progress bar sum terms by kind ([`super::term_kind`]: the
+    /// middle part of `<stage>.<kind>.<view>`, the built-ins' form, or the
+    /// whole name if it has no dot): name a term `census` or
+    /// `ref.census.left`, not `my.census`.
     fn name(&self) -> &str;
 
     /// The term's value: a scalar `Var` (one element). Anything it treats

@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use layers::checkpoint::{self, Checkpoint};
 use layers::optim::Adam;
 
-use crate::loss::LossWeights;
+use crate::loss::{LossSet, LossWeights, OccludedPhotometric, TableTerm};
 use crate::model::DispSegNet;
 
 use super::config::TrainConfig;
@@ -20,6 +20,8 @@ pub const PRESET_KEY: &str = "preset";
 /// The extra loss terms of the run (those given to `train_with` beside
 /// the built-in ones) and their weights, as a JSON object.
 pub const EXTRA_TERMS_KEY: &str = "extra_loss_terms";
+/// The run the checkpoint belongs to (see [`claim`]).
+pub const RUN_KEY: &str = "run";
 
 fn folder(out: &Path) -> PathBuf {
     out.join("checkpoints")
@@ -48,7 +50,7 @@ pub fn list(out: &Path) -> Vec<(u64, PathBuf)> {
 
 /// A fresh run (no `--resume`) must not write over another run's
 /// checkpoints and log: refuse an output folder that holds checkpoints.
-pub fn refuse_existing_run(out: &Path) -> Result<()> {
+fn refuse_existing_run(out: &Path) -> Result<()> {
     if let Some((_, newest)) = list(out).last() {
         bail!(
             "--out {}: already holds a run ({}); continue it with --resume {}, or choose another --out",
@@ -67,11 +69,61 @@ fn remove_partial_saves(dir: &Path) {
     layers::remove_dead_temporaries(dir, |target| file_step(Path::new(target)).is_some());
 }
 
-/// Save after `step` steps, recording `extra_terms` (the run's extra loss
-/// terms and their weights); then delete all but the newest `keep` (and
-/// what killed saves left behind).
+/// A new run's identifier (its host, process and start time), recorded
+/// in its checkpoints under [`RUN_KEY`] and kept by its resumes.
+fn new_run_id() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    let since = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    format!(
+        "{}-{}-{}",
+        host.trim(),
+        std::process::id(),
+        since.as_nanos()
+    )
+}
+
+/// The run the checkpoint at `path` records, if it records one
+/// (checkpoints written before runs had identifiers do not).
+fn run_of(path: &Path) -> Result<Option<String>> {
+    Ok(Checkpoint::read(path)?.metadata().get(RUN_KEY).cloned())
+}
+
+/// The identifier of the run that writes into `out`: a new one for a
+/// fresh run (refused where `out` holds a run already), else the run the
+/// checkpoint `resume` records. A resume from a checkpoint that does not
+/// lie in `out` is refused where `out` holds checkpoints of another run
+/// (or of a run that records none): it would cut that run's log back and
+/// delete its checkpoints.
+pub fn claim(out: &Path, resume: Option<&Path>) -> Result<String> {
+    let Some(checkpoint) = resume else {
+        refuse_existing_run(out)?;
+        return Ok(new_run_id());
+    };
+    let id = run_of(checkpoint)?;
+    let here = |p: &Path| p.parent().and_then(|d| d.canonicalize().ok());
+    let lies_in_out = here(checkpoint).is_some_and(|d| Some(d) == folder(out).canonicalize().ok());
+    if let (false, Some((_, newest))) = (lies_in_out, list(out).last()) {
+        let theirs = run_of(newest)?;
+        if id.is_none() || theirs != id {
+            bail!(
+                "--out {}: holds another run ({}) than the one of {}; resume into another folder with --out DIR",
+                out.display(),
+                newest.display(),
+                checkpoint.display()
+            );
+        }
+    }
+    Ok(id.unwrap_or_else(new_run_id))
+}
+
+/// Save after `step` steps of the run `run` (see [`claim`]), recording
+/// `extra_terms` (the run's extra loss terms and their weights); then
+/// delete all but the newest `keep` (and what killed saves left behind).
 pub fn save(
     out: &Path,
+    run: &str,
     model: &DispSegNet,
     adam: &Adam,
     cfg: &TrainConfig,
@@ -84,6 +136,7 @@ pub fn save(
     let path = dir.join(format!("step-{step:07}.safetensors"));
     let mut meta = BTreeMap::new();
     meta.insert(STEP_KEY.to_string(), step.to_string());
+    meta.insert(RUN_KEY.to_string(), run.to_string());
     meta.insert(PRESET_KEY.to_string(), cfg.preset.to_string());
     meta.insert(CONFIG_KEY.to_string(), serde_json::to_string(cfg)?);
     let extra: BTreeMap<&str, f64> = extra_terms.iter().collect();
@@ -120,7 +173,7 @@ pub struct Resumed {
 /// The configuration keys whose change alters what a resumed run learns
 /// (the others, such as the step count, intervals, workers or device, may
 /// change freely).
-const LEARNING_KEYS: [&str; 13] = [
+const LEARNING_KEYS: [&str; 14] = [
     "data",
     "synth_count",
     "synth_size",
@@ -132,6 +185,7 @@ const LEARNING_KEYS: [&str; 13] = [
     "data_seed",
     "weights",
     "losses",
+    "occlusion_mask",
     "parallel",
     "maxdisp",
 ];
@@ -140,14 +194,62 @@ const LEARNING_KEYS: [&str; 13] = [
 /// of the term list.
 const SWITCHES_BEFORE_LOSSES: [&str; 3] = ["no_smoothness", "no_segmentation", "no_refine"];
 
+/// What a checkpoint records of its run: its settings in today's keys,
+/// notes on what could not be carried over, and the run's extra loss
+/// terms with their weights.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SavedRun {
+    pub config: TrainConfig,
+    pub notes: Vec<String>,
+    pub extra_terms: LossWeights,
+}
+
+/// The run a checkpoint's metadata records (the one reader of it: `train
+/// --resume`, the weights loader and `audit --checkpoint` all read it
+/// here); `None` where it records no settings (a network saved without
+/// them, or a PyTorch state_dict), or why what it records cannot be read.
+pub fn saved_run(meta: &BTreeMap<String, String>) -> Result<Option<SavedRun>, String> {
+    let Some(saved) = meta.get(CONFIG_KEY) else {
+        return Ok(None);
+    };
+    let mut extra_terms = LossWeights::empty();
+    if let Some(json) = meta.get(EXTRA_TERMS_KEY) {
+        let recorded: BTreeMap<String, f64> = serde_json::from_str(json)
+            .map_err(|e| format!("its '{EXTRA_TERMS_KEY}' is not an object of weights: {e}"))?;
+        for (name, w) in recorded {
+            extra_terms.set(&name, w);
+        }
+    }
+    let (config, notes) = saved_config(saved, &mut extra_terms)?;
+    Ok(Some(SavedRun {
+        config,
+        notes,
+        extra_terms,
+    }))
+}
+
+/// The run recorded in the checkpoint at `path` (see [`saved_run`]).
+pub fn read_saved_run(path: &Path) -> Result<Option<SavedRun>> {
+    let ckpt = Checkpoint::read(path)?;
+    saved_run(&ckpt.metadata())
+        .map_err(|why| anyhow::anyhow!("{}: its settings cannot be read: {why}", path.display()))
+}
+
 /// A checkpoint's configuration (its JSON metadata) in today's keys, with
 /// what could not be carried over. A configuration written before
 /// `--losses` has its three switches mapped to the terms they trained on:
 /// `--no-smoothness` and `--no-segmentation` map exactly, but `--no-refine`
 /// then kept L_ref on D_init, which no term list says; it maps to today's
 /// `--no-refine` (the same network, without L_ref), and the note says so.
-/// Keys of later settings take their defaults.
-pub fn saved_config(saved: &str) -> Result<(TrainConfig, Vec<String>), String> {
+/// One written before the occlusion mask was a setting, by a run of
+/// `--occlusion-mask`, recorded the masked terms among `extra` and left
+/// the photometric terms they stand for out of its terms: they become
+/// the setting again (and leave `extra`). Keys of later settings take
+/// their defaults.
+fn saved_config(
+    saved: &str,
+    extra: &mut LossWeights,
+) -> Result<(TrainConfig, Vec<String>), String> {
     let mut v: serde_json::Value =
         serde_json::from_str(saved).map_err(|e| format!("not JSON: {e}"))?;
     let m = v
@@ -170,26 +272,46 @@ pub fn saved_config(saved: &str) -> Result<(TrainConfig, Vec<String>), String> {
     for k in SWITCHES_BEFORE_LOSSES {
         m.remove(k);
     }
-    let cfg = serde_json::from_value(v).map_err(|e| e.to_string())?;
+    let masked_as_extra = !m.contains_key("occlusion_mask");
+    let mut cfg: TrainConfig = serde_json::from_value(v).map_err(|e| e.to_string())?;
+    if masked_as_extra {
+        let masked: Vec<(String, TableTerm)> = extra
+            .iter()
+            .filter_map(|(n, _)| OccludedPhotometric::stands_for(n).map(|t| (n.to_string(), t)))
+            .collect();
+        if !masked.is_empty() {
+            cfg.occlusion_mask = true;
+            let terms: Vec<TableTerm> = cfg
+                .losses
+                .iter()
+                .chain(masked.iter().map(|(_, t)| *t))
+                .collect();
+            cfg.losses = LossSet::of(&terms);
+            for (name, _) in &masked {
+                extra.remove(name);
+            }
+        }
+    }
     Ok((cfg, notes))
 }
 
-/// The learning settings of `cfg` that differ from `saved` (a checkpoint's
-/// configuration as JSON), or why `saved` cannot be read.
-fn changed_settings(saved: &str, cfg: &TrainConfig) -> Result<Vec<String>, String> {
-    let (saved, notes) = saved_config(saved)?;
-    let (saved, now) = (
-        serde_json::to_value(saved).map_err(|e| e.to_string())?,
+/// The learning settings of `cfg` that differ from `saved`'s (its
+/// relative paths taken from the working folder, as a resume that does
+/// not give them does), and `saved`'s notes.
+fn changed_settings(saved: &SavedRun, cfg: &TrainConfig) -> Result<Vec<String>, String> {
+    let (then, now) = (
+        serde_json::to_value(saved.config.absolute().map_err(|e| e.to_string())?)
+            .map_err(|e| e.to_string())?,
         serde_json::to_value(cfg).map_err(|e| e.to_string())?,
     );
     let mut changed: Vec<String> = LEARNING_KEYS
         .iter()
         .filter_map(|k| {
-            let (a, b) = (now.get(*k)?, saved.get(*k)?);
+            let (a, b) = (now.get(*k)?, then.get(*k)?);
             (a != b).then(|| format!("{k}: {a} here, {b} in the checkpoint"))
         })
         .collect();
-    changed.extend(notes);
+    changed.extend(saved.notes.iter().cloned());
     Ok(changed)
 }
 
@@ -221,22 +343,16 @@ pub fn resume(
                 path.display()
             )
         })?;
-    let compared = match meta.get(CONFIG_KEY) {
-        Some(saved) => changed_settings(saved, cfg),
-        None => Err(format!("no '{CONFIG_KEY}' in its metadata")),
+    let saved = saved_run(&meta);
+    let compared = match &saved {
+        Ok(Some(run)) => changed_settings(run, cfg),
+        Ok(None) => Err(format!("no '{CONFIG_KEY}' in its metadata")),
+        Err(why) => Err(why.clone()),
     };
-    let mut extra_terms = LossWeights::empty();
-    if let Some(json) = meta.get(EXTRA_TERMS_KEY) {
-        let recorded: BTreeMap<String, f64> = serde_json::from_str(json).with_context(|| {
-            format!(
-                "{}: its '{EXTRA_TERMS_KEY}' is not an object of weights",
-                path.display()
-            )
-        })?;
-        for (name, w) in recorded {
-            extra_terms.set(&name, w);
-        }
-    }
+    let extra_terms = match saved {
+        Ok(Some(run)) => run.extra_terms,
+        _ => LossWeights::empty(),
+    };
     ckpt.load_module(model, true)?;
     ckpt.load_optimizer(adam)?;
     let (changed, unreadable) = match compared {
@@ -255,6 +371,22 @@ pub fn resume(
 mod tests {
     use super::*;
 
+    /// The run of a checkpoint whose settings are `config` (JSON), or why
+    /// they cannot be read.
+    fn saved(config: &str, extra: &str) -> Result<SavedRun, String> {
+        let meta = BTreeMap::from([
+            (CONFIG_KEY.to_string(), config.to_string()),
+            (EXTRA_TERMS_KEY.to_string(), extra.to_string()),
+        ]);
+        saved_run(&meta).map(|r| r.expect("settings recorded"))
+    }
+
+    /// What a resume with `cfg` (its paths made absolute, as a run makes
+    /// them) warns of against a checkpoint whose settings are `config`.
+    fn warned(config: &str, cfg: &TrainConfig) -> Result<Vec<String>, String> {
+        changed_settings(&saved(config, "{}").unwrap(), &cfg.absolute().unwrap())
+    }
+
     #[test]
     fn every_learning_key_names_a_setting_and_a_change_is_reported() {
         // A renamed field would otherwise stop being compared, silently.
@@ -264,12 +396,12 @@ mod tests {
             assert!(fields.get(k).is_some(), "'{k}' is not a TrainConfig field");
         }
         let saved = serde_json::to_string(&cfg).unwrap();
-        assert!(changed_settings(&saved, &cfg).unwrap().is_empty());
+        assert!(warned(&saved, &cfg).unwrap().is_empty());
         let faster = TrainConfig {
             lr: cfg.lr * 2.0,
             ..cfg.clone()
         };
-        let changed = changed_settings(&saved, &faster).unwrap();
+        let changed = warned(&saved, &faster).unwrap();
         assert_eq!(changed.len(), 1, "{changed:?}");
         assert!(changed[0].starts_with("lr: "), "{changed:?}");
     }
@@ -295,13 +427,13 @@ mod tests {
         // --no-smoothness then is the same terms as --no-smoothness now.
         let saved = before_losses(true, false, false);
         let same = with("init.p,init.c,init.r,ref.p,ref.c,seg");
-        assert_eq!(changed_settings(&saved, &same), Ok(Vec::new()));
-        let changed = changed_settings(&saved, &TrainConfig::default()).unwrap();
+        assert_eq!(warned(&saved, &same), Ok(Vec::new()));
+        let changed = warned(&saved, &TrainConfig::default()).unwrap();
         assert_eq!(changed.len(), 1, "{changed:?}");
         assert!(changed[0].starts_with("losses: "), "{changed:?}");
         // --no-refine then kept L_ref on D_init; now it drops L_ref.
         let saved = before_losses(false, false, true);
-        let changed = changed_settings(&saved, &with("init.p,init.c,init.r,seg")).unwrap();
+        let changed = warned(&saved, &with("init.p,init.c,init.r,seg")).unwrap();
         assert_eq!(changed.len(), 1, "{changed:?}");
         assert!(
             changed[0].contains("--no-refine") && changed[0].contains("L_ref"),
@@ -324,7 +456,7 @@ mod tests {
         let cfg = TrainConfig::default();
         let model = crate::model::DispSegNet::preset(cfg.preset, 0);
         let adam = super::super::replicas::optimizer(&cfg, &model);
-        save(&out, &model, &adam, &cfg, &LossWeights::empty(), 2).unwrap();
+        save(&out, "a run", &model, &adam, &cfg, &LossWeights::empty(), 2).unwrap();
         let kept = partial.is_file();
         writer.kill().unwrap();
         writer.wait().unwrap();
@@ -333,10 +465,41 @@ mod tests {
     }
 
     #[test]
+    fn an_occlusion_mask_run_recorded_as_extra_terms_is_read_as_the_setting() {
+        // As `train --occlusion-mask` recorded a run before the mask was a
+        // setting: the photometric terms left out, the masked ones extra.
+        let mut v = serde_json::to_value(TrainConfig::default()).unwrap();
+        let m = v.as_object_mut().unwrap();
+        m.remove("occlusion_mask");
+        m.insert("losses".into(), "init.c,ref.p,ref.c".into());
+        let extra = r#"{"census": 0.5, "ref.occluded_photometric.left": 0.56, "ref.occluded_photometric.right": 0.56}"#;
+        let run = saved(&v.to_string(), extra).unwrap();
+        assert!(run.config.occlusion_mask);
+        assert_eq!(run.config.losses.to_string(), "init.c,ref.p,ref.c");
+        let names: Vec<&str> = run.extra_terms.iter().map(|(n, _)| n).collect();
+        assert_eq!(names, ["census"]);
+        let loss = run.config.loss().unwrap();
+        assert_eq!(
+            loss.weights().get("ref.occluded_photometric.right"),
+            Some(0.7 * 0.8)
+        );
+        // Today's record of the setting is read as it is.
+        let cfg = TrainConfig {
+            occlusion_mask: true,
+            ..TrainConfig::default()
+        };
+        let run = saved(&serde_json::to_string(&cfg).unwrap(), "{}").unwrap();
+        assert_eq!(run.config, cfg);
+    }
+
+    #[test]
     fn unreadable_settings_are_said_to_be_unreadable() {
-        let why = changed_settings("{\"lr\": 0.1,", &TrainConfig::default()).unwrap_err();
+        let why = saved("{\"lr\": 0.1,", "{}").unwrap_err();
         assert!(why.contains("not JSON"), "{why}");
-        let why = changed_settings("{\"lr\": 0.1}", &TrainConfig::default()).unwrap_err();
+        let why = saved("{\"lr\": 0.1}", "{}").unwrap_err();
         assert!(why.contains("missing field"), "{why}");
+        let cfg = serde_json::to_string(&TrainConfig::default()).unwrap();
+        let why = saved(&cfg, "[1]").unwrap_err();
+        assert!(why.contains(EXTRA_TERMS_KEY), "{why}");
     }
 }

@@ -1,14 +1,16 @@
 //! Everything a training run is configured by, and how it turns into the
 //! model configuration and the loss weights.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 use tensor::{Device, View};
 
 use crate::data::PairsSource;
-use crate::loss::{segmentation_name, term_name, LossSet, LossWeights, TableTerm};
+use crate::loss::{
+    segmentation_name, term_name, Loss, LossSet, LossWeights, OccludedPhotometric, TableTerm, Term,
+};
 use crate::model::{ModelConfig, Preset};
 use crate::Error;
 
@@ -155,6 +157,12 @@ pub struct TrainConfig {
     /// The loss terms trained on, as the paper's table names them; without
     /// a `ref.*` term the network has no refinement stage.
     pub losses: LossSet,
+    /// The photometric terms of `losses` (init.p, ref.p) occlusion-aware
+    /// (`--occlusion-mask`, beyond the SPEC): trained as the terms
+    /// `<stage>.occluded_photometric.<view>` at the photometric weights
+    /// (see [`crate::loss::OccludedPhotometric`]).
+    #[serde(default)]
+    pub occlusion_mask: bool,
     /// Start from this checkpoint's weights with a fresh optimiser (a
     /// fine-tune); recorded, not compared on resume.
     #[serde(default)]
@@ -208,6 +216,7 @@ impl Default for TrainConfig {
             val_pairs: 8,
             weights: WeightConfig::default(),
             losses: LossSet::all(),
+            occlusion_mask: false,
             init: None,
             skip_nonfinite: false,
             workers: 1,
@@ -225,6 +234,36 @@ impl TrainConfig {
         self.data_seed.unwrap_or(self.seed)
     }
 
+    /// The configuration with every path absolute (relative ones taken
+    /// from the working folder): what a run records, so that its resume
+    /// from another working folder reads and writes the same folders.
+    pub fn absolute(&self) -> Result<TrainConfig, Error> {
+        let abs = |p: &Path| {
+            absolute(p).map_err(|e| {
+                setting(
+                    p.display().to_string(),
+                    format!("cannot be made an absolute path: {e}"),
+                )
+            })
+        };
+        let data = match &self.data {
+            DataSource::Synthetic => DataSource::Synthetic,
+            DataSource::Kitti(p) => DataSource::Kitti(abs(p)?),
+            DataSource::Cityscapes(p) => DataSource::Cityscapes(abs(p)?),
+            DataSource::Pairs(p) => DataSource::Pairs(PairsSource {
+                dir: abs(&p.dir)?,
+                ..p.clone()
+            }),
+        };
+        Ok(TrainConfig {
+            data,
+            synth_dir: abs(&self.synth_dir)?,
+            out: abs(&self.out)?,
+            init: self.init.as_deref().map(abs).transpose()?,
+            ..self.clone()
+        })
+    }
+
     pub fn model_config(&self) -> ModelConfig {
         let mut m = ModelConfig::preset(self.preset);
         m.refine = self.losses.has_refinement();
@@ -234,11 +273,15 @@ impl TrainConfig {
         m
     }
 
-    /// The loss weights of SPEC §4 (stage weight × loss weight, each part
-    /// over both views) of the terms in `losses`.
+    /// The weights of the built-in terms of SPEC §4 the run trains (stage
+    /// weight × loss weight, each part over both views): those of
+    /// `losses`, but for the photometric ones under `occlusion_mask`.
     pub fn loss_weights(&self) -> LossWeights {
         let mut out = LossWeights::empty();
         for t in self.losses.iter() {
+            if self.occlusion_mask && matches!(t.stage_term(), Some((_, Term::Photometric))) {
+                continue;
+            }
             let w = self.weights.of(t);
             for view in [View::Left, View::Right] {
                 let name = match t.stage_term() {
@@ -249,6 +292,20 @@ impl TrainConfig {
             }
         }
         out
+    }
+
+    /// The loss the run trains on: the built-in terms of
+    /// [`TrainConfig::loss_weights`], and under `occlusion_mask` the
+    /// occlusion-aware terms that stand for the photometric ones.
+    pub fn loss(&self) -> Result<Loss, Error> {
+        let builtin = Loss::builtin(&self.loss_weights())?;
+        if !self.occlusion_mask {
+            return Ok(builtin);
+        }
+        builtin.extended(&OccludedPhotometric::standing_for(
+            &self.losses,
+            &self.weights,
+        )?)
     }
 
     /// Sizes that cannot work: an [`Error::Setting`] naming the flag
@@ -344,7 +401,19 @@ impl TrainConfig {
     }
 }
 
-/// A preset in JSON as its name (`"tiny"`, `"paper"`).
+/// `p` absolute, its longest existing part resolved (`..`, symbolic
+/// links), so that one folder named from two working folders is one path.
+fn absolute(p: &Path) -> std::io::Result<PathBuf> {
+    let whole = std::path::absolute(p)?;
+    for part in whole.ancestors() {
+        if let (Ok(real), Ok(rest)) = (part.canonicalize(), whole.strip_prefix(part)) {
+            return Ok(real.join(rest));
+        }
+    }
+    Ok(whole)
+}
+
+/// A device in JSON as its name (`"cpu"`, `"cuda:0"`).
 mod device_name {
     use serde::{Deserialize, Deserializer, Serializer};
     use tensor::Device;
@@ -360,6 +429,7 @@ mod device_name {
     }
 }
 
+/// A preset in JSON as its name (`"tiny"`, `"paper"`).
 mod preset_name {
     use super::Preset;
     use serde::{Deserialize, Deserializer, Serializer};
@@ -576,5 +646,49 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("--losses"));
+    }
+
+    #[test]
+    fn the_occlusion_mask_keeps_the_stages_and_the_terms_of_its_set() {
+        let masked = |losses: &str| TrainConfig {
+            losses: losses.parse().unwrap(),
+            occlusion_mask: true,
+            ..Default::default()
+        };
+        let names = |cfg: &TrainConfig| -> Vec<String> {
+            cfg.loss().unwrap().names().map(String::from).collect()
+        };
+        // ref.p is the refined stage's only term: the stage stays, and its
+        // masked terms read the refined D.
+        let cfg = masked("init.p,init.c,ref.p");
+        assert!(cfg.model_config().refine);
+        assert_eq!(
+            names(&cfg),
+            [
+                "init.consistency.left",
+                "init.consistency.right",
+                "init.occluded_photometric.left",
+                "init.occluded_photometric.right",
+                "ref.occluded_photometric.left",
+                "ref.occluded_photometric.right"
+            ]
+        );
+        // The photometric terms alone: their four masked terms train.
+        let cfg = masked("init.p,ref.p");
+        assert!(cfg.validate().is_ok());
+        assert_eq!(names(&cfg).len(), 4);
+        assert_eq!(
+            cfg.loss()
+                .unwrap()
+                .weights()
+                .get("init.occluded_photometric.left"),
+            Some(0.3 * 0.8)
+        );
+        // Without the mask the plain terms train.
+        let plain = TrainConfig {
+            occlusion_mask: false,
+            ..cfg
+        };
+        assert_eq!(names(&plain)[0], "init.photometric.left");
     }
 }

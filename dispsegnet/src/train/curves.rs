@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 
 use super::log::Record;
+use crate::loss::term_kind;
 use crate::plot::{Panel, Series};
 
 /// The most points one step curve keeps; past that, neighbours merge.
@@ -107,9 +108,7 @@ impl Curves {
                 self.total.add(s.step, s.loss);
                 let mut by_kind: BTreeMap<&str, f64> = BTreeMap::new();
                 for (name, v) in &s.terms {
-                    // Term names read stage.kind.view: `stage0.photometric.left`.
-                    let kind = name.split('.').rev().nth(1).unwrap_or(name);
-                    *by_kind.entry(kind).or_default() += v;
+                    *by_kind.entry(term_kind(name)).or_default() += v;
                 }
                 for (kind, v) in by_kind {
                     if !self.kinds.contains_key(kind) {

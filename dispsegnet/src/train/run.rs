@@ -2,6 +2,7 @@
 //! SPEC §4, backward, Adam; progress, log, checkpoints, validation, plot,
 //! sample predictions and the summary.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -13,7 +14,7 @@ use serde::Serialize;
 
 use crate::data::{open_dataset, Dataset, Loader, LoaderConfig, PairsDataset, Split, StereoSample};
 use crate::evaluate::{evaluate, EvalReport, Prediction};
-use crate::loss::{Loss, LossWeights, TableTerm};
+use crate::loss::{term_kind, Loss, LossWeights, TableTerm};
 use crate::model::DispSegNet;
 use crate::output::{write_disparity_color_png, write_error_map_png, write_segmentation_png};
 use crate::plot::save_png;
@@ -142,36 +143,15 @@ fn describe_terms(w: &LossWeights) -> String {
     }
 }
 
-/// The progress bar's message: the loss, the built-in terms summed by
-/// kind, and each extra term by name.
-fn progress_message(
-    loss: f64,
-    values: &std::collections::BTreeMap<String, f64>,
-    extra: &Loss,
-) -> String {
-    let is_extra = |n: &str| extra.names().any(|e| e == n);
-    let kind = |kind: &str| {
-        values
-            .iter()
-            .filter(|(n, _)| !is_extra(n) && n.contains(kind))
-            .map(|(_, v)| v)
-            .sum::<f64>()
-    };
-    let mut msg = format!(
-        "loss {loss:.4} (photo {:.3} cons {:.3} reg {:.4} smooth {:.4} seg {:.3}",
-        kind("photometric"),
-        kind("consistency"),
-        kind("regularisation"),
-        kind("smoothness"),
-        kind("segmentation")
-    );
-    for name in extra.names() {
-        if let Some(v) = values.get(name) {
-            msg.push_str(&format!(" {name} {v:.4}"));
-        }
+/// The progress bar's message: the loss and its terms summed by kind
+/// ([`term_kind`]), as the curves sum them.
+fn progress_message(loss: f64, values: &BTreeMap<String, f64>) -> String {
+    let mut by_kind: BTreeMap<&str, f64> = BTreeMap::new();
+    for (name, v) in values {
+        *by_kind.entry(term_kind(name)).or_default() += v;
     }
-    msg.push(')');
-    msg
+    let kinds: Vec<String> = by_kind.iter().map(|(k, v)| format!("{k} {v:.4}")).collect();
+    format!("loss {loss:.4} ({})", kinds.join(", "))
 }
 
 /// The network a run starts from: its initial weights are the
@@ -217,11 +197,10 @@ pub fn train_with(
 ) -> Result<Summary> {
     let quiet = !matches!(progress, Progress::Bar);
     cfg.validate()?;
-    let loss = Loss::builtin(&cfg.loss_weights())?.extended(extra)?;
+    let cfg = &cfg.absolute()?;
+    let loss = cfg.loss()?.extended(extra)?;
     let extra_weights = extra.weights();
-    if resume.is_none() {
-        checkpoints::refuse_existing_run(&cfg.out)?;
-    }
+    let run_id = checkpoints::claim(&cfg.out, resume)?;
     let start_time = Instant::now();
     std::fs::create_dir_all(&cfg.out)
         .with_context(|| format!("{}: cannot create output folder", cfg.out.display()))?;
@@ -256,8 +235,10 @@ pub fn train_with(
                     p.display()
                 );
             }
-            r.changed
-                .extend(extra_terms_change(&extra_weights, &r.extra_terms));
+            if r.unreadable.is_none() {
+                r.changed
+                    .extend(extra_terms_change(&extra_weights, &r.extra_terms));
+            }
             if !r.changed.is_empty() {
                 eprintln!(
                     "warning: {}: resuming with other settings than the checkpoint's run: {}",
@@ -373,7 +354,7 @@ pub fn train_with(
             seconds,
             skipped,
         }))?;
-        bar.set_message(progress_message(loss, &values, extra));
+        bar.set_message(progress_message(loss, &values));
         bar.set_position(step);
         if let Progress::Steps(f) = &progress {
             f(step);
@@ -390,6 +371,7 @@ pub fn train_with(
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
             last_ckpt = Some(checkpoints::save(
                 &cfg.out,
+                &run_id,
                 &model,
                 &adam,
                 cfg,

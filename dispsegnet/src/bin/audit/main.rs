@@ -15,7 +15,7 @@ mod table;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use autograd::{grad, GradcheckOptions, Var};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use dispsegnet::audit::{
@@ -23,9 +23,8 @@ use dispsegnet::audit::{
 };
 use dispsegnet::loss::{Loss, LossInputs, LossWeights};
 use dispsegnet::model::{DispSegNet, Preset};
-use dispsegnet::train::checkpoints::{CONFIG_KEY, EXTRA_TERMS_KEY};
-use dispsegnet::train::{parse_size, TrainConfig};
-use layers::checkpoint::Checkpoint;
+use dispsegnet::train::checkpoints::read_saved_run;
+use dispsegnet::train::parse_size;
 use layers::Module;
 use tensor::{DType, Rng, Tensor};
 
@@ -221,26 +220,20 @@ fn network(cli: &Cli) -> Result<(DispSegNet, Loss, String)> {
     };
     let model = dispsegnet::weights::load_model(path, None)
         .map_err(|e| usage(format!("--checkpoint: {e:#}")))?;
-    let ckpt = Checkpoint::read(path).map_err(|e| usage(format!("--checkpoint: {e:#}")))?;
-    let meta = ckpt.metadata();
-    let weights = match meta.get(CONFIG_KEY) {
-        Some(c) => serde_json::from_str::<TrainConfig>(c)
-            .map(|c| c.loss_weights())
-            .with_context(|| {
-                format!(
-                    "{}: its '{CONFIG_KEY}' is not a training configuration",
-                    path.display()
-                )
-            })?,
-        None => LossWeights::paper(),
+    let saved = read_saved_run(path).map_err(|e| usage(format!("--checkpoint: {e:#}")))?;
+    let (loss, extra) = match saved {
+        Some(run) => (run.config.loss()?, run.extra_terms),
+        None => (Loss::paper(), LossWeights::empty()),
     };
     let mut about = format!("checkpoint {}", path.display());
-    if let Some(extra) = meta.get(EXTRA_TERMS_KEY).filter(|e| *e != "{}") {
+    let extra: Vec<String> = extra.iter().map(|(n, w)| format!("{n}={w}")).collect();
+    if !extra.is_empty() {
         about += &format!(
-            " (its run also trained on {extra}, terms of its own code that this program cannot compute: audit them with dispsegnet::audit::audit_terms)"
+            " (its run also trained on {}, terms of its own code that this program cannot compute: audit them with dispsegnet::audit::audit_terms)",
+            extra.join(", ")
         );
     }
-    Ok((model, Loss::builtin(&weights)?, about))
+    Ok((model, loss, about))
 }
 
 /// A random pair at `size`: images uniform in [−1, 1], labels uniform over

@@ -253,6 +253,43 @@ fn a_run_on_pairs_at_half_size_resumes_exactly_with_its_options() {
 }
 
 #[test]
+fn ablation_trains_and_measures_on_a_folder_of_pairs() {
+    // Its validation opens the folder as training does: as pairs, with
+    // their options (--val names the one validation pair).
+    let dir = temp_dir("pairs-ablation");
+    let (pairs, _) = jpeg_pairs(&dir, 5, 5);
+    let data = format!("pairs:{}", s(&pairs));
+    let out = dir.join("out");
+    let o = run(
+        "ablation",
+        &[
+            "--data",
+            &data,
+            "--val",
+            "000001_10",
+            "--rows",
+            "1",
+            "--seeds",
+            "1",
+            "--steps",
+            "1",
+            "--crop",
+            "64x128",
+            "--out",
+            s(&out),
+        ],
+    );
+    assert!(o.status.success(), "ablation failed: {}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("ablation.md")).unwrap();
+    assert!(md.contains("\n| 1 |"), "row 1 missing: {md}");
+    assert!(
+        md.contains("validation: 000001_10"),
+        "not measured on the pair named: {md}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn bad_pair_folders_and_misplaced_flags_are_refused_in_one_line() {
     let dir = temp_dir("pairs-bad");
     let empty = dir.join("empty");

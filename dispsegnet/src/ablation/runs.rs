@@ -14,8 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use super::measure::{measure, Measurement};
 use crate::data::synth::{SynthConfig, SynthDataset};
-use crate::data::{open_dataset, Dataset, Split};
-use crate::train::{checkpoints, data_root, train_with, DataSource, Progress, TrainConfig};
+use crate::data::{Dataset, Split};
+use crate::train::{checkpoints, open_split, train_with, DataSource, Progress, TrainConfig};
 use crate::weights::load_model;
 
 /// The file of a measured run in its folder.
@@ -64,8 +64,7 @@ pub fn validation_set(cfg: &TrainConfig, count: Option<usize>) -> Result<Validat
         if let Some(n) = count {
             bail!("--val-count {n}: only for --data synthetic (a data folder validates on its own validation split)");
         }
-        let root = data_root(cfg, true)?;
-        let pairs: Arc<dyn Dataset> = open_dataset(&root, Split::Val)?.into();
+        let pairs: Arc<dyn Dataset> = open_split(cfg, Split::Val, true)?.into();
         let source = pairs.source();
         return Ok(ValidationSet { pairs, source });
     }
@@ -113,11 +112,21 @@ pub fn generated_pairs(cfg: &TrainConfig, count: usize) -> String {
 /// differs from `cfg`; a setting `saved` lacks (one older than it) counts
 /// as null, which an optional setting left out is.
 pub fn differing(saved: &serde_json::Value, cfg: &TrainConfig) -> Result<Vec<&'static str>> {
-    let now = serde_json::to_value(cfg)?;
+    // A run records its paths absolute (`train_with` makes them so); a
+    // record of an older build has them as given.
+    let (now, absolute) = (
+        serde_json::to_value(cfg)?,
+        serde_json::to_value(cfg.absolute()?)?,
+    );
     let null = serde_json::Value::Null;
     Ok(COMPARED
         .into_iter()
-        .filter(|k| saved.get(*k).unwrap_or(&null) != now.get(*k).unwrap_or(&null))
+        .filter(|k| {
+            let then = saved.get(*k).unwrap_or(&null);
+            [&now, &absolute]
+                .iter()
+                .all(|v| then != v.get(*k).unwrap_or(&null))
+        })
         .collect())
 }
 

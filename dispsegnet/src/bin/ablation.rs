@@ -21,6 +21,7 @@ use clap::Parser;
 use dispsegnet::ablation::report::{markdown, write_chart, Setup};
 use dispsegnet::ablation::runs::{self, generated_pairs, validation_set, ValidationSet};
 use dispsegnet::ablation::{Row, RunFigures, Seeds, Varied};
+use dispsegnet::cli::PairsFlags;
 use dispsegnet::model::Preset;
 use dispsegnet::settings::Precision;
 use dispsegnet::train::{data_root, parse_size, DataSource, Progress, TrainConfig, WeightConfig};
@@ -31,9 +32,12 @@ use tensor::Device;
 #[derive(Parser, Debug)]
 #[command(version, about, long_about = None)]
 struct Args {
-    /// Training data: synthetic, kitti:PATH or cityscapes:PATH.
+    /// Training data: synthetic, kitti:PATH, cityscapes:PATH or pairs:PATH
+    /// (a folder of one's own pairs: docs/real-pairs.md).
     #[arg(long, default_value = "synthetic")]
     data: DataSource,
+    #[command(flatten)]
+    pairs: PairsFlags,
     /// The rows of the table to train, e.g. 2,4,6 (default: all six).
     #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5,6")]
     rows: Vec<usize>,
@@ -108,10 +112,12 @@ impl Args {
         }
     }
 
-    fn run_config(&self, row: &Row, seeds: &Seeds) -> TrainConfig {
+    /// The run of `row` with `seeds` on `data` (--data with the pairs
+    /// options applied).
+    fn run_config(&self, data: &DataSource, row: &Row, seeds: &Seeds) -> TrainConfig {
         TrainConfig {
             preset: self.preset,
-            data: self.data.clone(),
+            data: data.clone(),
             synth_dir: self.synth_dir.clone(),
             synth_count: self.synth_count,
             synth_size: self.synth_size,
@@ -336,16 +342,18 @@ fn run(args: &Args) -> Result<()> {
     })?;
     let seeds: Vec<u64> = (args.first_seed..last).collect();
     let varied = args.varied();
+    let data = args.pairs.apply(args.data.clone())?;
     // Seed by seed: an interrupted ablation has whole seeds to compare.
     let plan: Vec<Planned> = seeds
         .iter()
         .flat_map(|&s| {
+            let data = &data;
             rows.iter().map(move |&row| {
                 let seeds = varied.seeds(s);
                 Planned {
                     row,
                     seeds,
-                    cfg: args.run_config(row, &seeds),
+                    cfg: args.run_config(data, row, &seeds),
                 }
             })
         })

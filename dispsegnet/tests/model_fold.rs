@@ -83,9 +83,9 @@ fn folded_inference_equals_the_unfolded_network_and_follows_every_change() {
     let (l, r) = pair(&mut rng);
     let mut before = assert_folded_matches(&model, &l, &r, "fresh");
 
-    // One batch-norm's running variance, γ and β, and a convolution's
-    // weight, each changed after a folded call: the folded path must
-    // follow (its cache is stale), and the change must show.
+    // One batch-norm's running mean and variance, γ and β, and a
+    // convolution's weight, each changed after a folded call: the folded
+    // path must follow (its cache is stale), and the change must show.
     let bn = "trunk.stem.bn";
     let buffers = model.named_buffers();
     let params = model.named_params();
@@ -103,7 +103,14 @@ fn folded_inference_equals_the_unfolded_network_and_follows_every_change() {
             .unwrap_or_else(|| panic!("no parameter {name}"))
             .1
     };
-    let changes: [(String, Box<dyn Fn()>); 4] = [
+    let changes: [(String, Box<dyn Fn()>); 5] = [
+        (
+            format!("{bn}.running_mean"),
+            Box::new(|| {
+                let m = buffer(&format!("{bn}.running_mean"));
+                m.set(m.get().add_scalar(0.3));
+            }),
+        ),
         (
             format!("{bn}.running_var"),
             Box::new(|| {

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# The Aloe levers of docs/real-pairs.md on a 16-core device machine, all in
-# parallel, each with RAYON_NUM_THREADS=2 (about the 2 cores of the target),
-# inside 9 minutes. No Rust, Python or network there: it runs carried
+# The Aloe levers of docs/real-pairs.md on a 16-core device machine, each
+# with RAYON_NUM_THREADS=2 (about the 2 cores of the target) and at most
+# JOBS at once (default: cores / 2, so that each run has its 2 cores and
+# a run cut at the limit reaches a step count that does not depend on how
+# many others run beside it). No Rust, Python or network there: it runs carried
 # release binaries on the carried half-resolution pair and scores with our
 # `eval`.
 #
@@ -105,13 +107,15 @@ one() {
         # shellcheck disable=SC2086
         train_for "$dir" "$run/stage1" "$TRAIN_LIMIT" ${flags%% then *} --checkpoint-every "$every"
         rc=$?
+        # Each stage's status: "STAGE1,STAGE2" (one alone if the second
+        # did not start).
         ckpt=$(last_ckpt "$run/stage1")
         [ -n "$ckpt" ] && steps=$(ckpt_step "$ckpt")
         local left=$((TRAIN_LIMIT - (SECONDS - t0)))
         if [ -n "$ckpt" ] && [ "$left" -gt 10 ]; then
             # shellcheck disable=SC2086
             train_for "$dir" "$run" "$left" ${flags#* then } --init "$ckpt" --checkpoint-every "$every"
-            rc=$?
+            rc="$rc,$?"
         fi
     else
         # shellcheck disable=SC2086
@@ -135,8 +139,11 @@ selected=$ALL_LEVERS
 if [ -n "${LEVERS:-}" ]; then
     selected=$(echo "$ALL_LEVERS" | grep -E "^(${LEVERS//,/|})\|")
 fi
+JOBS=${JOBS:-$(($(nproc) / 2))}
+[ "$JOBS" -ge 1 ] || JOBS=1
 start=$SECONDS
 while IFS='|' read -r name every flags; do
+    while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
     one "$name" "$every" "$flags" &
 done <<<"$selected"
 wait
@@ -155,15 +162,15 @@ fig() {
 }
 
 {
-    echo "Aloe, half resolution (641x555), unsupervised on the pair itself; each run RAYON_NUM_THREADS=2, 8 at once, cut at ${TRAIN_LIMIT} s."
+    echo "Aloe, half resolution (641x555), unsupervised on the pair itself; each run RAYON_NUM_THREADS=2, at most $JOBS at once, cut at ${TRAIN_LIMIT} s; train status: the exit status of train (124: cut at the limit), for a two-stage run each stage's, \"STAGE1,STAGE2\"."
     echo
-    echo "| run | flags | steps | train s | bad-2.0 | D1 | avgerr | bad-2.0 post | D1 post | avgerr post |"
-    echo "|---|---|---|---|---|---|---|---|---|---|"
+    echo "| run | flags | steps | train s | train status | bad-2.0 | D1 | avgerr | bad-2.0 post | D1 post | avgerr post |"
+    echo "|---|---|---|---|---|---|---|---|---|---|---|"
     while IFS='|' read -r name _ flags; do
         dir=$OUT/$name
-        IFS='|' read -r _ _ steps secs _ <"$dir/row"
+        IFS='|' read -r _ _ steps secs status <"$dir/row"
         j=$dir/eval.json
-        echo "| $name | \`$flags\` | $steps | $secs | $(fig "$j" bad2 1) | $(fig "$j" d1_all 1) | $(fig "$j" epe 1) | $(fig "$j" bad2 2) | $(fig "$j" d1_all 2) | $(fig "$j" epe 2) |"
+        echo "| $name | \`$flags\` | $steps | $secs | ${status:-—} | $(fig "$j" bad2 1) | $(fig "$j" d1_all 1) | $(fig "$j" epe 1) | $(fig "$j" bad2 2) | $(fig "$j" d1_all 2) | $(fig "$j" epe 2) |"
     done <<<"$selected"
 } >"$OUT/results.md"
 cat "$OUT/results.md"

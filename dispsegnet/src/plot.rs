@@ -1,7 +1,6 @@
 //! Line plots of training curves as PNG, drawn with `plotters` on its
 //! bitmap backend: panels stacked vertically, each with its axes, the unit
-//! of its values, a title and a legend; and bar charts with a whisker per
-//! bar (the ablation's spread over seeds). Text is set in DejaVu Sans,
+//! of its values, a title and a legend. Text is set in DejaVu Sans,
 //! embedded (`assets/`, cut down to the characters a plot uses), so no
 //! system font or font library is needed.
 
@@ -232,78 +231,6 @@ pub fn render(panels: &[Panel], width: u32, panel_height: u32) -> RgbImage {
     })
 }
 
-/// One bar: its label under the axis, its height, and a whisker from `lo`
-/// to `hi` (the same as `value` for none).
-#[derive(Clone, Debug)]
-pub struct Bar {
-    pub label: String,
-    pub value: f64,
-    pub lo: f64,
-    pub hi: f64,
-}
-
-/// A bar chart with a zero baseline: bars in palette order, whiskers in
-/// black, the value above each bar.
-pub fn render_bars(title: &str, bars: &[Bar], width: u32, height: u32) -> RgbImage {
-    let top = bars
-        .iter()
-        .flat_map(|b| [b.value, b.hi])
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, f64::max);
-    let ymax = if top > 0.0 { top * 1.15 } else { 1.0 };
-    let n = bars.len().max(1) as f64;
-    rendered(width, height, |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, (FONT, 17))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(-0.5..n - 0.5, 0.0..ymax)?;
-        let label_of = |x: &f64| {
-            let k = x.round();
-            let at_bar = (x - k).abs() < 1e-6 && k >= 0.0;
-            bars.get(k as usize)
-                .filter(|_| at_bar)
-                .map_or_else(String::new, |b| b.label.clone())
-        };
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .light_line_style(WHITE)
-            .bold_line_style(RGBColor(225, 225, 225))
-            .x_labels(bars.len().max(1))
-            .x_label_formatter(&label_of)
-            .y_label_formatter(&|v| tick_label(*v))
-            .label_style((FONT, 13))
-            .draw()?;
-        for (k, b) in bars.iter().enumerate() {
-            let (x, colour) = (k as f64, PALETTE[k % PALETTE.len()]);
-            if b.value.is_finite() {
-                chart.draw_series([Rectangle::new(
-                    [(x - 0.3, 0.0), (x + 0.3, b.value.max(0.0))],
-                    colour.filled(),
-                )])?;
-                let label_at = (x, b.value.max(b.hi).max(0.0) + ymax * 0.02);
-                let text = Text::new(tick_label(b.value), label_at, (FONT, 13));
-                chart.draw_series([text])?;
-            }
-            if b.lo.is_finite() && b.hi.is_finite() && b.hi > b.lo {
-                let whisker = [
-                    vec![(x, b.lo), (x, b.hi)],
-                    vec![(x - 0.08, b.hi), (x + 0.08, b.hi)],
-                    vec![(x - 0.08, b.lo), (x + 0.08, b.lo)],
-                ];
-                chart.draw_series(
-                    whisker
-                        .into_iter()
-                        .map(|p| PathElement::new(p, BLACK.stroke_width(2))),
-                )?;
-            }
-        }
-        Ok(())
-    })
-}
-
 /// Render and write a PNG, atomically (a reader never sees half a file).
 pub fn save_png(panels: &[Panel], path: &Path) -> Result<(), Error> {
     write_png(&render(panels, 960, 300), path)
@@ -357,31 +284,6 @@ mod tests {
             .filter(|p| p.0.iter().all(|&c| c < 100))
             .count();
         assert!(dark > 300, "only {dark} dark pixels: no text?");
-    }
-
-    #[test]
-    fn bars_are_drawn_to_their_height_with_whiskers() {
-        let bars = [
-            Bar {
-                label: "1".into(),
-                value: 10.0,
-                lo: 8.0,
-                hi: 12.0,
-            },
-            Bar {
-                label: "2".into(),
-                value: 5.0,
-                lo: 5.0,
-                hi: 5.0,
-            },
-        ];
-        let img = render_bars("D1-all", &bars, 400, 300);
-        let (a, b) = (count(&img, PALETTE[0]), count(&img, PALETTE[1]));
-        assert!(a > 0 && b > 0);
-        // Same widths: the areas go as the heights, 2 to 1 (the whisker
-        // covers a little of the first).
-        let ratio = a as f64 / b as f64;
-        assert!((ratio - 2.0).abs() < 0.1, "areas {a} and {b}");
     }
 
     #[test]

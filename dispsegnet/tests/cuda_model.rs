@@ -200,7 +200,7 @@ fn tiny_model_matches_cpu() {
             &Var::constant(i.left.clone()),
             &Var::constant(i.right.clone()),
         );
-        let (loss, _) = total_loss(&out, i, &weights);
+        let (loss, _) = total_loss(&out, i, &weights).unwrap();
         loss.backward().unwrap();
         loss.value()
     };

@@ -91,7 +91,7 @@ fn total_is_the_weighted_sum_of_the_terms() {
     let mut rng = Rng::new(1);
     let (o, x) = (outputs(&mut rng), inputs(&mut rng, true));
     let w = LossWeights::paper();
-    let (total, terms) = total_loss(&o, &x, &w);
+    let (total, terms) = total_loss(&o, &x, &w).unwrap();
     let manual: f64 = terms
         .values()
         .iter()
@@ -106,7 +106,9 @@ fn total_is_the_weighted_sum_of_the_terms() {
 fn weights_can_change_terms_be_dropped_and_added() {
     let mut rng = Rng::new(2);
     let (o, x) = (outputs(&mut rng), inputs(&mut rng, true));
-    let base = LossTerms::compute(&o, &x, &LossWeights::paper()).values();
+    let base = LossTerms::compute(&o, &x, &LossWeights::paper())
+        .unwrap()
+        .values();
 
     // Drop the whole initial stage, double the segmentation weight.
     let mut w = LossWeights::paper();
@@ -115,7 +117,7 @@ fn weights_can_change_terms_be_dropped_and_added() {
     }
     w.scale("segmentation.", 2.0);
     // Add a term of one's own: the mean refined left disparity.
-    let mut terms = LossTerms::compute(&o, &x, &w);
+    let mut terms = LossTerms::compute(&o, &x, &w).unwrap();
     assert!(terms.names().all(|n| !n.starts_with("init.")));
     terms.insert("mine.mean_disp", o.left.disp.mean_all());
     w.set("mine.mean_disp", 0.5);
@@ -139,7 +141,7 @@ fn weights_can_change_terms_be_dropped_and_added() {
     // A weight of 0 computes a term for logging without counting it.
     let mut w = LossWeights::empty();
     w.set("init.smoothness.left", 0.0);
-    let terms = LossTerms::compute(&o, &x, &w);
+    let terms = LossTerms::compute(&o, &x, &w).unwrap();
     assert!(terms.get("init.smoothness.left").unwrap().value().item() > 0.0);
     assert_eq!(terms.total(&w).value().item(), 0.0);
 }
@@ -150,7 +152,7 @@ fn a_term_without_a_weight_is_refused() {
     let mut rng = Rng::new(3);
     let (o, x) = (outputs(&mut rng), inputs(&mut rng, true));
     let w = LossWeights::paper();
-    let mut terms = LossTerms::compute(&o, &x, &w);
+    let mut terms = LossTerms::compute(&o, &x, &w).unwrap();
     terms.insert("mine", o.left.disp.mean_all());
     terms.total(&w);
 }
@@ -162,7 +164,7 @@ fn the_gradient_of_one_term() {
     // nor the initial disparities.
     let mut rng = Rng::new(4);
     let (o, x) = (outputs(&mut rng), inputs(&mut rng, true));
-    let terms = LossTerms::compute(&o, &x, &LossWeights::paper());
+    let terms = LossTerms::compute(&o, &x, &LossWeights::paper()).unwrap();
     let g = terms.grad(
         "ref.photometric.left",
         &[&o.left.disp, &o.right.disp, &o.left.disp_init],
@@ -178,7 +180,7 @@ fn the_gradient_of_one_term() {
 fn without_labels_segmentation_is_zero() {
     let mut rng = Rng::new(5);
     let (o, x) = (outputs(&mut rng), inputs(&mut rng, false));
-    let terms = LossTerms::compute(&o, &x, &LossWeights::paper());
+    let terms = LossTerms::compute(&o, &x, &LossWeights::paper()).unwrap();
     assert_eq!(terms.get("segmentation.left").unwrap().value().item(), 0.0);
     assert_eq!(terms.get("segmentation.right").unwrap().value().item(), 0.0);
     // and the logits get no gradient from the total
@@ -210,7 +212,9 @@ fn a_term_of_ones_own_is_weighted_and_differentiated_like_the_built_ins() {
     let (base, terms) = paper.total(&o, &x);
     assert_eq!(
         terms.values(),
-        LossTerms::compute(&o, &x, &LossWeights::paper()).values()
+        LossTerms::compute(&o, &x, &LossWeights::paper())
+            .unwrap()
+            .values()
     );
     let (total, terms) = mine.total(&o, &x);
     let d = o.left.disp.value();
@@ -242,6 +246,13 @@ fn a_term_of_ones_own_is_weighted_and_differentiated_like_the_built_ins() {
     let mut w = LossWeights::paper();
     w.set("ref.photometric.middle", 1.0);
     let e = Loss::builtin(&w).err().unwrap().to_string();
+    assert!(
+        e.contains("'ref.photometric.middle': not a built-in term"),
+        "{e}"
+    );
+    // So do the terms computed by name (they left the name out, and their
+    // total then panicked).
+    let e = LossTerms::compute(&o, &x, &w).err().unwrap().to_string();
     assert!(
         e.contains("'ref.photometric.middle': not a built-in term"),
         "{e}"

@@ -171,6 +171,7 @@ fn loss_on_first_pair(ckpt: &Path, cfg: &TrainConfig) -> f64 {
         labels,
     };
     total_loss(&out, &inputs, &cfg.loss_weights())
+        .unwrap()
         .0
         .value()
         .item()

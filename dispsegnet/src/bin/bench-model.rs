@@ -197,7 +197,8 @@ fn run(args: &Args) -> Result<()> {
                 &Var::constant(inputs.left.clone()),
                 &Var::constant(inputs.right.clone()),
             );
-            let (loss, _) = total_loss(&out, &inputs, &weights);
+            let (loss, _) =
+                total_loss(&out, &inputs, &weights).expect("the paper's terms are built-in");
             drop(out);
             loss.backward().expect("the loss depends on the parameters");
             adam.step();

@@ -253,20 +253,15 @@ pub struct LossInputs {
 pub struct LossTerms(BTreeMap<String, Var>);
 
 impl LossTerms {
-    /// The built-in terms named in `weights` (other names are left out),
-    /// on the network's outputs. Without labels both segmentation parts
-    /// are 0.
-    pub fn compute(outputs: &Outputs, inputs: &LossInputs, weights: &LossWeights) -> LossTerms {
-        let mut known = LossWeights::empty();
-        for (n, w) in weights
-            .iter()
-            .filter(|(n, _)| builtin::Builtin::named(n).is_some())
-        {
-            known.set(n, w);
-        }
-        Loss::builtin(&known)
-            .expect("only built-in names")
-            .compute(outputs, inputs)
+    /// The built-in terms named in `weights`, on the network's outputs; a
+    /// name that is no built-in term is an error, as [`Loss::builtin`]
+    /// says. Without labels both segmentation parts are 0.
+    pub fn compute(
+        outputs: &Outputs,
+        inputs: &LossInputs,
+        weights: &LossWeights,
+    ) -> Result<LossTerms, crate::Error> {
+        Ok(Loss::builtin(weights)?.compute(outputs, inputs))
     }
 
     /// The term of this name.
@@ -336,12 +331,13 @@ impl LossTerms {
 }
 
 /// The total loss of the built-in terms `weights` names, and the terms
-/// (SPEC §4 with [`LossWeights::paper`]).
+/// (SPEC §4 with [`LossWeights::paper`]); a name that is no built-in term
+/// is an error.
 pub fn total_loss(
     outputs: &Outputs,
     inputs: &LossInputs,
     weights: &LossWeights,
-) -> (Var, LossTerms) {
-    let terms = LossTerms::compute(outputs, inputs, weights);
-    (terms.total(weights), terms)
+) -> Result<(Var, LossTerms), crate::Error> {
+    let terms = LossTerms::compute(outputs, inputs, weights)?;
+    Ok((terms.total(weights), terms))
 }

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use layers::optim::Adam;
 use layers::Module;
 use serde::Serialize;
 
@@ -202,63 +203,16 @@ pub fn train_with(
     let extra_weights = extra.weights();
     let run_id = checkpoints::claim(&cfg.out, resume)?;
     let start_time = Instant::now();
-    std::fs::create_dir_all(&cfg.out)
-        .with_context(|| format!("{}: cannot create output folder", cfg.out.display()))?;
-    let samples_dir = cfg.out.join("samples");
-    std::fs::create_dir_all(&samples_dir)
-        .with_context(|| format!("{}: cannot create", samples_dir.display()))?;
+    let samples_dir = create_folders(&cfg.out)?;
     let (train_set, val_set) = open_data(cfg, quiet)?;
-    if cfg.losses.iter().all(|t| t == TableTerm::Segmentation)
-        && extra.is_empty()
-        && !train_set.has_labels()
-    {
-        bail!(
-            "--losses {}: the training data has no semantic labels, so L_seg is 0 and there is nothing to train on",
-            cfg.losses
-        );
-    }
+    check_something_to_train(cfg, extra, train_set.as_ref())?;
 
-    let model = initial_model(cfg)?;
-    tensor::device::check_available(cfg.device)
-        .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
-    model.to_device(cfg.device);
-    if let (Some(init), None) = (&cfg.init, resume) {
-        crate::weights::init_from(init, &model, cfg.preset)?;
-    }
+    let model = prepared_model(cfg, resume)?;
     let mut adam = optimizer(cfg, &model);
     let start = match resume {
-        Some(p) => {
-            let mut r = checkpoints::resume(p, &model, &mut adam, cfg)?;
-            if let Some(why) = &r.unreadable {
-                eprintln!(
-                    "warning: {}: the checkpoint's settings cannot be read ({why}); not compared with this run's",
-                    p.display()
-                );
-            }
-            if r.unreadable.is_none() {
-                r.changed
-                    .extend(extra_terms_change(&extra_weights, &r.extra_terms));
-            }
-            if !r.changed.is_empty() {
-                eprintln!(
-                    "warning: {}: resuming with other settings than the checkpoint's run: {}",
-                    p.display(),
-                    r.changed.join("; ")
-                );
-            }
-            r.step
-        }
+        Some(p) => resumed_step(p, cfg, &model, &mut adam, &extra_weights)?,
         None => 0,
     };
-    // At `start == steps` only the final validation and summary are left
-    // (a run killed after its last checkpoint).
-    if start > cfg.steps {
-        bail!(
-            "{}: checkpoint is already at step {start}, past --steps {}",
-            resume.unwrap().display(),
-            cfg.steps
-        );
-    }
     let replicas = Replicas::start(
         cfg,
         &loss,
@@ -267,95 +221,31 @@ pub fn train_with(
         default_threads(cfg.parallel.replicas),
     )?;
     let mut log = Log::open(&cfg.out, resume.map(|_| start))?;
-    let maxdisp = cfg.model_config().maxdisp as f32;
-
-    // Sample k of the run is the same whether or not the run was resumed
-    // (with as many replicas: each step takes one sample per replica).
-    let mut loader = Loader::new(
-        Arc::clone(&train_set),
-        LoaderConfig {
-            crop: Some(cfg.crop),
-            seed: cfg.seed,
-            shuffle: true,
-            workers: cfg.workers,
-            start: start as usize * replicas.count(),
-            ..Default::default()
-        },
-    )?;
-
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(cfg.steps)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{bar:25} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}, {per_sec}]",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    bar.set_position(start);
-    let validate = |step: u64, pairs: usize, post: bool, log: &mut Log| -> Result<EvalReport> {
-        let n = val_set.len().min(pairs);
-        let mut first = true;
-        let report = evaluate(&model, val_set.as_ref(), 0..n, post, |s, p| {
-            if first {
-                first = false;
-                write_samples(&samples_dir, step, s, p, maxdisp)?;
-            }
-            Ok(())
-        })?;
-        model.train();
-        let rec = validation_record(step, &report);
-        bar.println(format!("step {step}: validation {}", describe(&rec)));
-        log.push(Record::Validation(rec))?;
-        plot(&cfg.out, log)?;
-        Ok(report)
+    let mut loader = data_loader(cfg, &train_set, start, replicas.count())?;
+    let bar = progress_bar(quiet, cfg.steps, start);
+    let validation = Validation {
+        model: &model,
+        set: val_set.as_ref(),
+        samples_dir: &samples_dir,
+        maxdisp: cfg.model_config().maxdisp as f32,
+        out: &cfg.out,
+        bar: &bar,
     };
     if start == 0 && !val_set.is_empty() {
-        validate(0, cfg.val_pairs, false, &mut log)?;
+        validation.run(0, cfg.val_pairs, false, &mut log)?;
     }
 
     model.train();
     let mut last_ckpt = resume.map(Path::to_path_buf);
     let mut step_seconds = 0.0;
     for step in start + 1..=cfg.steps {
-        let t0 = Instant::now();
-        let samples = (0..replicas.count())
-            .map(|_| Ok(loader.next().context("the data loader stopped")??))
-            .collect::<Result<Vec<_>>>()?;
-        let StepOutcome {
-            loss,
-            terms: values,
-            problem,
-        } = replicas
-            .step(&model, samples)
-            .with_context(|| format!("step {step}"))?;
-        let skipped = problem.is_some();
-        if let Some(what) = problem {
-            if !cfg.skip_nonfinite {
-                bail!("step {step}: {what}; stopped before the optimiser step (no checkpoint written with it). Pass --skip-nonfinite to skip such batches.");
-            }
-            bar.println(format!(
-                "step {step}: {what}; batch skipped (--skip-nonfinite)"
-            ));
-        } else {
-            adam.step();
-        }
-        adam.zero_grad();
-        let seconds = t0.elapsed().as_secs_f64();
-        step_seconds += seconds;
-        log.push(Record::Step(StepRecord {
-            step,
-            loss,
-            terms: values.clone(),
-            lr: adam.lr(),
-            seconds,
-            skipped,
-        }))?;
-        bar.set_message(progress_message(loss, &values));
-        bar.set_position(step);
+        let batch = Batch {
+            cfg,
+            model: &model,
+            replicas: &replicas,
+            bar: &bar,
+        };
+        step_seconds += batch.train(step, &mut loader, &mut adam, &mut log)?;
         if let Progress::Steps(f) = &progress {
             f(step);
         }
@@ -366,7 +256,7 @@ pub fn train_with(
         // resumes from the previous checkpoint and validates again, so the
         // log never lacks a validation.
         if step % cfg.validate_every == 0 && step != cfg.steps && !val_set.is_empty() {
-            validate(step, cfg.val_pairs, false, &mut log)?;
+            validation.run(step, cfg.val_pairs, false, &mut log)?;
         }
         if step % cfg.checkpoint_every == 0 || step == cfg.steps {
             last_ckpt = Some(checkpoints::save(
@@ -387,7 +277,7 @@ pub fn train_with(
     let report = if val_set.is_empty() {
         EvalReport::default()
     } else {
-        validate(cfg.steps, usize::MAX, true, &mut log)?
+        validation.run(cfg.steps, usize::MAX, true, &mut log)?
     };
     let summary = Summary {
         steps: cfg.steps,
@@ -402,19 +292,254 @@ pub fn train_with(
         validation_pairs: report.pairs,
         checkpoint: last_ckpt.expect("the last step writes a checkpoint"),
     };
-    let path = cfg.out.join("summary.json");
-    layers::write_atomic(&path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
-    let eval_path = cfg.out.join("validation.json");
-    layers::write_atomic(
-        &eval_path,
-        serde_json::to_string_pretty(&report)?.as_bytes(),
-    )?;
+    write_summary(&cfg.out, &summary, &report)?;
     Ok(summary)
+}
+
+/// The run's output folder and its `samples/` (returned).
+fn create_folders(out: &Path) -> Result<PathBuf> {
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("{}: cannot create output folder", out.display()))?;
+    let samples_dir = out.join("samples");
+    std::fs::create_dir_all(&samples_dir)
+        .with_context(|| format!("{}: cannot create", samples_dir.display()))?;
+    Ok(samples_dir)
+}
+
+/// Refuse a run whose only terms are L_seg on data without labels.
+fn check_something_to_train(
+    cfg: &TrainConfig,
+    extra: &Loss,
+    train_set: &dyn Dataset,
+) -> Result<()> {
+    if cfg.losses.iter().all(|t| t == TableTerm::Segmentation)
+        && extra.is_empty()
+        && !train_set.has_labels()
+    {
+        bail!(
+            "--losses {}: the training data has no semantic labels, so L_seg is 0 and there is nothing to train on",
+            cfg.losses
+        );
+    }
+    Ok(())
+}
+
+/// The initial network on the run's device, with the weights of `--init`
+/// unless the run resumes (the checkpoint's then replace them).
+fn prepared_model(cfg: &TrainConfig, resume: Option<&Path>) -> Result<DispSegNet> {
+    let model = initial_model(cfg)?;
+    tensor::device::check_available(cfg.device)
+        .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
+    model.to_device(cfg.device);
+    if let (Some(init), None) = (&cfg.init, resume) {
+        crate::weights::init_from(init, &model, cfg.preset)?;
+    }
+    Ok(model)
+}
+
+/// Load the checkpoint `path` into `model` and `adam`, warn of settings
+/// other than its run's, and return its step (refused past `cfg.steps`;
+/// at `cfg.steps` only the final validation and summary are left: a run
+/// killed after its last checkpoint).
+fn resumed_step(
+    path: &Path,
+    cfg: &TrainConfig,
+    model: &DispSegNet,
+    adam: &mut Adam,
+    extra_weights: &LossWeights,
+) -> Result<u64> {
+    let mut r = checkpoints::resume(path, model, adam, cfg)?;
+    match &r.unreadable {
+        Some(why) => eprintln!(
+            "warning: {}: the checkpoint's settings cannot be read ({why}); not compared with this run's",
+            path.display()
+        ),
+        None => r
+            .changed
+            .extend(extra_terms_change(extra_weights, &r.extra_terms)),
+    }
+    if !r.changed.is_empty() {
+        eprintln!(
+            "warning: {}: resuming with other settings than the checkpoint's run: {}",
+            path.display(),
+            r.changed.join("; ")
+        );
+    }
+    if r.step > cfg.steps {
+        bail!(
+            "{}: checkpoint is already at step {}, past --steps {}",
+            path.display(),
+            r.step,
+            cfg.steps
+        );
+    }
+    Ok(r.step)
+}
+
+/// The training samples from step `start + 1` on: sample k of the run is
+/// the same whether or not the run was resumed (with as many replicas:
+/// each step takes one sample per replica).
+fn data_loader(
+    cfg: &TrainConfig,
+    train_set: &Arc<dyn Dataset>,
+    start: u64,
+    replicas: usize,
+) -> Result<Loader> {
+    Ok(Loader::new(
+        Arc::clone(train_set),
+        LoaderConfig {
+            crop: Some(cfg.crop),
+            seed: cfg.seed,
+            shuffle: true,
+            workers: cfg.workers,
+            start: start as usize * replicas,
+            ..Default::default()
+        },
+    )?)
+}
+
+/// The terminal's progress bar (hidden when quiet), at step `start`.
+fn progress_bar(quiet: bool, steps: u64, start: u64) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(steps)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:25} {pos}/{len} {msg} [{elapsed_precise}<{eta_precise}, {per_sec}]",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(start);
+    bar
+}
+
+/// A validation of the run's network: its report, logged, printed above
+/// the bar and plotted, and the first pair's prediction in `samples/`.
+struct Validation<'a> {
+    model: &'a DispSegNet,
+    set: &'a dyn Dataset,
+    samples_dir: &'a Path,
+    maxdisp: f32,
+    out: &'a Path,
+    bar: &'a ProgressBar,
+}
+
+impl Validation<'_> {
+    /// Validate at `step` on the first `pairs` pairs (post-processed if
+    /// `post`); the network is back in training mode after.
+    fn run(&self, step: u64, pairs: usize, post: bool, log: &mut Log) -> Result<EvalReport> {
+        let n = self.set.len().min(pairs);
+        let mut first = true;
+        let report = evaluate(self.model, self.set, 0..n, post, |s, p| {
+            if first {
+                first = false;
+                write_samples(self.samples_dir, step, s, p, self.maxdisp)?;
+            }
+            Ok(())
+        })?;
+        self.model.train();
+        let rec = validation_record(step, &report);
+        self.bar
+            .println(format!("step {step}: validation {}", describe(&rec)));
+        log.push(Record::Validation(rec))?;
+        plot(self.out, log)?;
+        Ok(report)
+    }
+}
+
+/// One training step's work on the replicas.
+struct Batch<'a> {
+    cfg: &'a TrainConfig,
+    model: &'a DispSegNet,
+    replicas: &'a Replicas,
+    bar: &'a ProgressBar,
+}
+
+impl Batch<'_> {
+    /// Step `step`: a sample per replica, forward and backward, the
+    /// optimiser step (or the batch skipped, or an error, where the loss
+    /// or a gradient is not finite), its record in the log and on the bar;
+    /// returns its seconds.
+    fn train(&self, step: u64, loader: &mut Loader, adam: &mut Adam, log: &mut Log) -> Result<f64> {
+        let t0 = Instant::now();
+        let samples = (0..self.replicas.count())
+            .map(|_| Ok(loader.next().context("the data loader stopped")??))
+            .collect::<Result<Vec<_>>>()?;
+        let StepOutcome {
+            loss,
+            terms: values,
+            problem,
+        } = self
+            .replicas
+            .step(self.model, samples)
+            .with_context(|| format!("step {step}"))?;
+        let skipped = problem.is_some();
+        if let Some(what) = problem {
+            if !self.cfg.skip_nonfinite {
+                bail!("step {step}: {what}; stopped before the optimiser step (no checkpoint written with it). Pass --skip-nonfinite to skip such batches.");
+            }
+            self.bar.println(format!(
+                "step {step}: {what}; batch skipped (--skip-nonfinite)"
+            ));
+        } else {
+            adam.step();
+        }
+        adam.zero_grad();
+        let seconds = t0.elapsed().as_secs_f64();
+        log.push(Record::Step(StepRecord {
+            step,
+            loss,
+            terms: values.clone(),
+            lr: adam.lr(),
+            seconds,
+            skipped,
+        }))?;
+        self.bar.set_message(progress_message(loss, &values));
+        self.bar.set_position(step);
+        Ok(seconds)
+    }
+}
+
+/// `summary.json` and `validation.json`, each written atomically.
+fn write_summary(out: &Path, summary: &Summary, report: &EvalReport) -> Result<()> {
+    layers::write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(summary)?.as_bytes(),
+    )?;
+    layers::write_atomic(
+        &out.join("validation.json"),
+        serde_json::to_string_pretty(report)?.as_bytes(),
+    )?;
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_bar_sums_terms_by_the_kind_the_curves_use() {
+        // The masked photometric terms are a kind of their own, as in the
+        // curves (a substring match counted them as photometric here).
+        let values: BTreeMap<String, f64> = [
+            ("init.photometric.left", 1.0),
+            ("ref.photometric.right", 2.0),
+            ("ref.occluded_photometric.left", 4.0),
+            ("segmentation.left", 8.0),
+            ("census", 16.0),
+        ]
+        .into_iter()
+        .map(|(n, v)| (n.to_string(), v))
+        .collect();
+        assert_eq!(
+            progress_message(31.0, &values),
+            "loss 31.0000 (census 16.0000, occluded_photometric 4.0000, \
+             photometric 3.0000, segmentation 8.0000)"
+        );
+    }
 
     #[test]
     fn other_extra_terms_than_the_checkpoints_are_named() {

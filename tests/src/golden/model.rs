@@ -113,7 +113,8 @@ fn total_loss_case(case: &Case, dtype: DType) -> Vec<Check> {
         right: case.get("right", dtype),
         labels: Some(case.get("labels", dtype)),
     };
-    let (loss, _) = total_loss(&outputs, &inputs, &LossWeights::paper());
+    let (loss, _) = total_loss(&outputs, &inputs, &LossWeights::paper())
+        .expect("the paper's terms are built-in");
     let refs: Vec<&Var> = v.iter().collect();
     let grads = grad(&loss, &loss.value().ones_like(), &refs);
     let mut checks = vec![check(
@@ -241,7 +242,8 @@ fn training_pass(
         right: right.clone(),
         labels: Some(labels),
     };
-    let (loss, _) = total_loss(&out, &inputs, &LossWeights::paper());
+    let (loss, _) =
+        total_loss(&out, &inputs, &LossWeights::paper()).expect("the paper's terms are built-in");
     let params = model.named_params();
     let refs: Vec<&Var> = params.iter().map(|(_, p)| p).collect();
     let grads = grad(&loss, &loss.value().ones_like(), &refs);

@@ -6,6 +6,7 @@
 pub mod batch_norm;
 pub mod gpu;
 pub mod mutate;
+pub mod resume;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -1,57 +1,76 @@
 //! Numeric audit of gradients: float64 central differences against the
-//! analytic vector-Jacobian products, with PyTorch's defaults. Every call
-//! returns a [`GradcheckReport`], pass or fail: for each input, what was
-//! checked, the largest absolute and relative errors, the worst entry
-//! (where, analytic, numeric) and the tolerances used. Printed, it is a
-//! table:
+//! analytic vector-Jacobian products. Every call returns a
+//! [`GradcheckReport`], pass or fail: for each input, what was checked,
+//! the largest absolute and relative errors, the worst entry (where,
+//! analytic, numeric), the verdict and the evidence that decided it.
+//! Printed, it is a table:
 //!
 //! ```text
-//! gradcheck, full Jacobian, output [32, 32]: eps 1e-6, pass if |analytic − numeric| ≤ 1e-5 + 1e-3·|numeric|
+//! gradcheck, full Jacobian, output [32, 32]: eps 1e-6, pass if |analytic − numeric| ≤ 1e-6·max(‖g‖, |numeric|) + 256·ε·F/eps (scale-free)
 //! input  shape     checked  max abs err  max rel err  worst at             analytic      numeric       result
-//! x      [32, 32]  1024     3.72e-3      1.00e-2      [7, 7] → out [7, 7]  -3.757497e-1  -3.720295e-1  FAIL
+//! x      [32, 32]  1024     3.72e-3      9.90e-3      [7, 7] → out [7, 7]  -3.757497e-1  -3.720295e-1  FAIL
+//! x: FAIL: consistent ratio 1.0100 over 1024 elements
 //! ```
 //!
-//! # Tolerances
+//! # The rule
 //!
-//! An analytic value `a` passes against the numeric `n` when
-//! `|a − n| ≤ atol + rtol·|n|`, by default `atol` 1e-5 and `rtol` 1e-3
-//! (PyTorch's), with `eps` 1e-6. Central differences in float64 are
-//! exact to about `eps²·|f‴|` (truncation) plus `1e-16·|f| / eps`
-//! (rounding): about 1e-10 for values of order 1. By that estimate the
-//! defaults leave room for functions whose values reach ~1e4, and
-//! tighter tolerances suit small well-scaled functions: dispsegnet's
-//! model audit test uses `atol` 1e-9, `rtol` 1e-6, its projections being
-//! ~5e-4, where `atol` 1e-5 alone would pass a gradient 2 % off.
-//! A kink (`abs`, `max`, a ReLU) within `eps` of an input fails whatever
-//! the rule: keep inputs away from them.
+//! [`GradcheckOptions::strict`] (the default, and the audit's) is
+//! scale-free: an analytic value `a` passes against the numeric `n` when
+//! `|a − n| ≤ rtol·max(‖g‖, |n|) + rounding·ε·F/eps` (rtol 1e-6, rounding
+//! 256, [`Tolerance::STRICT`]), ‖g‖ the norm of the analytic gradient
+//! the comparison projects (a row of the Jacobian, or the vector-Jacobian
+//! product vᵀJ) and ε·F/eps the rounding of a central difference of
+//! values of size F (see [`Comparison`]). Multiplying the function by a
+//! weight, averaging it over more pixels or checking it on a larger input
+//! scales both sides alike: none of them decides the verdict. "max rel
+//! err" in the report is |a − n| / max(‖g‖, |n|).
+//!
+//! [`GradcheckOptions::pytorch`] is PyTorch's rule, `|a − n| ≤ atol +
+//! rtol·|n|` with atol 1e-5 and rtol 1e-3 ([`Tolerance::PYTORCH`]): its
+//! fixed atol passes any error below 1e-5, which is every error of a
+//! gradient whose entries are below 1e-3 (a loss term averaged over a
+//! 64×128 image, or under a weight of 0.01).
+//!
+//! # Kinks
+//!
+//! A kink (`abs`, `max`, a ReLU, a bilinear weight switching) within eps
+//! of the point makes a central difference disagree with any gradient.
+//! An input some of whose comparisons fail is examined before it is
+//! failed (see the `evidence` module): a consistent ratio of analytic to
+//! numeric (a rule wrong by a factor or a sign) fails whatever else; in
+//! full mode so does disagreement at more than a few elements; a step
+//! sweep (eps/2, eps/4) that settles away from the analytic value fails;
+//! one that meets the analytic value as the step shrinks, or one that does
+//! not settle where a point shifted by a few eps passes, is a kink. The
+//! verdict ([`Verdict`]) names the evidence: `pass`, `kink: …`, or e.g.
+//! `FAIL: consistent ratio 1.0100 over 3 projections`.
 //!
 //! # Full and fast mode
 //!
-//! Full mode ([`GradcheckOptions::default`]) compares every entry of the
+//! Full mode ([`GradcheckOptions::strict`]) compares every entry of the
 //! Jacobian: one backward pass per output element and two forward passes
 //! per input element. It finds a rule wrong at a single element, and
 //! names that element.
 //!
 //! Fast mode ([`GradcheckOptions::fast`]) compares, for each input and
-//! each of `projections` (2) random pairs, the scalar vᵀJu (v uniform in
-//! [−1, 1] over the output, u a random unit vector over the input): one
-//! backward and two forward passes per projection, whatever the size. It
-//! catches a rule that is wrong over many elements, and names the input
-//! but not the element. It misses an error confined to few elements of a
-//! large input, because a wrong entry enters vᵀJu weighted by its share
-//! of u (about 1/√n of the n elements) while the allowance `rtol·|vᵀJu|`
-//! does not shrink. Measured (`tests/gradcheck_report.rs`) on x² over a
-//! 32×32 input with the output 32×32, default tolerances:
+//! each of `projections` (3) random v (uniform in [−1, 1] over the
+//! output), the scalar vᵀJu: for the first along the analytic vᵀJ itself
+//! (the largest projection there is, where a rule wrong by a factor shows
+//! its full size), for the others along a random unit u. One backward and
+//! two forward passes per projection, whatever the size. It names the
+//! input but not the element, and it sees an error confined to one
+//! element of n only through the share of u on that element (about
+//! 1/√n): measured (`tests/gradcheck_report.rs`) on x² over a 32×32
+//! input, output 32×32:
 //!
-//! | the backward rule | full mode | fast mode (2 projections) |
+//! | the backward rule | full mode | fast mode (3 projections) |
 //! |---|---|---|
-//! | 1 % too large everywhere | FAIL: max abs 6.14e-2, rel 1.00e-2 | FAIL: projection errors 3.97e-3, 1.36e-3 (rel 1.00e-2) |
-//! | 1 % too large at element [7, 7] only | FAIL at [7, 7]: analytic −0.37575, numeric −0.37203 | PASS: projection errors 3.71e-5, 7.46e-6 (rel 9.33e-5) |
-//! | twice too large at [7, 7] only | FAIL | FAIL: projection errors 3.71e-3 (fails), 7.47e-4 (would pass alone) |
+//! | 1 % too large everywhere | FAIL: consistent ratio 1.0100 | FAIL: consistent ratio 1.0100 |
+//! | 1 % too large at element [7, 7] only | FAIL at [7, 7] | FAIL (rel err ~1e-5, against 1e-6) |
+//! | 1 % too large at element [7, 7] of a 256×256 input | FAIL at [7, 7] | fails or passes with the share of u on it: not a check of one element |
 //!
 //! So use fast mode where full mode is too slow (a whole model's
-//! parameters), with more projections and tighter tolerances where a
-//! local error matters, and full mode on small inputs for each new rule.
+//! parameters), and full mode on small inputs for each new rule.
 //!
 //! Neither mode can see an error that does not reach the output: the
 //! check is of the function given. A wrong `exp` rule under
@@ -59,58 +78,70 @@
 //! constant and both gradients are zero; check the op on an output that
 //! depends on it (the softmax itself, or a weighted sum).
 
+mod evidence;
 mod report;
+mod tolerance;
 
-pub use report::{CheckMode, Comparison, GradcheckReport, InputReport, Location};
+pub use report::{CheckMode, Comparison, GradcheckReport, InputReport, Location, Verdict};
+pub use tolerance::Tolerance;
 
 use tensor::{DType, Rng, Tensor};
 
 use crate::{grad, no_grad, Var};
+use evidence::{judge, Measured, Probe};
 use report::max_error;
 
-/// How to check: the perturbation, the tolerances, full or fast mode.
-///
-/// An analytic value `a` passes against the numeric `n` when
-/// `|a − n| ≤ atol + rtol·|n|` (PyTorch's `gradcheck` rule and defaults:
-/// eps 1e-6, atol 1e-5, rtol 1e-3).
+/// How to check: the step, the tolerance, full or fast mode.
 #[derive(Clone, Debug)]
 pub struct GradcheckOptions {
-    /// Perturbation of central differences: (f(x + eps) − f(x − eps)) / 2eps.
+    /// Step of central differences: (f(x + eps) − f(x − eps)) / 2eps.
     pub eps: f64,
-    /// Absolute tolerance.
-    pub atol: f64,
-    /// Relative tolerance (of the numeric value).
-    pub rtol: f64,
-    /// Check random projections vᵀJu instead of the full Jacobian (for
-    /// inputs too large to perturb one element at a time).
+    /// The rule a comparison passes by.
+    pub tolerance: Tolerance,
+    /// Check projections vᵀJu instead of the full Jacobian (for inputs
+    /// too large to perturb one element at a time).
     pub fast: bool,
-    /// Random projections per input in fast mode.
+    /// Projections per input in fast mode.
     pub projections: usize,
-    /// Seed of the random projections.
+    /// Seed of the random projections and of the shifted point.
     pub seed: u64,
 }
 
 impl Default for GradcheckOptions {
-    /// Full mode with PyTorch's tolerances.
+    /// [`GradcheckOptions::strict`]: full mode, the scale-free rule.
     fn default() -> Self {
-        GradcheckOptions {
-            eps: 1e-6,
-            atol: 1e-5,
-            rtol: 1e-3,
-            fast: false,
-            projections: 2,
-            seed: 0,
-        }
+        GradcheckOptions::strict()
     }
 }
 
 impl GradcheckOptions {
-    /// Fast mode (two random projections per input) with PyTorch's
-    /// tolerances.
+    /// The audit's check: full mode, eps 1e-6, [`Tolerance::STRICT`]
+    /// (scale-free, rtol 1e-6).
+    pub fn strict() -> Self {
+        GradcheckOptions {
+            eps: 1e-6,
+            tolerance: Tolerance::STRICT,
+            fast: false,
+            projections: 3,
+            seed: 0,
+        }
+    }
+
+    /// Fast mode (three projections per input) with the strict rule.
     pub fn fast() -> Self {
         GradcheckOptions {
             fast: true,
-            ..Default::default()
+            ..GradcheckOptions::strict()
+        }
+    }
+
+    /// PyTorch's `gradcheck`: full mode, eps 1e-6, atol 1e-5, rtol 1e-3
+    /// ([`Tolerance::PYTORCH`]), whose fixed atol lets any error below
+    /// 1e-5 pass.
+    pub fn pytorch() -> Self {
+        GradcheckOptions {
+            tolerance: Tolerance::PYTORCH,
+            ..GradcheckOptions::strict()
         }
     }
 }
@@ -143,16 +174,13 @@ impl GradcheckError {
     }
 }
 
-/// `gradcheck failed for x, w: worst 'x' at … ` and the table.
+/// `gradcheck failed for x, w: 'x': FAIL: … ` and the table.
 fn mismatch_message(r: &GradcheckReport) -> String {
     let failed: Vec<&InputReport> = r.failures().collect();
     let names: Vec<&str> = failed.iter().map(|i| i.name.as_str()).collect();
     let mut s = format!("gradcheck failed for {}", names.join(", "));
-    if let Some(Some((at, c))) = failed.first().map(|i| &i.worst) {
-        s += &format!(
-            " ('{}' at {at}: analytic {:.10e}, numeric {:.10e})",
-            failed[0].name, c.analytic, c.numeric
-        );
+    if let Some(first) = failed.first() {
+        s += &format!(" ('{}': {})", first.name, first.verdict);
     }
     format!("{s}\n{r}")
 }
@@ -201,19 +229,25 @@ fn check(
         let vars: Vec<Var> = inputs.iter().map(|t| Var::constant(t.clone())).collect();
         f(&vars).value().shape().to_vec()
     });
-    let (mode, reports) = if opts.fast {
-        (CheckMode::Fast, fast_check(f, names, inputs, opts))
-    } else {
-        (
-            CheckMode::Full,
-            full_check(f, names, inputs, &output_shape, opts),
-        )
-    };
+    let measured = measure(f, inputs, &output_shape, opts);
+    let reports = names
+        .iter()
+        .zip(inputs)
+        .zip(measured)
+        .enumerate()
+        .map(|(k, ((name, t), m))| {
+            let verdict = judge(f, inputs, k, &output_shape, &m, opts);
+            summarise(name, t.shape(), &output_shape, &m, opts, verdict)
+        })
+        .collect();
     let report = GradcheckReport {
-        mode,
+        mode: if opts.fast {
+            CheckMode::Fast
+        } else {
+            CheckMode::Full
+        },
         eps: opts.eps,
-        atol: opts.atol,
-        rtol: opts.rtol,
+        tolerance: opts.tolerance,
         output_shape,
         inputs: reports,
     };
@@ -224,59 +258,60 @@ fn check(
     }
 }
 
-/// The running figures of one input's comparisons.
-struct Tally<'a> {
-    opts: &'a GradcheckOptions,
-    max_abs_error: f64,
-    max_rel_error: f64,
-    /// The worst comparison so far and its tolerance ratio.
-    worst: Option<(f64, Location, Comparison)>,
-    passed: bool,
+/// Every comparison of every input, in full or fast mode.
+fn measure(
+    f: &dyn Fn(&[Var]) -> Var,
+    inputs: &[Tensor],
+    output_shape: &[usize],
+    opts: &GradcheckOptions,
+) -> Vec<Vec<Measured>> {
+    if opts.fast {
+        fast_check(f, inputs, opts)
+    } else {
+        full_check(f, inputs, output_shape, opts)
+    }
 }
 
-impl<'a> Tally<'a> {
-    fn new(opts: &'a GradcheckOptions) -> Self {
-        Tally {
-            opts,
-            max_abs_error: 0.0,
-            max_rel_error: 0.0,
-            worst: None,
-            passed: true,
-        }
-    }
-
-    fn add(&mut self, at: impl FnOnce() -> Location, c: Comparison) {
-        let (atol, rtol) = (self.opts.atol, self.opts.rtol);
-        self.max_abs_error = max_error(self.max_abs_error, c.abs_error());
-        self.max_rel_error = max_error(self.max_rel_error, c.rel_error(atol));
-        self.passed &= c.passes(atol, rtol);
-        let ratio = c.tolerance_ratio(atol, rtol);
-        let worse = match &self.worst {
+/// The figures of one input's comparisons.
+fn summarise(
+    name: &str,
+    shape: &[usize],
+    output_shape: &[usize],
+    measured: &[Measured],
+    opts: &GradcheckOptions,
+    verdict: Verdict,
+) -> InputReport {
+    let (mut max_abs_error, mut max_rel_error) = (0.0, 0.0);
+    let mut worst: Option<(f64, &Measured)> = None;
+    for m in measured {
+        max_abs_error = max_error(max_abs_error, m.c.abs_error());
+        max_rel_error = max_error(max_rel_error, m.c.rel_error());
+        let ratio = m.c.tolerance_ratio(&opts.tolerance, opts.eps);
+        let worse = match &worst {
             None => true,
-            Some((w, ..)) => !w.is_nan() && (ratio.is_nan() || ratio > *w),
+            Some((w, _)) => !w.is_nan() && (ratio.is_nan() || ratio > *w),
         };
         if worse {
-            self.worst = Some((ratio, at(), c));
+            worst = Some((ratio, m));
         }
     }
-
-    fn report(
-        self,
-        name: &str,
-        shape: &[usize],
-        checked: usize,
-        projections: Vec<Comparison>,
-    ) -> InputReport {
-        InputReport {
-            name: name.to_string(),
-            shape: shape.to_vec(),
-            checked,
-            max_abs_error: self.max_abs_error,
-            max_rel_error: self.max_rel_error,
-            worst: self.worst.map(|(_, at, c)| (at, c)),
-            projections,
-            passed: self.passed,
-        }
+    let (checked, projections) = if opts.fast {
+        (
+            measured.len(),
+            measured.iter().map(|m| m.c.clone()).collect(),
+        )
+    } else {
+        (shape.iter().product(), Vec::new())
+    };
+    InputReport {
+        name: name.to_string(),
+        shape: shape.to_vec(),
+        checked,
+        max_abs_error,
+        max_rel_error,
+        worst: worst.map(|(_, m)| (m.probe.location(shape, output_shape), m.c.clone())),
+        projections,
+        verdict,
     }
 }
 
@@ -296,13 +331,8 @@ fn eval(f: &dyn Fn(&[Var]) -> Var, inputs: &[Tensor]) -> Vec<f64> {
     })
 }
 
-fn with_element(t: &Tensor, i: usize, delta: f64) -> Tensor {
-    let mut v = t.to_vec_f64();
-    v[i] += delta;
-    Tensor::from_vec(v, t.shape())
-}
-
-fn with_direction(t: &Tensor, u: &[f64], scale: f64) -> Tensor {
+/// `t + scale·u` (u over every element).
+fn moved(t: &Tensor, u: &[f64], scale: f64) -> Tensor {
     let v: Vec<f64> = t
         .to_vec_f64()
         .iter()
@@ -310,6 +340,25 @@ fn with_direction(t: &Tensor, u: &[f64], scale: f64) -> Tensor {
         .map(|(a, b)| a + scale * b)
         .collect();
     Tensor::from_vec(v, t.shape())
+}
+
+/// f at `inputs` with input `k` moved by `h·u` and by `−h·u`.
+fn evaluate_pair(
+    f: &dyn Fn(&[Var]) -> Var,
+    inputs: &[Tensor],
+    k: usize,
+    u: &[f64],
+    h: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let mut perturbed: Vec<Tensor> = inputs.to_vec();
+    perturbed[k] = moved(&inputs[k], u, h);
+    let plus = eval(f, &perturbed);
+    perturbed[k] = moved(&inputs[k], u, -h);
+    (plus, eval(f, &perturbed))
+}
+
+fn norm(x: &[f64]) -> f64 {
+    x.iter().map(|a| a * a).sum::<f64>().sqrt()
 }
 
 /// Analytic gradients of `Σ v ⊙ f(inputs)` with respect to every input.
@@ -333,12 +382,12 @@ fn analytic_vjp(f: &dyn Fn(&[Var]) -> Var, inputs: &[Tensor], v: &Tensor) -> Vec
 
 fn full_check(
     f: &dyn Fn(&[Var]) -> Var,
-    names: &[String],
     inputs: &[Tensor],
     out_shape: &[usize],
     opts: &GradcheckOptions,
-) -> Vec<InputReport> {
+) -> Vec<Vec<Measured>> {
     let m: usize = out_shape.iter().product();
+    let values: Vec<f64> = eval(f, inputs).iter().map(|y| y.abs()).collect();
     // Analytic Jacobian rows, one backward pass per output element.
     let mut rows: Vec<Vec<Vec<f64>>> = Vec::with_capacity(m);
     for j in 0..m {
@@ -346,74 +395,84 @@ fn full_check(
         e[j] = 1.0;
         rows.push(analytic_vjp(f, inputs, &Tensor::from_vec(e, &[m])));
     }
-    let mut reports = Vec::with_capacity(inputs.len());
-    for (k, (name, t)) in names.iter().zip(inputs).enumerate() {
-        let mut tally = Tally::new(opts);
+    let mut all = Vec::with_capacity(inputs.len());
+    for (k, t) in inputs.iter().enumerate() {
+        let scales: Vec<f64> = rows.iter().map(|row| norm(&row[k])).collect();
+        let mut measured = Vec::with_capacity(t.numel() * m);
         for i in 0..t.numel() {
-            let mut perturbed: Vec<Tensor> = inputs.to_vec();
-            perturbed[k] = with_element(t, i, opts.eps);
-            let plus = eval(f, &perturbed);
-            perturbed[k] = with_element(t, i, -opts.eps);
-            let minus = eval(f, &perturbed);
+            let mut e = vec![0.0; t.numel()];
+            e[i] = 1.0;
+            let (plus, minus) = evaluate_pair(f, inputs, k, &e, opts.eps);
             for (j, row) in rows.iter().enumerate() {
-                let c = Comparison {
-                    analytic: row[k][i],
-                    numeric: (plus[j] - minus[j]) / (2.0 * opts.eps),
-                };
-                let at = || Location::Element {
-                    input: unravel(i, t.shape()),
-                    output: unravel(j, out_shape),
-                };
-                tally.add(at, c);
+                measured.push(Measured {
+                    c: Comparison {
+                        analytic: row[k][i],
+                        numeric: (plus[j] - minus[j]) / (2.0 * opts.eps),
+                        scale: scales[j],
+                        value: values[j],
+                    },
+                    probe: Probe::Entry {
+                        element: i,
+                        output: j,
+                    },
+                });
             }
         }
-        reports.push(tally.report(name, t.shape(), t.numel(), Vec::new()));
+        all.push(measured);
     }
-    reports
+    all
+}
+
+/// Projection `p` of input `k`: u along the analytic gradient `g` for the
+/// first (the largest vᵀJu there is for this v, so a rule wrong by a
+/// factor shows its full size), random for the others (so a rule wrong at
+/// some elements only shows too).
+fn direction(p: usize, g: &[f64], rng: &mut Rng) -> Vec<f64> {
+    let along = norm(g);
+    if p == 0 && along > 0.0 && along.is_finite() {
+        return g.iter().map(|x| x / along).collect();
+    }
+    let mut u: Vec<f64> = g.iter().map(|_| rng.next_normal()).collect();
+    let n = norm(&u).max(1e-300);
+    u.iter_mut().for_each(|x| *x /= n);
+    u
 }
 
 fn fast_check(
     f: &dyn Fn(&[Var]) -> Var,
-    names: &[String],
     inputs: &[Tensor],
     opts: &GradcheckOptions,
-) -> Vec<InputReport> {
+) -> Vec<Vec<Measured>> {
     let mut rng = Rng::new(opts.seed);
-    let m = eval(f, inputs).len();
+    let at = eval(f, inputs);
+    let m = at.len();
     let count = opts.projections.max(1);
-    let mut projections: Vec<Vec<Comparison>> = vec![Vec::with_capacity(count); inputs.len()];
-    for _ in 0..count {
+    let mut all: Vec<Vec<Measured>> = (0..inputs.len())
+        .map(|_| Vec::with_capacity(count))
+        .collect();
+    for p in 0..count {
         let v: Vec<f64> = (0..m).map(|_| rng.next_f64() * 2.0 - 1.0).collect();
+        let value: f64 = v.iter().zip(&at).map(|(w, y)| (w * y).abs()).sum();
         let grads = analytic_vjp(f, inputs, &Tensor::from_vec(v.clone(), &[m]));
-        for (k, t) in inputs.iter().enumerate() {
-            let mut u: Vec<f64> = (0..t.numel()).map(|_| rng.next_normal()).collect();
-            let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-300);
-            u.iter_mut().for_each(|x| *x /= norm);
-            let analytic: f64 = grads[k].iter().zip(&u).map(|(a, b)| a * b).sum();
-            let mut perturbed: Vec<Tensor> = inputs.to_vec();
-            perturbed[k] = with_direction(t, &u, opts.eps);
-            let plus = eval(f, &perturbed);
-            perturbed[k] = with_direction(t, &u, -opts.eps);
-            let minus = eval(f, &perturbed);
-            let numeric: f64 = plus
-                .iter()
-                .zip(&minus)
-                .zip(&v)
-                .map(|((p, q), w)| w * (p - q) / (2.0 * opts.eps))
-                .sum();
-            projections[k].push(Comparison { analytic, numeric });
+        for (k, g) in grads.iter().enumerate() {
+            let u = direction(p, g, &mut rng);
+            let analytic: f64 = g.iter().zip(&u).map(|(a, b)| a * b).sum();
+            let (plus, minus) = evaluate_pair(f, inputs, k, &u, opts.eps);
+            let numeric = evidence::project(&v, &plus, &minus, opts.eps);
+            all[k].push(Measured {
+                c: Comparison {
+                    analytic,
+                    numeric,
+                    scale: norm(g),
+                    value,
+                },
+                probe: Probe::Projection {
+                    index: p,
+                    u,
+                    v: v.clone(),
+                },
+            });
         }
     }
-    names
-        .iter()
-        .zip(inputs)
-        .zip(projections)
-        .map(|((name, t), projections)| {
-            let mut tally = Tally::new(opts);
-            for (p, c) in projections.iter().enumerate() {
-                tally.add(|| Location::Projection(p), c.clone());
-            }
-            tally.report(name, t.shape(), projections.len(), projections)
-        })
-        .collect()
+    all
 }

@@ -44,6 +44,6 @@ mod var;
 pub use comm::{Communicator, Solo};
 pub use gradcheck::{
     gradcheck, gradcheck_named, CheckMode, Comparison, GradcheckError, GradcheckOptions,
-    GradcheckReport, InputReport, Location,
+    GradcheckReport, InputReport, Location, Tolerance, Verdict,
 };
 pub use var::{grad, is_grad_enabled, no_grad, BackwardError, BackwardFn, NoGradGuard, Var};

@@ -3,7 +3,8 @@
 //! catch (the measured cases of the `gradcheck` module's docs).
 
 use autograd::{
-    gradcheck, gradcheck_named, CheckMode, GradcheckError, GradcheckOptions, Location, Var,
+    gradcheck, gradcheck_named, CheckMode, GradcheckError, GradcheckOptions, Location, Tolerance,
+    Var, Verdict,
 };
 use tensor::{DType, Rng, Tensor};
 
@@ -33,15 +34,17 @@ fn a_passing_check_reports_every_input() {
     .unwrap_or_else(|e| panic!("{e}"));
     assert!(report.passed());
     assert_eq!(report.mode, CheckMode::Full);
-    assert_eq!((report.eps, report.atol, report.rtol), (1e-6, 1e-5, 1e-3));
+    assert_eq!(report.eps, 1e-6);
+    assert_eq!(report.tolerance, Tolerance::STRICT);
     assert_eq!(report.output_shape, vec![2]);
     let names: Vec<&str> = report.inputs.iter().map(|i| i.name.as_str()).collect();
     assert_eq!(names, ["x", "w"]);
     for (input, (shape, n)) in report.inputs.iter().zip([(vec![2, 3], 6), (vec![3], 3)]) {
         assert_eq!((&input.shape, input.checked), (&shape, n));
-        assert!(input.passed && input.projections.is_empty());
+        assert!(input.passed() && input.projections.is_empty());
         assert!(input.max_abs_error < 1e-8, "{report}");
-        assert!(input.max_rel_error < 1e-6, "{report}");
+        assert!(input.max_rel_error < 1e-7, "{report}");
+        assert_eq!(input.verdict, Verdict::Pass);
         let Some((Location::Element { input: at, output }, c)) = &input.worst else {
             panic!("full mode gives the worst element: {report}");
         };
@@ -49,7 +52,12 @@ fn a_passing_check_reports_every_input() {
         assert!(c.analytic != 0.0 && c.abs_error() <= input.max_abs_error);
     }
     let table = report.to_string();
-    assert!(table.contains("eps 1e-6") && table.contains("1e-5 + 1e-3·|numeric|"));
+    assert!(
+        table.contains(
+            "eps 1e-6, pass if |analytic − numeric| ≤ 1e-6·max(‖g‖, |numeric|) + 256·ε·F/eps"
+        ),
+        "{table}"
+    );
     let rows: Vec<&str> = table.lines().filter(|l| l.ends_with("PASS")).collect();
     assert_eq!(rows.len(), 2, "{table}");
     assert!(
@@ -112,7 +120,7 @@ fn fast_mode_names_the_input_and_gives_each_projection() {
     assert_eq!(failed, ["wrong"]);
     assert!(err
         .to_string()
-        .starts_with("gradcheck failed for wrong ('wrong' at projection"));
+        .starts_with("gradcheck failed for wrong ('wrong': FAIL: "));
     assert!(err.to_string().contains("FAIL"), "{err}");
 }
 
@@ -150,7 +158,7 @@ fn a_nan_gradient_fails_and_is_reported() {
         let err = gradcheck(|v| nan_backward(&v[0]), &[randn(&[3], 9)], &opts)
             .expect_err("a NaN gradient must fail");
         let input = &err.report().expect("a mismatch").inputs[0];
-        assert!(!input.passed);
+        assert!(!input.passed());
         assert!(input.max_abs_error.is_nan() && input.max_rel_error.is_nan());
         let (_, worst) = input.worst.as_ref().expect("compared");
         assert!(worst.analytic.is_nan(), "{err}");
@@ -167,34 +175,40 @@ fn the_report_serialises_to_json() {
     .unwrap_or_else(|e| panic!("{e}"));
     let json = serde_json::to_value(&report).unwrap();
     assert_eq!(json["mode"], "full");
-    assert_eq!(json["atol"], 1e-5);
+    assert_eq!(json["tolerance"]["rule"], "scale_free");
+    assert_eq!(json["tolerance"]["rtol"], 1e-6);
     let input = &json["inputs"][0];
     assert_eq!(
         (input["name"].as_str(), input["checked"].as_u64()),
         (Some("x"), Some(2))
     );
-    assert_eq!(input["passed"], true);
+    assert_eq!(input["verdict"]["verdict"], "pass");
     let worst = &input["worst"];
     assert!(worst[0]["element"]["input"].is_array(), "{json}");
     assert!(worst[1]["analytic"].is_f64(), "{json}");
 }
 
+fn report_of(r: Result<autograd::GradcheckReport, GradcheckError>) -> autograd::GradcheckReport {
+    match r {
+        Ok(r) | Err(GradcheckError::Mismatch(r)) => r,
+        Err(e) => panic!("{e}"),
+    }
+}
+
 /// The measured cases of the module docs: a rule wrong everywhere and a
-/// rule wrong at one element of 1024, in full and fast mode.
+/// rule wrong at one element, in full and fast mode.
 #[test]
 fn what_fast_mode_catches_and_misses() {
     let x = randn(&[32, 32], 11);
-    let run = |at: usize, factor: f64, opts: &GradcheckOptions| match gradcheck_named(
-        |v| square_off_at(&v[0], at, factor),
-        &[("x", x.clone())],
-        opts,
-    ) {
-        Ok(r) => r,
-        Err(GradcheckError::Mismatch(r)) => r,
-        Err(e) => panic!("{e}"),
+    let run = |at: usize, factor: f64, opts: &GradcheckOptions| {
+        report_of(gradcheck_named(
+            |v| square_off_at(&v[0], at, factor),
+            &[("x", x.clone())],
+            opts,
+        ))
     };
-    let (full, fast) = (GradcheckOptions::default(), GradcheckOptions::fast());
-    // Every element's rule wrong by 1 %: both modes fail.
+    let (full, fast) = (GradcheckOptions::strict(), GradcheckOptions::fast());
+    // Every element's rule wrong by 1 %: both modes fail, on the ratio.
     let wrong_everywhere = |opts: &GradcheckOptions| {
         let f = |v: &[Var]| {
             let x = v[0].value();
@@ -202,17 +216,20 @@ fn what_fast_mode_catches_and_misses() {
                 vec![Some(g.mul(&x).mul_scalar(2.02))]
             })
         };
-        match gradcheck(f, std::slice::from_ref(&x), opts) {
-            Err(GradcheckError::Mismatch(r)) => r,
-            other => panic!("a rule 1 % off everywhere must fail: {other:?}"),
-        }
+        report_of(gradcheck(f, std::slice::from_ref(&x), opts))
     };
-    let (a, b) = (wrong_everywhere(&full), wrong_everywhere(&fast));
-    println!("1 % off everywhere, full:\n{a}\nfast:\n{b}");
-    assert!(!a.passed() && !b.passed());
+    for opts in [&full, &fast] {
+        let r = wrong_everywhere(opts);
+        println!("1 % off everywhere:\n{r}");
+        assert!(
+            matches!(&r.inputs[0].verdict, Verdict::Fail(e) if e.starts_with("consistent ratio 1.0100 over")),
+            "{r}"
+        );
+    }
 
-    // Element [7, 7] alone wrong by 1 %: full mode names it, fast mode
-    // (two projections onto 1024 elements) lets it through.
+    // Element [7, 7] alone wrong by 1 %: full mode names it; fast mode
+    // sees it only through u's share of that element (about 1/32 here),
+    // and lets it through.
     let at = 7 * 32 + 7;
     let (a, b) = (run(at, 1.01, &full), run(at, 1.01, &fast));
     println!("1 % off at [7, 7], full:\n{a}\nfast:\n{b}");
@@ -226,5 +243,93 @@ fn what_fast_mode_catches_and_misses() {
     assert!(!run(at, 2.0, &full).passed());
     let c = run(at, 2.0, &fast);
     println!("twice too large at [7, 7], fast:\n{c}");
-    assert!(!c.passed());
+    assert!(!c.passed(), "{c}");
+}
+
+/// PyTorch's rule passes a gradient 1 % off once its entries are small
+/// against atol (a function scaled by 1e-4 here); the scale-free rule
+/// fails it whatever the scale.
+#[test]
+fn the_scale_free_rule_does_not_depend_on_the_scale() {
+    let x = randn(&[12, 16], 12);
+    let off = |v: &[Var], weight: f64| {
+        let x = v[0].value();
+        let y = x.square().mul_scalar(weight).sum_all();
+        Var::from_op("square_1pc", y, &[&v[0]], move |g| {
+            vec![Some(
+                x.mul_scalar(2.02 * weight).mul(&g.broadcast_to(x.shape())),
+            )]
+        })
+    };
+    for weight in [1.0, 1e-2, 1e-4] {
+        for opts in [GradcheckOptions::strict(), GradcheckOptions::fast()] {
+            let r = report_of(gradcheck(
+                |v| off(v, weight),
+                std::slice::from_ref(&x),
+                &opts,
+            ));
+            assert!(!r.passed(), "weight {weight}: {r}");
+        }
+        let torch = report_of(gradcheck(
+            |v| off(v, weight),
+            std::slice::from_ref(&x),
+            &GradcheckOptions::pytorch(),
+        ));
+        println!("weight {weight}, PyTorch's rule:\n{torch}");
+        assert_eq!(torch.passed(), weight < 1e-2, "{torch}");
+    }
+}
+
+/// A kink within the step is excused with its evidence; a wrong rule next
+/// to the same kink is not.
+#[test]
+fn a_kink_is_excused_only_with_evidence() {
+    // |x| with an element 3e-7 from its kink: the step 1e-6 straddles it.
+    let mut values = randn(&[4, 5], 13).to_vec_f64();
+    values[6] = 3e-7;
+    let x = Tensor::from_vec(values, &[4, 5]);
+    let r = report_of(gradcheck(
+        |v| v[0].abs().sum_all(),
+        std::slice::from_ref(&x),
+        &GradcheckOptions::strict(),
+    ));
+    println!("{r}");
+    assert!(
+        matches!(&r.inputs[0].verdict, Verdict::Kink(e) if e.starts_with("1 of 20 elements")),
+        "{r}"
+    );
+    assert!(r.passed());
+    let table = r.to_string();
+    assert!(
+        table.contains("kink") && table.contains("input 0: kink: "),
+        "{table}"
+    );
+
+    // The same kink and a rule 1 % off at another element.
+    let wrong = |v: &[Var]| square_off_at(&v[0].abs(), 2, 1.01).sum_all();
+    let r = report_of(gradcheck(
+        wrong,
+        std::slice::from_ref(&x),
+        &GradcheckOptions::strict(),
+    ));
+    println!("{r}");
+    assert!(!r.passed(), "{r}");
+}
+
+/// Tolerances are printed as a person writes them.
+#[test]
+fn the_header_prints_tolerances_readably() {
+    let opts = GradcheckOptions {
+        eps: 1e-7,
+        tolerance: Tolerance::Pytorch {
+            atol: 1e-8 * 3.0,
+            rtol: 1e-6,
+        },
+        ..GradcheckOptions::strict()
+    };
+    let r = report_of(gradcheck(|v| v[0].exp(), &[randn(&[2], 14)], &opts));
+    assert_eq!(
+        r.header(),
+        "gradcheck, full Jacobian, output [2]: eps 1e-7, pass if |analytic − numeric| ≤ 3e-8 + 1e-6·|numeric| (PyTorch's rule)"
+    );
 }

@@ -304,7 +304,13 @@ fn wrong_backward_rule_is_caught() {
     )
     .expect_err("a wrong rule must fail gradcheck");
     let input = &err.report().expect("a mismatch").inputs[0];
-    assert!(!input.passed);
+    assert!(!input.passed());
+    // Half the gradient everywhere: the ratio says so.
+    assert_eq!(
+        input.verdict,
+        autograd::Verdict::Fail("consistent ratio 0.5000 over 6 elements".into()),
+        "{err}"
+    );
     assert_eq!((input.name.as_str(), input.checked), ("input 0", 6));
     let Some((Location::Element { input: at, output }, c)) = &input.worst else {
         panic!("full mode names the worst element: {err}");
@@ -322,6 +328,6 @@ fn wrong_backward_rule_is_caught() {
     )
     .expect_err("fast mode must catch it too");
     let input = &err.report().expect("a mismatch").inputs[0];
-    assert_eq!(input.projections.len(), 2);
+    assert_eq!(input.projections.len(), 3);
     assert!(matches!(input.worst, Some((Location::Projection(_), _))));
 }

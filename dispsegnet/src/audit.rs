@@ -7,7 +7,13 @@
 //!
 //! Each check returns a [`Check`], pass or fail: the function checked and
 //! `autograd`'s report (for every input: what was checked, the largest
-//! absolute and relative errors, the worst entry, the tolerances).
+//! absolute and relative errors, the worst entry, the rule, and the
+//! verdict with the evidence that decided it: `pass`, a kink, or a
+//! failure such as a consistent ratio). Use
+//! [`GradcheckOptions::strict`](autograd::GradcheckOptions::strict) (full
+//! mode) or [`GradcheckOptions::fast`](autograd::GradcheckOptions::fast),
+//! the `audit` program's rule: scale-free, so a term's weight, its mean
+//! over pixels and the size of the pair do not decide the verdict.
 //! [`term_gradients`] and [`param_gradients`] give the analytic gradients
 //! of the same checks in the model's own precision, to measure how far
 //! float32 lies from float64. The `audit` program runs all of these.
@@ -36,108 +42,38 @@ use serde::Serialize;
 use tensor::{DType, Tensor};
 
 use crate::loss::{Loss, LossCache, LossInputs, LossTerm};
-use crate::model::{DispSegNet, Outputs, ViewOutputs};
+use crate::model::{DispSegNet, Outputs};
 use crate::Error;
 
-/// The outputs a term may read: `<output>.<view>` with output
-/// `disp_init`, `disp`, `logits`, `embedding` or `embedding_lo` (the
-/// embedding at 1/8, which the smoothness terms read) and view `left` or
-/// `right`.
-pub const OUTPUT_NAMES: [&str; 10] = [
-    "disp_init.left",
-    "disp.left",
-    "logits.left",
-    "embedding.left",
-    "embedding_lo.left",
-    "disp_init.right",
-    "disp.right",
-    "logits.right",
-    "embedding.right",
-    "embedding_lo.right",
-];
-
-fn output_slot<'a>(o: &'a mut Outputs, name: &str) -> Option<&'a mut Var> {
-    let (field, view) = name.split_once('.')?;
-    let v: &mut ViewOutputs = match view {
-        "left" => &mut o.left,
-        "right" => &mut o.right,
-        _ => return None,
-    };
-    Some(match field {
-        "disp_init" => &mut v.disp_init,
-        "disp" => &mut v.disp,
-        "logits" => &mut v.logits,
-        "embedding" => &mut v.embedding,
-        "embedding_lo" => &mut v.embedding_lo,
-        _ => return None,
-    })
-}
+pub use crate::model::OUTPUT_NAMES;
 
 fn output(o: &Outputs, name: &str) -> Var {
-    output_slot(&mut o.clone(), name)
-        .expect("a name of OUTPUT_NAMES")
-        .clone()
+    o.get(name).expect("a name of OUTPUT_NAMES").clone()
 }
 
 /// One gradcheck: what was differentiated (`term ref.photometric.left`,
 /// `total loss`) and what the check found, one report row per input (an
-/// output or a parameter, by name), with the re-checks of the inputs that
-/// failed it.
+/// output or a parameter, by name) with its verdict: `pass`, a kink with
+/// its evidence, or a failure with its evidence (see `autograd`'s
+/// [`Verdict`](autograd::Verdict)).
 #[derive(Clone, Debug, Serialize)]
 pub struct Check {
+    /// What was differentiated.
     pub function: String,
+    /// What the check found, input by input.
     pub report: GradcheckReport,
-    pub rechecks: Vec<Recheck>,
-}
-
-/// An input that failed its check, checked again alone with a step a
-/// tenth as long (and three times the absolute tolerance, for the rounding
-/// that grows as the step shrinks), then, if that fails too, so again with
-/// other projections. The network's leaky ReLUs, max-pooling and the losses' L1
-/// are not differentiable everywhere; a central difference that straddles
-/// such a kink disagrees with any gradient, and a shorter step or another
-/// direction moves off it, while a wrong backward rule fails every time.
-#[derive(Clone, Debug, Serialize)]
-pub struct Recheck {
-    pub input: String,
-    pub reports: Vec<GradcheckReport>,
-    /// Failed every re-check too: the gradient is wrong.
-    pub confirmed: bool,
 }
 
 impl Check {
-    /// Every input's gradient within the tolerances, or failed only where
-    /// a re-check showed a kink.
+    /// Every input's gradient passed (a kink with its evidence passes).
     pub fn passed(&self) -> bool {
-        self.rechecks.iter().all(|r| !r.confirmed)
-            && self
-                .report
-                .inputs
-                .iter()
-                .all(|i| i.passed || self.rechecks.iter().any(|r| r.input == i.name))
-    }
-
-    /// The re-check of an input, if it had one.
-    pub fn recheck(&self, input: &str) -> Option<&Recheck> {
-        self.rechecks.iter().find(|r| r.input == input)
+        self.report.passed()
     }
 }
 
 impl fmt::Display for Check {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}:\n{}", self.function, self.report)?;
-        for r in &self.rechecks {
-            let verdict = if r.confirmed {
-                "failed again: wrong"
-            } else {
-                "passed: a kink"
-            };
-            write!(f, "re-check of {} ({verdict}):", r.input)?;
-            for report in &r.reports {
-                write!(f, "\n{report}")?;
-            }
-        }
-        Ok(())
+        write!(f, "{}:\n{}", self.function, self.report)
     }
 }
 
@@ -154,64 +90,21 @@ fn check_batch(batch: &LossInputs) -> Result<(), Error> {
     check_f64("the right image", &batch.right)
 }
 
-fn gradcheck_report(
-    f: impl Fn(&[Var]) -> Var,
-    inputs: &[(&str, Tensor)],
-    opts: &GradcheckOptions,
-) -> Result<GradcheckReport, Error> {
-    match gradcheck_named(f, inputs, opts) {
-        Ok(r) | Err(GradcheckError::Mismatch(r)) => Ok(r),
-        Err(GradcheckError::NotFloat64 { name, dtype }) => Err(Error::AuditNotFloat64(name, dtype)),
-    }
-}
-
 /// The gradcheck of any function of named float64 inputs as an audit
-/// does it: a mismatch is a result, not an error, and each input that
-/// fails is re-checked alone (see [`Recheck`]).
+/// does it: a mismatch is a result, not an error.
 pub fn audit_function(
     function: String,
     f: impl Fn(&[Var]) -> Var,
     inputs: &[(&str, Tensor)],
     opts: &GradcheckOptions,
 ) -> Result<Check, Error> {
-    let report = gradcheck_report(&f, inputs, opts)?;
-    let mut rechecks = Vec::new();
-    for (k, failed) in report.inputs.iter().enumerate().filter(|(_, i)| !i.passed) {
-        let alone = |v: &[Var]| {
-            let mut all: Vec<Var> = inputs
-                .iter()
-                .map(|(_, t)| Var::constant(t.clone()))
-                .collect();
-            all[k] = v[0].clone();
-            f(&all)
-        };
-        let shorter = |seed: u64| GradcheckOptions {
-            eps: opts.eps / 10.0,
-            atol: opts.atol * 3.0,
-            seed,
-            ..opts.clone()
-        };
-        let other_seed = opts.seed.wrapping_add(1 + k as u64);
-        let mut reports = Vec::new();
-        for o in [shorter(opts.seed), shorter(other_seed)] {
-            let r = gradcheck_report(alone, &inputs[k..=k], &o)?;
-            let passed = r.passed();
-            reports.push(r);
-            if passed {
-                break;
-            }
+    let report = match gradcheck_named(f, inputs, opts) {
+        Ok(r) | Err(GradcheckError::Mismatch(r)) => r,
+        Err(GradcheckError::NotFloat64 { name, dtype }) => {
+            return Err(Error::AuditNotFloat64(name, dtype))
         }
-        rechecks.push(Recheck {
-            input: failed.name.clone(),
-            confirmed: reports.iter().all(|r| !r.passed()),
-            reports,
-        });
-    }
-    Ok(Check {
-        function,
-        report,
-        rechecks,
-    })
+    };
+    Ok(Check { function, report })
 }
 
 /// Puts a model's running statistics back when dropped.
@@ -255,11 +148,9 @@ fn point(model: &DispSegNet, batch: &LossInputs, loss: &Loss) -> (Outputs, LossC
 
 /// `o` with the outputs `names` replaced by `values`.
 fn replaced(o: &Outputs, names: &[&str], values: &[Var]) -> Outputs {
-    let mut o = o.clone();
-    for (&n, v) in names.iter().zip(values) {
-        *output_slot(&mut o, n).expect("a name of OUTPUT_NAMES") = v.clone();
-    }
-    o
+    names.iter().zip(values).fold(o.clone(), |o, (n, v)| {
+        o.with(n, v.clone()).expect("a name of OUTPUT_NAMES")
+    })
 }
 
 /// The outputs a term depends on: those its gradient reaches, and those
@@ -331,18 +222,110 @@ pub fn audit_terms(
     }
     check_batch(batch)?;
     let (fixed, cache) = point(model, batch, loss);
+    terms_at(&fixed, &cache, batch, loss, opts)
+}
+
+/// As [`audit_terms`] at given outputs instead of a network's: a term of
+/// your own checked on its own, on [`Outputs::from_disparities`] (and
+/// whatever else it reads, set with [`Outputs::with`]), in float64.
+///
+/// A term whose backward is 1 % off (a second-order smoothness of the
+/// disparity with a Charbonnier penalty, as a `Var::from_op` with its own
+/// backward), under a weight of 0.01 at 64×128, fails fast mode with the
+/// evidence:
+///
+/// ```
+/// use autograd::{GradcheckOptions, Var, Verdict};
+/// use dispsegnet::audit::audit_outputs;
+/// use dispsegnet::loss::{Loss, LossCache, LossInputs, LossTerm};
+/// use dispsegnet::model::Outputs;
+/// use tensor::{DType, Rng, Tensor};
+///
+/// /// mean √(δ² + 0.01) over the horizontal second differences δ of the
+/// /// left disparity, times `weight`; its backward is `factor` times the
+/// /// gradient (1 is the right rule).
+/// struct Charbonnier { weight: f64, factor: f64 }
+///
+/// impl LossTerm for Charbonnier {
+///     fn name(&self) -> &str { "charbonnier" }
+///     fn compute(&self, out: &Outputs, _: &LossInputs, _: &mut LossCache) -> Var {
+///         let d = &out.left.disp;
+///         let w = d.shape()[3];
+///         let dd = d.narrow(3, 0, w - 2).add(&d.narrow(3, 2, w - 2)).sub(&d.narrow(3, 1, w - 2).mul_scalar(2.0));
+///         let x = dd.value();
+///         let root = x.square().add_scalar(0.01).sqrt();
+///         let n = x.numel() as f64;
+///         let value = root.mean_all().mul_scalar(self.weight);
+///         let scale = self.weight * self.factor / n;
+///         let pen = Var::from_op("charbonnier", value, &[&dd], move |g| {
+///             vec![Some(x.div(&root).mul_scalar(scale).mul(&g.broadcast_to(x.shape())))]
+///         });
+///         pen
+///     }
+/// }
+///
+/// let mut rng = Rng::new(0);
+/// let mut rand = |c: usize, lo, hi| Tensor::rand_uniform(&[1, c, 64, 128], lo, hi, DType::F64, &mut rng);
+/// let batch = LossInputs { left: rand(3, -1.0, 1.0), right: rand(3, -1.0, 1.0), labels: None };
+/// let disp = |t: Tensor| Var::constant(t);
+/// let outputs = Outputs::from_disparities(&disp(rand(1, 0.3, 2.7)), &disp(rand(1, 0.3, 2.7)));
+///
+/// let right = Loss::default().with(Charbonnier { weight: 0.01, factor: 1.0 }, 1.0)?;
+/// let checks = audit_outputs(&outputs, &batch, &right, &GradcheckOptions::fast())?;
+/// assert!(checks[0].passed(), "{}", checks[0]);
+///
+/// let broken = Loss::default().with(Charbonnier { weight: 0.01, factor: 1.01 }, 1.0)?;
+/// let checks = audit_outputs(&outputs, &batch, &broken, &GradcheckOptions::fast())?;
+/// let input = &checks[0].report.inputs[0];
+/// assert_eq!(input.name, "disp.left");
+/// assert_eq!(input.verdict, Verdict::Fail("consistent ratio 1.0100 over 3 projections".into()));
+/// assert!(checks[0].to_string().contains("disp.left: FAIL: consistent ratio 1.0100"));
+/// # Ok::<(), dispsegnet::Error>(())
+/// ```
+pub fn audit_outputs(
+    outputs: &Outputs,
+    batch: &LossInputs,
+    loss: &Loss,
+    opts: &GradcheckOptions,
+) -> Result<Vec<Check>, Error> {
+    if loss.is_empty() {
+        return Err(Error::AuditEmpty);
+    }
+    check_batch(batch)?;
+    let fixed = replaced(
+        outputs,
+        &OUTPUT_NAMES,
+        &OUTPUT_NAMES
+            .iter()
+            .map(|n| Var::constant(output(outputs, n).value()))
+            .collect::<Vec<_>>(),
+    );
+    let mut cache = LossCache::default();
+    no_grad(|| loss.compute_with(&fixed, batch, &mut cache));
+    terms_at(&fixed, &cache, batch, loss, opts)
+}
+
+/// Each term into the outputs it reads at `fixed`, the loss's constants
+/// those of `cache`.
+fn terms_at(
+    fixed: &Outputs,
+    cache: &LossCache,
+    batch: &LossInputs,
+    loss: &Loss,
+    opts: &GradcheckOptions,
+) -> Result<Vec<Check>, Error> {
     let mut checks = Vec::new();
     for (term, _) in loss.terms() {
-        let reads = outputs_read(term, &fixed, batch, &cache);
+        let reads = outputs_read(term, fixed, batch, cache);
         let mut inputs = Vec::new();
         for &n in &reads {
-            let t = output(&fixed, n).value();
+            let t = output(fixed, n).value();
             check_f64(n, &t)?;
             inputs.push((n, t));
         }
         let f = |v: &[Var]| {
             term.compute(
-                &replaced(&fixed, &reads, v),
+                &replaced(fixed, &reads, v),
                 batch,
                 &mut cache.constants_only(),
             )

@@ -57,6 +57,9 @@ pub enum Error {
     /// Gradient audit: no parameter (or output) of this name.
     #[error("gradient audit: no parameter or output named '{0}'")]
     AuditUnknownName(String),
+    /// No network output of this name (`dispsegnet::model::OUTPUT_NAMES`).
+    #[error("no network output named '{0}' (they are disp_init, disp, logits, embedding and embedding_lo, each .left or .right)")]
+    UnknownOutput(String),
     /// Gradient audit: no parameter or term given.
     #[error("gradient audit: nothing to check (no names given)")]
     AuditEmpty,

@@ -63,17 +63,11 @@ fn whole_loss_wrt_the_refinement_and_segmentation_parameters() {
         .all(|(k, v)| v.to_vec_f64() == after[k].to_vec_f64()));
 }
 
-/// The `audit` program's tolerance: far tighter than PyTorch's defaults
-/// (atol 1e-5 against projections of ~5e-4 would pass a gradient off by
-/// 2 %); atol 1e-8 is about the rounding of central differences of a mean
-/// over a 64×128 pair.
+/// The `audit` program's check: fast mode (three projections per input)
+/// by the strict, scale-free rule (PyTorch's atol 1e-5 against
+/// projections of ~5e-4 would pass a gradient off by 2 %).
 fn tight() -> GradcheckOptions {
-    GradcheckOptions {
-        atol: 1e-8,
-        rtol: 1e-6,
-        projections: 3,
-        ..GradcheckOptions::fast()
-    }
+    GradcheckOptions::fast()
 }
 
 #[test]

@@ -102,7 +102,9 @@ fn an_op_family_passes_in_full_mode_and_float32_is_measured() {
 #[test]
 fn a_wrong_gradient_fails_with_status_1() {
     // A tolerance no central difference meets stands in for a wrong rule.
-    let o = audit(&["op", "exp", "--atol", "0", "--rtol", "1e-16"]);
+    let o = audit(&[
+        "op", "exp", "--rule", "pytorch", "--atol", "0", "--rtol", "1e-16",
+    ]);
     assert_eq!(o.status.code(), Some(1), "{}", stdout(&o));
     let out = stdout(&o);
     assert!(
@@ -110,7 +112,7 @@ fn a_wrong_gradient_fails_with_status_1() {
         "{out}"
     );
     assert!(
-        out.contains("op exp → input 0 (3x4): worst at element"),
+        out.contains("op exp → x (3x4): FAIL: ") && out.contains("worst at element"),
         "{out}"
     );
 }
@@ -124,9 +126,13 @@ fn bad_usage_is_status_2_naming_the_flag() {
         ),
         (
             &["op", "add", "--shape", "2x3"][..],
-            "op add takes 2 inputs",
+            "op add takes 2 inputs (x like 2x3x4, y like 4)",
         ),
         (&["op", "nope"][..], "invalid value 'nope'"),
+        (
+            &["op", "exp", "--atol", "1e-8"][..],
+            "--atol: the strict rule has no absolute tolerance",
+        ),
         (
             &["--params", "nothing.*"][..],
             "--params 'nothing.*': matches none",

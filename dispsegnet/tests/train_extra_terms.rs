@@ -108,3 +108,30 @@ fn an_extra_term_may_not_take_a_built_in_name_or_a_bad_weight() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The refined left disparity itself: not a scalar.
+struct PerPixel;
+
+impl LossTerm for PerPixel {
+    fn name(&self) -> &str {
+        "per_pixel"
+    }
+    fn compute(&self, out: &Outputs, _: &LossInputs, _: &mut LossCache) -> Var {
+        out.left.disp.clone()
+    }
+}
+
+#[test]
+fn a_term_whose_value_is_not_a_scalar_is_refused_before_anything_is_written() {
+    let dir = temp_dir("extra-term-not-scalar");
+    let cfg = config(&dir.join("run"), &dir.join("data"));
+    let extra = Loss::default().with(PerPixel, 0.1).unwrap();
+    let e = train_with(&cfg, None, Progress::Quiet, &extra).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "loss term 'per_pixel': its value must be a scalar (one element), not of shape [1, 1, 64, 128]"
+    );
+    assert!(!cfg.out.exists(), "nothing is written before the refusal");
+    assert!(!dir.join("data").exists(), "no data generated either");
+    let _ = std::fs::remove_dir_all(&dir);
+}

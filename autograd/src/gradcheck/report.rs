@@ -5,17 +5,19 @@ use std::fmt;
 
 use serde::Serialize;
 
+use super::tolerance::{number, Tolerance};
+
 /// Full Jacobian or random projections.
 #[derive(Copy, Clone, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CheckMode {
     /// Every element of every input perturbed; every Jacobian entry compared.
     Full,
-    /// Random projections vᵀJu per input (see [`GradcheckOptions::fast`](super::GradcheckOptions::fast)).
+    /// Projections vᵀJu per input (see [`GradcheckOptions::fast`](super::GradcheckOptions::fast)).
     Fast,
 }
 
-/// Where the worst comparison of an input was made.
+/// Where a comparison was made.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Location {
@@ -41,13 +43,24 @@ impl fmt::Display for Location {
 }
 
 /// One comparison: the analytic value (backward) and the numeric one
-/// (central differences).
+/// (central differences), with the two sizes a scale-free tolerance is
+/// relative to.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Comparison {
     /// From the backward rules: an entry of the Jacobian, or vᵀJu.
     pub analytic: f64,
     /// From central differences.
     pub numeric: f64,
+    /// ‖g‖, the norm of the analytic gradient this comparison projects:
+    /// in full mode the row of the Jacobian (output element, this input),
+    /// in fast mode the vector-Jacobian product vᵀJ over this input (u is
+    /// a unit vector, so |vᵀJu| ≤ ‖g‖).
+    pub scale: f64,
+    /// F, the size of the function's values the central difference
+    /// subtracts: |f_j(x)| in full mode, Σ_j |v_j|·|f_j(x)| in fast mode.
+    /// Their rounding, about ε·F, divided by the step, is the rounding of
+    /// the numeric value.
+    pub value: f64,
 }
 
 impl Comparison {
@@ -56,24 +69,23 @@ impl Comparison {
         (self.analytic - self.numeric).abs()
     }
 
-    /// |analytic − numeric| / max(|numeric|, atol): the relative error
-    /// where the numeric value exceeds `atol`, the absolute error in units
-    /// of `atol` below it (so that rounding noise around a zero derivative
-    /// does not read as a 100 % error). With `rtol` ≤ 1, a comparison
-    /// passes if this is at most `rtol` and fails only if it exceeds it.
-    pub fn rel_error(&self, atol: f64) -> f64 {
-        quotient(self.abs_error(), self.numeric.abs().max(atol))
+    /// |analytic − numeric| / max(‖g‖, |numeric|): the error relative to
+    /// the gradient the comparison projects (so that a projection or an
+    /// entry near zero by chance does not read as a large error), 0 when
+    /// the error is 0.
+    pub fn rel_error(&self) -> f64 {
+        quotient(self.abs_error(), self.scale.max(self.numeric.abs()))
     }
 
-    /// The error as a fraction of what the tolerances allow,
-    /// |a − n| / (atol + rtol·|n|): it passes when this is at most 1.
-    pub fn tolerance_ratio(&self, atol: f64, rtol: f64) -> f64 {
-        quotient(self.abs_error(), atol + rtol * self.numeric.abs())
+    /// The error as a fraction of what `tolerance` allows at step `eps`:
+    /// it passes when this is at most 1.
+    pub fn tolerance_ratio(&self, tolerance: &Tolerance, eps: f64) -> f64 {
+        quotient(self.abs_error(), tolerance.allowance(self, eps))
     }
 
-    /// Within the tolerances (false when either value is NaN).
-    pub fn passes(&self, atol: f64, rtol: f64) -> bool {
-        self.abs_error() <= atol + rtol * self.numeric.abs()
+    /// Within the tolerance (false when either value is NaN).
+    pub fn passes(&self, tolerance: &Tolerance, eps: f64) -> bool {
+        self.abs_error() <= tolerance.allowance(self, eps)
     }
 }
 
@@ -95,6 +107,42 @@ pub(super) fn max_error(a: f64, b: f64) -> f64 {
     }
 }
 
+/// An input's verdict and the evidence that decided it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case", tag = "verdict", content = "evidence")]
+pub enum Verdict {
+    /// Every comparison within the tolerance.
+    Pass,
+    /// Some comparisons outside the tolerance, and the evidence says a
+    /// kink (or the curvature) of the function within the step, not the
+    /// gradient: no consistent ratio, few elements, and central
+    /// differences that meet the analytic value as the step shrinks (or
+    /// that do not settle, where a point shifted by a few steps passes).
+    Kink(String),
+    /// The gradient is wrong; the evidence says why (a consistent ratio,
+    /// central differences that settle away from the analytic value, a
+    /// failure again at a shifted point, a NaN).
+    Fail(String),
+}
+
+impl Verdict {
+    /// Not a failure.
+    pub fn passed(&self) -> bool {
+        !matches!(self, Verdict::Fail(_))
+    }
+}
+
+impl fmt::Display for Verdict {
+    /// `pass`, `kink: …` or `FAIL: …`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Verdict::Pass => f.write_str("pass"),
+            Verdict::Kink(e) => write!(f, "kink: {e}"),
+            Verdict::Fail(e) => write!(f, "FAIL: {e}"),
+        }
+    }
+}
+
 /// The figures of one input.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct InputReport {
@@ -106,7 +154,8 @@ pub struct InputReport {
     pub checked: usize,
     /// Largest |analytic − numeric| over the entries (or projections).
     pub max_abs_error: f64,
-    /// Largest [`Comparison::rel_error`].
+    /// Largest [`Comparison::rel_error`]: |analytic − numeric| divided by
+    /// max(‖g‖, |numeric|).
     pub max_rel_error: f64,
     /// The comparison with the largest [`Comparison::tolerance_ratio`] (a NaN
     /// first), and where it was made; None when nothing was compared (an
@@ -114,8 +163,15 @@ pub struct InputReport {
     pub worst: Option<(Location, Comparison)>,
     /// Fast mode: every projection's vᵀJu, in order; empty in full mode.
     pub projections: Vec<Comparison>,
-    /// Every comparison of this input within the tolerances.
-    pub passed: bool,
+    /// Pass, kink or fail, with the evidence.
+    pub verdict: Verdict,
+}
+
+impl InputReport {
+    /// Passed, or failed only where the evidence showed a kink.
+    pub fn passed(&self) -> bool {
+        self.verdict.passed()
+    }
 }
 
 /// What [`gradcheck`](super::gradcheck) found, for every input.
@@ -123,13 +179,10 @@ pub struct InputReport {
 pub struct GradcheckReport {
     /// Full Jacobian or projections.
     pub mode: CheckMode,
-    /// The perturbation of the central differences.
+    /// The step of the central differences.
     pub eps: f64,
-    /// Absolute tolerance: a comparison passes when
-    /// |analytic − numeric| ≤ atol + rtol·|numeric|.
-    pub atol: f64,
-    /// Relative tolerance (see `atol`).
-    pub rtol: f64,
+    /// The rule comparisons were judged by.
+    pub tolerance: Tolerance,
     /// The shape of the checked function's output.
     pub output_shape: Vec<usize>,
     /// One report per input, in the order given.
@@ -137,14 +190,28 @@ pub struct GradcheckReport {
 }
 
 impl GradcheckReport {
-    /// Every input passed.
+    /// Every input passed (a kink with its evidence passes).
     pub fn passed(&self) -> bool {
-        self.inputs.iter().all(|i| i.passed)
+        self.inputs.iter().all(InputReport::passed)
     }
 
     /// The inputs that failed.
     pub fn failures(&self) -> impl Iterator<Item = &InputReport> {
-        self.inputs.iter().filter(|i| !i.passed)
+        self.inputs.iter().filter(|i| !i.passed())
+    }
+
+    /// The header line: mode, output shape, step and rule.
+    pub fn header(&self) -> String {
+        let mode = match self.mode {
+            CheckMode::Full => "full Jacobian",
+            CheckMode::Fast => "fast (projections vᵀJu)",
+        };
+        format!(
+            "gradcheck, {mode}, output {:?}: eps {}, {}",
+            self.output_shape,
+            number(self.eps),
+            self.tolerance
+        )
     }
 }
 
@@ -153,18 +220,12 @@ fn sci(x: f64, digits: usize) -> String {
 }
 
 impl fmt::Display for GradcheckReport {
-    /// A header with the mode and tolerances, then one row per input; in
-    /// fast mode, each input's projection errors below the table.
+    /// The header, then one row per input (`max rel err` is
+    /// |analytic − numeric| / max(‖g‖, |numeric|)); below it each verdict
+    /// that is not a plain pass with its evidence and, in fast mode, each
+    /// input's projection errors.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mode = match self.mode {
-            CheckMode::Full => "full Jacobian".to_string(),
-            CheckMode::Fast => "fast (random projections vᵀJu)".to_string(),
-        };
-        writeln!(
-            f,
-            "gradcheck, {mode}, output {:?}: eps {:e}, pass if |analytic − numeric| ≤ {:e} + {:e}·|numeric|",
-            self.output_shape, self.eps, self.atol, self.rtol
-        )?;
+        writeln!(f, "{}", self.header())?;
         let header = [
             "input",
             "shape",
@@ -196,7 +257,12 @@ impl fmt::Display for GradcheckReport {
                     at,
                     analytic,
                     numeric,
-                    if i.passed { "PASS" } else { "FAIL" }.into(),
+                    match i.verdict {
+                        Verdict::Pass => "PASS",
+                        Verdict::Kink(_) => "kink",
+                        Verdict::Fail(_) => "FAIL",
+                    }
+                    .into(),
                 ]
             })
             .collect();
@@ -217,6 +283,9 @@ impl fmt::Display for GradcheckReport {
         line(f, &header)?;
         for row in &rows {
             line(f, &row.each_ref().map(|s| s.as_str()))?;
+        }
+        for i in self.inputs.iter().filter(|i| i.verdict != Verdict::Pass) {
+            writeln!(f, "{}: {}", i.name, i.verdict)?;
         }
         if self.mode == CheckMode::Fast {
             for i in &self.inputs {

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use autograd::{no_grad, Var};
-use tensor::Tensor;
+use tensor::{DType, Tensor};
 
 use super::builtin::Builtin;
 use super::{LossInputs, LossTerms, LossWeights};
@@ -223,6 +223,42 @@ impl Loss {
             w.set(t.name(), *weight);
         }
         w
+    }
+
+    /// Each term computed once on stand-in outputs of an `h×w` pair
+    /// ([`Outputs::from_disparities`] at one pixel of disparity, grey
+    /// images, no labels), so that a term whose value is not a scalar is
+    /// an error before a run writes anything. A term that panics on the
+    /// stand-ins is left to the run.
+    pub fn check_scalars(&self, (h, w): (usize, usize)) -> Result<(), Error> {
+        let disp = Var::constant(Tensor::ones(&[1, 1, h, w], DType::F32));
+        let outputs = Outputs::from_disparities(&disp, &disp);
+        let image = Tensor::zeros(&[1, 3, h, w], DType::F32);
+        let batch = LossInputs {
+            left: image.clone(),
+            right: image,
+            labels: None,
+        };
+        for (t, _) in &self.terms {
+            let hook = std::panic::take_hook();
+            std::panic::set_hook(Box::new(|_| {}));
+            let shape = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                no_grad(|| {
+                    t.compute(&outputs, &batch, &mut LossCache::default())
+                        .shape()
+                })
+            }));
+            std::panic::set_hook(hook);
+            if let Ok(shape) = shape {
+                if shape.iter().product::<usize>() != 1 {
+                    return Err(term_error(
+                        t.name(),
+                        format!("its value must be a scalar (one element), not of shape {shape:?}"),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Every term's value on `outputs` and `batch`.

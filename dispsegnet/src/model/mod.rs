@@ -19,7 +19,7 @@ pub use blocks::{Bottleneck, Cba, Cba2d, Cba3d, Deconv3d, Res2d, Res3d};
 pub use config::{ModelConfig, Preset, LEAKY_SLOPE, SIZE_MULTIPLE};
 pub use cost::CostNet;
 pub use heads::{Psp, StereoHead};
-pub use outputs::{Outputs, ViewOutputs};
+pub use outputs::{Outputs, ViewOutputs, OUTPUT_NAMES};
 pub use refine::Refine;
 pub use soft_argmin::{disparity_from_cost, soft_argmin};
 pub use trunk::Trunk;

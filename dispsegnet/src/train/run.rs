@@ -218,6 +218,7 @@ pub fn train_with(
     let quiet = !matches!(progress, Progress::Bar);
     cfg.validate()?;
     let loss = Loss::builtin(&cfg.loss_weights())?.extended(extra)?;
+    extra.check_scalars(cfg.crop)?;
     let extra_weights = extra.weights();
     if resume.is_none() {
         checkpoints::refuse_existing_run(&cfg.out)?;

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{anyhow, Context, Result};
-use autograd::{grad, GradcheckOptions, Var};
+use autograd::{grad, GradcheckOptions, Tolerance, Var};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use dispsegnet::audit::{
     audit_function, audit_params, audit_terms, param_gradients, term_gradients, Check,
@@ -98,14 +98,20 @@ struct Common {
     /// Central-difference step.
     #[arg(long, default_value_t = 1e-6, global = true)]
     eps: f64,
-    /// Pass when |analytic − numeric| ≤ atol + rtol·|numeric|. Tighter
-    /// than PyTorch's 1e-5 and 1e-3, under which a projection of a gradient
-    /// wrong by 2 % can pass; atol 1e-8 is about the rounding of central
-    /// differences of a mean over a 64x128 pair.
-    #[arg(long, default_value_t = 1e-8, global = true)]
-    atol: f64,
-    #[arg(long, default_value_t = 1e-6, global = true)]
-    rtol: f64,
+    /// strict: scale-free, pass when |analytic − numeric| ≤
+    /// rtol·max(‖g‖, |numeric|) + 256·ε·F/eps (‖g‖ the norm of the gradient
+    /// a comparison projects, ε·F/eps the rounding of a central
+    /// difference), rtol 1e-6, so that a term's weight, its mean over
+    /// pixels and the size do not decide the verdict. pytorch: PyTorch's
+    /// |analytic − numeric| ≤ atol + rtol·|numeric|, atol 1e-5, rtol 1e-3.
+    #[arg(long, value_enum, default_value = "strict", global = true)]
+    rule: Rule,
+    /// The rule's relative tolerance (default 1e-6 strict, 1e-3 pytorch).
+    #[arg(long, global = true)]
+    rtol: Option<f64>,
+    /// The pytorch rule's absolute tolerance (default 1e-5).
+    #[arg(long, global = true)]
+    atol: Option<f64>,
     /// Random projections per input in fast mode.
     #[arg(long, default_value_t = 3, global = true)]
     projections: usize,
@@ -115,6 +121,12 @@ struct Common {
 enum Mode {
     Full,
     Fast,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Rule {
+    Strict,
+    Pytorch,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -197,15 +209,30 @@ fn select<'a>(flag: &str, globs: &str, names: &[&'a str]) -> Result<Vec<&'a str>
         .collect())
 }
 
-fn options(common: &Common, default: Mode) -> GradcheckOptions {
-    GradcheckOptions {
+fn options(common: &Common, default: Mode) -> Result<GradcheckOptions> {
+    if common.rule == Rule::Strict && common.atol.is_some() {
+        return Err(usage(
+            "--atol: the strict rule has no absolute tolerance (its floor is the rounding of central differences); --rule pytorch has one",
+        ));
+    }
+    let mut tolerance = match common.rule {
+        Rule::Strict => Tolerance::STRICT,
+        Rule::Pytorch => Tolerance::PYTORCH,
+    };
+    match &mut tolerance {
+        Tolerance::ScaleFree { rtol, .. } => *rtol = common.rtol.unwrap_or(*rtol),
+        Tolerance::Pytorch { atol, rtol } => {
+            *atol = common.atol.unwrap_or(*atol);
+            *rtol = common.rtol.unwrap_or(*rtol);
+        }
+    }
+    Ok(GradcheckOptions {
         eps: common.eps,
-        atol: common.atol,
-        rtol: common.rtol,
+        tolerance,
         fast: common.mode.unwrap_or(default) == Mode::Fast,
         projections: common.projections,
         seed: common.seed,
-    }
+    })
 }
 
 /// The network in float32 (as built or loaded), the run's loss, and what
@@ -306,7 +333,7 @@ fn audit_model(cli: &Cli) -> Result<Table> {
     model32.train();
     let model64 = copy_in(&model32, DType::F64);
     let batch64 = batch(cli.size, cli.common.seed);
-    let opts = options(&cli.common, Mode::Fast);
+    let opts = options(&cli.common, Mode::Fast)?;
     let header = format!(
         "audit of {about}, training mode, a random {h}x{w} pair (seed {}); terms: {}",
         cli.common.seed,
@@ -378,11 +405,12 @@ fn audit_op(common: &Common, name: &str, shapes: &[Vec<usize>]) -> Result<Table>
         op.shapes.iter().map(|s| s.to_vec()).collect()
     } else if shapes.len() != op.shapes.len() {
         return Err(usage(format!(
-            "op {name} takes {} inputs (shapes like {}), --shape was given {} times",
+            "op {name} takes {} inputs ({}), --shape was given {} times",
             op.shapes.len(),
-            op.shapes
+            op.inputs
                 .iter()
-                .map(|s| ops::shape_text(s))
+                .zip(op.shapes)
+                .map(|(n, s)| format!("{n} like {}", ops::shape_text(s)))
                 .collect::<Vec<_>>()
                 .join(", "),
             shapes.len()
@@ -397,11 +425,11 @@ fn audit_op(common: &Common, name: &str, shapes: &[Vec<usize>]) -> Result<Table>
         .map(|(s, v)| ops::draw(s, *v, &mut rng))
         .collect();
     let names: Vec<String> = (0..inputs.len())
-        .map(|i| format!("input {i} ({})", ops::shape_text(&shapes[i])))
+        .map(|i| format!("{} ({})", op.inputs[i], ops::shape_text(&shapes[i])))
         .collect();
     let f = |v: &[Var]| (op.f)(v);
     probe(name, &f, &inputs)?;
-    let opts = options(common, Mode::Full);
+    let opts = options(common, Mode::Full)?;
     let header = format!("audit of op {name}: {} (seed {})", op.what, common.seed);
     if common.precision == Precision::F64 {
         let named: Vec<(&str, Tensor)> = names.iter().map(String::as_str).zip(inputs).collect();

@@ -3,7 +3,7 @@
 
 use std::fmt;
 
-use autograd::{CheckMode, GradcheckOptions, Location};
+use autograd::{CheckMode, GradcheckOptions, Location, Verdict};
 use dispsegnet::audit::Check;
 use serde::Serialize;
 use serde_json::json;
@@ -90,8 +90,7 @@ impl Table {
                 "precision": "f64",
                 "mode": if opts.fast { "fast" } else { "full" },
                 "eps": opts.eps,
-                "atol": opts.atol,
-                "rtol": opts.rtol,
+                "tolerance": opts.tolerance,
                 "projections": opts.projections,
                 "passed": self.passed(),
                 "checks": checks,
@@ -150,10 +149,10 @@ impl fmt::Display for Table {
                     "full mode (every Jacobian entry)".to_string()
                 };
                 writeln!(f, "{header}")?;
+                writeln!(f, "float64, {mode}; eps {:e}, {}", opts.eps, opts.tolerance)?;
                 writeln!(
                     f,
-                    "float64, {mode}; eps {:e}, pass when |analytic − numeric| ≤ {:e} + {:e}·|numeric|",
-                    opts.eps, opts.atol, opts.rtol
+                    "(max rel err: |analytic − numeric| / max(‖g‖, |numeric|), ‖g‖ the norm of the gradient each comparison projects)"
                 )?;
                 let mut rows = vec![[
                     "check",
@@ -165,8 +164,8 @@ impl fmt::Display for Table {
                 ]
                 .map(String::from)
                 .to_vec()];
+                let mut kinks = Vec::new();
                 let mut failures = Vec::new();
-                let mut kinks = 0;
                 for c in checks {
                     if c.report.inputs.is_empty() {
                         rows.push(vec![
@@ -183,45 +182,48 @@ impl fmt::Display for Table {
                             CheckMode::Full => "elem",
                             CheckMode::Fast => "proj",
                         };
+                        let result = match &i.verdict {
+                            Verdict::Pass => "pass",
+                            Verdict::Kink(_) => {
+                                kinks.push((c.function.clone(), i));
+                                "kink"
+                            }
+                            Verdict::Fail(_) => {
+                                failures.push((c.function.clone(), i));
+                                "FAIL"
+                            }
+                        };
                         rows.push(vec![
                             c.function.clone(),
                             i.name.clone(),
                             format!("{} {unit}", i.checked),
                             sci(i.max_abs_error),
                             sci(i.max_rel_error),
-                            match (i.passed, c.recheck(&i.name)) {
-                                (true, _) => "pass",
-                                (false, Some(r)) if !r.confirmed => {
-                                    kinks += 1;
-                                    "pass*"
-                                }
-                                (false, _) => "FAIL",
-                            }
-                            .into(),
+                            result.into(),
                         ]);
-                        if c.recheck(&i.name).is_some_and(|r| r.confirmed) {
-                            failures.push((c.function.clone(), i));
-                        }
                     }
                 }
                 write_rows(f, &rows, 2)?;
                 let inputs: usize = checks.iter().map(|c| c.report.inputs.len()).sum();
-                if kinks > 0 {
+                if !kinks.is_empty() {
                     writeln!(
                         f,
-                        "* {kinks} failed at eps {:e} and passed alone at eps {:e} (3 × atol): a kink (leaky ReLU, max, L1, the warp's bilinear weights) within the longer step, not a wrong gradient",
-                        opts.eps,
-                        opts.eps / 10.0
+                        "{} kinks (a leaky ReLU, max, L1 or the warp's bilinear weights within the step; passed on this evidence):",
+                        kinks.len()
                     )?;
+                    for (function, i) in &kinks {
+                        writeln!(f, "  {function} → {}: {}", i.name, i.verdict)?;
+                    }
                 }
                 if failures.is_empty() {
-                    writeln!(f, "passed: {} checks of {inputs} inputs", checks.len())?;
-                } else {
                     writeln!(
                         f,
-                        "FAILED: {} of {inputs} inputs (each failed its re-checks too)",
-                        failures.len()
+                        "passed: {} checks of {inputs} inputs ({} kinks)",
+                        checks.len(),
+                        kinks.len()
                     )?;
+                } else {
+                    writeln!(f, "FAILED: {} of {inputs} inputs", failures.len())?;
                     for (function, i) in failures {
                         let worst = match &i.worst {
                             Some((at, c)) => {
@@ -236,7 +238,7 @@ impl fmt::Display for Table {
                             }
                             None => "nothing compared".into(),
                         };
-                        writeln!(f, "  {function} → {}: {worst}", i.name)?;
+                        writeln!(f, "  {function} → {}: {}; {worst}", i.name, i.verdict)?;
                     }
                 }
                 Ok(())

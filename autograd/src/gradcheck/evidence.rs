@@ -1,0 +1,308 @@
+//! What decides the verdict of an input some of whose comparisons failed:
+//! a wrong rule or a kink of the function within the step.
+//!
+//! In order, the first that applies:
+//! 1. a NaN fails;
+//! 2. a consistent ratio fails: one factor r explains every comparison
+//!    (|analytic − r·numeric| within the allowance, r fitted by least
+//!    squares to the failing ones, of which there are at least two), as a
+//!    rule wrong by a factor or a sign gives and a kink does not;
+//! 3. in full mode, disagreement at more than max(3, 1 %) of the elements
+//!    fails (a kink is local);
+//! 4. a step sweep of each failing comparison, central differences at
+//!    eps/2 and eps/4: if they meet the analytic value (at eps/4, or
+//!    extrapolated to step 0 at first or second order, within the
+//!    allowance at eps/4) everywhere, the disagreement was a kink or
+//!    curvature within the longer step; if one settles (eps/2 and eps/4
+//!    agree within the allowance) away from the analytic value, that is
+//!    the derivative and the rule is wrong;
+//! 5. otherwise (central differences that do not settle) the input is
+//!    checked again at a point shifted by 3–4 eps per element: a kink
+//!    moves off, a wrong rule fails again.
+
+use std::collections::HashMap;
+
+use tensor::{Rng, Tensor};
+
+use super::report::{Comparison, Location, Verdict};
+use super::tolerance::Tolerance;
+use super::{evaluate_pair, measure, moved, unravel, GradcheckOptions};
+use crate::Var;
+
+/// How a comparison was made, to make it again with another step.
+pub(super) enum Probe {
+    /// Full mode: ∂output / ∂element (flat indices).
+    Entry { element: usize, output: usize },
+    /// Fast mode: vᵀJu, projection `index`.
+    Projection {
+        index: usize,
+        u: Vec<f64>,
+        v: Vec<f64>,
+    },
+}
+
+impl Probe {
+    pub(super) fn location(&self, in_shape: &[usize], out_shape: &[usize]) -> Location {
+        match self {
+            Probe::Entry { element, output } => Location::Element {
+                input: unravel(*element, in_shape),
+                output: unravel(*output, out_shape),
+            },
+            Probe::Projection { index, .. } => Location::Projection(*index),
+        }
+    }
+}
+
+/// One comparison and how it was made.
+pub(super) struct Measured {
+    pub c: Comparison,
+    pub probe: Probe,
+}
+
+/// vᵀ(plus − minus) / 2h.
+pub(super) fn project(v: &[f64], plus: &[f64], minus: &[f64], h: f64) -> f64 {
+    plus.iter()
+        .zip(minus)
+        .zip(v)
+        .map(|((p, q), w)| w * (p - q) / (2.0 * h))
+        .sum()
+}
+
+/// Central differences of input `k` at other steps (pairs of evaluations
+/// per element kept, for the entries of one element).
+struct Sweeper<'a> {
+    f: &'a dyn Fn(&[Var]) -> Var,
+    inputs: &'a [Tensor],
+    k: usize,
+    pairs: HashMap<(usize, u32), (Vec<f64>, Vec<f64>)>,
+}
+
+impl Sweeper<'_> {
+    /// The numeric value of `probe` at step eps / `divisor`.
+    fn numeric(&mut self, probe: &Probe, eps: f64, divisor: u32) -> f64 {
+        let h = eps / f64::from(divisor);
+        match probe {
+            Probe::Entry { element, output } => {
+                let (f, inputs, k) = (self.f, self.inputs, self.k);
+                let (plus, minus) = self.pairs.entry((*element, divisor)).or_insert_with(|| {
+                    let mut e = vec![0.0; inputs[k].numel()];
+                    e[*element] = 1.0;
+                    evaluate_pair(f, inputs, k, &e, h)
+                });
+                (plus[*output] - minus[*output]) / (2.0 * h)
+            }
+            Probe::Projection { u, v, .. } => {
+                let (plus, minus) = evaluate_pair(self.f, self.inputs, self.k, u, h);
+                project(v, &plus, &minus, h)
+            }
+        }
+    }
+}
+
+#[derive(PartialEq)]
+enum Outcome {
+    /// Meets the analytic value as the step shrinks.
+    Meets,
+    /// Settles away from it.
+    Settles,
+    /// Neither.
+    Wanders,
+}
+
+struct Swept<'a> {
+    m: &'a Measured,
+    /// Numeric values at eps, eps/2, eps/4.
+    n: [f64; 3],
+    outcome: Outcome,
+}
+
+fn sweep<'a>(sweeper: &mut Sweeper, m: &'a Measured, tol: &Tolerance, eps: f64) -> Swept<'a> {
+    let n1 = m.c.numeric;
+    let n2 = sweeper.numeric(&m.probe, eps, 2);
+    let n4 = sweeper.numeric(&m.probe, eps, 4);
+    let at4 = Comparison {
+        numeric: n4,
+        ..m.c.clone()
+    };
+    let allowed = tol.allowance(&at4, eps / 4.0);
+    let a = m.c.analytic;
+    let outcome = if [n4, 2.0 * n4 - n2, (4.0 * n4 - n2) / 3.0]
+        .iter()
+        .any(|x| (a - x).abs() <= allowed)
+    {
+        Outcome::Meets
+    } else if (n2 - n4).abs() <= allowed {
+        Outcome::Settles
+    } else {
+        Outcome::Wanders
+    };
+    Swept {
+        m,
+        n: [n1, n2, n4],
+        outcome,
+    }
+}
+
+/// `1.0100`, or more digits for a ratio within 1e-3 of 1.
+fn ratio_text(r: f64) -> String {
+    if (r - 1.0).abs() >= 1e-3 {
+        format!("{r:.4}")
+    } else {
+        format!("{r:.7}")
+    }
+}
+
+/// The factor r with analytic = r·numeric for every comparison, and how
+/// many failing comparisons it rests on (at least two: a single one says
+/// nothing of a ratio, and a comparison that passes cannot tell r from 1).
+fn consistent_ratio(measured: &[Measured], tol: &Tolerance, eps: f64) -> Option<(f64, usize)> {
+    let failing: Vec<&Comparison> = measured
+        .iter()
+        .map(|m| &m.c)
+        .filter(|c| !c.passes(tol, eps))
+        .collect();
+    let an: f64 = failing.iter().map(|c| c.analytic * c.numeric).sum();
+    let nn: f64 = failing.iter().map(|c| c.numeric * c.numeric).sum();
+    if failing.len() < 2 || nn == 0.0 {
+        return None;
+    }
+    let r = an / nn;
+    let explained = measured
+        .iter()
+        .all(|m| (m.c.analytic - r * m.c.numeric).abs() <= tol.allowance(&m.c, eps));
+    explained.then_some((r, failing.len()))
+}
+
+fn values(s: &Swept) -> String {
+    format!(
+        "numeric {:.6e}, {:.6e}, {:.6e} at eps, eps/2, eps/4; analytic {:.6e}",
+        s.n[0], s.n[1], s.n[2], s.m.c.analytic
+    )
+}
+
+/// Whether input `k` passes every comparison at a point shifted by 3–4
+/// eps per element (the other inputs where they are).
+fn passes_shifted(
+    f: &dyn Fn(&[Var]) -> Var,
+    inputs: &[Tensor],
+    k: usize,
+    output_shape: &[usize],
+    opts: &GradcheckOptions,
+) -> bool {
+    let mut rng = Rng::new(opts.seed.wrapping_add(0x5eed + k as u64));
+    let shift: Vec<f64> = (0..inputs[k].numel())
+        .map(|_| {
+            let size = 3.0 + rng.next_f64();
+            if rng.next_f64() < 0.5 {
+                -size
+            } else {
+                size
+            }
+        })
+        .collect();
+    let mut point = inputs.to_vec();
+    point[k] = moved(&inputs[k], &shift, opts.eps);
+    let alone = |v: &[Var]| {
+        let mut all: Vec<Var> = point.iter().map(|t| Var::constant(t.clone())).collect();
+        all[k] = v[0].clone();
+        f(&all)
+    };
+    measure(&alone, &point[k..=k], output_shape, opts)[0]
+        .iter()
+        .all(|m| m.c.passes(&opts.tolerance, opts.eps))
+}
+
+/// The verdict of input `k` from its comparisons `measured`.
+pub(super) fn judge(
+    f: &dyn Fn(&[Var]) -> Var,
+    inputs: &[Tensor],
+    k: usize,
+    output_shape: &[usize],
+    measured: &[Measured],
+    opts: &GradcheckOptions,
+) -> Verdict {
+    let (tol, eps) = (&opts.tolerance, opts.eps);
+    let failing: Vec<&Measured> = measured.iter().filter(|m| !m.c.passes(tol, eps)).collect();
+    if failing.is_empty() {
+        return Verdict::Pass;
+    }
+    if measured
+        .iter()
+        .any(|m| m.c.analytic.is_nan() || m.c.numeric.is_nan())
+    {
+        return Verdict::Fail("NaN among the analytic or numeric values".into());
+    }
+    let unit = if opts.fast { "projections" } else { "elements" };
+    if let Some((r, over)) = consistent_ratio(measured, tol, eps) {
+        return Verdict::Fail(format!(
+            "consistent ratio {} over {over} {unit}",
+            ratio_text(r)
+        ));
+    }
+    let (bad, of) = if opts.fast {
+        (failing.len(), measured.len())
+    } else {
+        let mut elements: Vec<usize> = failing
+            .iter()
+            .filter_map(|m| match m.probe {
+                Probe::Entry { element, .. } => Some(element),
+                Probe::Projection { .. } => None,
+            })
+            .collect();
+        elements.dedup();
+        (elements.len(), inputs[k].numel())
+    };
+    if !opts.fast && bad > (of / 100).max(3) {
+        return Verdict::Fail(format!(
+            "{bad} of {of} elements disagree, with no consistent ratio: more than the few of a kink"
+        ));
+    }
+    let spread = format!("{bad} of {of} {unit} disagree, with no consistent ratio");
+    let mut sweeper = Sweeper {
+        f,
+        inputs,
+        k,
+        pairs: HashMap::new(),
+    };
+    let swept: Vec<Swept> = failing
+        .iter()
+        .map(|m| sweep(&mut sweeper, m, tol, eps))
+        .collect();
+    let location = |s: &Swept| {
+        let shape = inputs[k].shape();
+        s.m.probe.location(shape, output_shape).to_string()
+    };
+    if let Some(s) = swept.iter().find(|s| s.outcome == Outcome::Settles) {
+        return Verdict::Fail(format!(
+            "central differences settle away from the analytic value as the step shrinks (at {}: {})",
+            location(s),
+            values(s)
+        ));
+    }
+    let worst = &swept[0];
+    if swept.iter().all(|s| s.outcome == Outcome::Meets) {
+        return Verdict::Kink(format!(
+            "{spread}; as the step shrinks to eps/4 the central differences meet the analytic value (at {}: {})",
+            location(worst),
+            values(worst)
+        ));
+    }
+    let wanders = swept
+        .iter()
+        .find(|s| s.outcome == Outcome::Wanders)
+        .expect("neither all meet nor one settles");
+    let unsettled = format!(
+        "central differences do not settle as the step shrinks (at {}: {})",
+        location(wanders),
+        values(wanders)
+    );
+    if passes_shifted(f, inputs, k, output_shape, opts) {
+        Verdict::Kink(format!(
+            "{spread}; {unsettled}, and the check passes at a point shifted by 3–4 eps"
+        ))
+    } else {
+        Verdict::Fail(format!(
+            "{unsettled}, and the check fails again at a point shifted by 3–4 eps"
+        ))
+    }
+}

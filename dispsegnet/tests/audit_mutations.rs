@@ -262,7 +262,12 @@ fn point((h, w): (usize, usize)) -> (Outputs, LossInputs) {
             .unwrap()
             .with(
                 &format!("embedding_lo.{view}"),
-                normal(&[1, 4, h.div_ceil(8), w.div_ceil(8)], &mut rng),
+                // 1/8 of the size as the network's, at least the 3 the
+                // smoothness terms' second differences need.
+                normal(
+                    &[1, 4, h.div_ceil(8).max(3), w.div_ceil(8).max(3)],
+                    &mut rng,
+                ),
             )
             .unwrap();
     }

@@ -11,11 +11,12 @@
 //!    fails (a kink is local);
 //! 4. a step sweep of each failing comparison, central differences at
 //!    eps/2 and eps/4: if they meet the analytic value (at eps/4, or
-//!    extrapolated to step 0 at first or second order, within the
-//!    allowance at eps/4) everywhere, the disagreement was a kink or
-//!    curvature within the longer step; if one settles (eps/2 and eps/4
-//!    agree within the allowance) away from the analytic value, that is
-//!    the derivative and the rule is wrong;
+//!    extrapolated to step 0 at first or second order: within the
+//!    allowance at eps/4 and at most half the disagreement at eps)
+//!    everywhere, the disagreement was a kink or curvature within the
+//!    longer step; if one settles (eps/2 and eps/4 agree within the
+//!    allowance) away from the analytic value, that is the derivative and
+//!    the rule is wrong;
 //! 5. otherwise (central differences that do not settle) the input is
 //!    checked again at a point shifted by 3–4 eps per element: a kink
 //!    moves off, a wrong rule fails again.
@@ -126,9 +127,14 @@ fn sweep<'a>(sweeper: &mut Sweeper, m: &'a Measured, tol: &Tolerance, eps: f64) 
     };
     let allowed = tol.allowance(&at4, eps / 4.0);
     let a = m.c.analytic;
+    // Meeting the analytic value needs the disagreement to shrink (to half
+    // of that at eps at least), not only to fall within the allowance at
+    // eps/4, whose rounding part is four times that at eps: a wrong rule
+    // whose error lies between the two does not converge.
+    let before = m.c.abs_error();
     let outcome = if [n4, 2.0 * n4 - n2, (4.0 * n4 - n2) / 3.0]
         .iter()
-        .any(|x| (a - x).abs() <= allowed)
+        .any(|x| (a - x).abs() <= allowed && (a - x).abs() <= 0.5 * before)
     {
         Outcome::Meets
     } else if (n2 - n4).abs() <= allowed {

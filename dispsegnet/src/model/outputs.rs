@@ -52,8 +52,9 @@ impl Outputs {
     /// Outputs made of given disparities, to check a loss term on its own
     /// (without a network): `disp_init` and `disp` of each view are its
     /// disparity (`N×1×H×W`, pixels); the logits (`N×19×H×W`), the
-    /// embedding (`N×1×H×W`) and `embedding_lo` (`N×1×⌈H/8⌉×⌈W/8⌉`) are
-    /// zero. [`Outputs::with`] sets any of them.
+    /// embedding (`N×1×H×W`) and `embedding_lo` (`N×1×⌈H/8⌉×⌈W/8⌉`, each
+    /// side at least 3, which the smoothness terms' second differences
+    /// need) are zero. [`Outputs::with`] sets any of them.
     ///
     /// ```
     /// use autograd::{gradcheck_named, GradcheckOptions, Var};
@@ -87,6 +88,9 @@ impl Outputs {
     /// assert!(out.with("disp.middle", d.clone()).is_err());
     /// ```
     pub fn from_disparities(left: &Var, right: &Var) -> Outputs {
+        // 1/8 of the size, as the network's, but at least 3 (what the
+        // smoothness terms' second differences take).
+        let lo = |n: usize| n.div_ceil(8).max(3);
         let view = |disp: &Var| {
             let s = disp.shape();
             let (n, h, w) = (s[0], s[2], s[3]);
@@ -97,7 +101,7 @@ impl Outputs {
                 disp: disp.clone(),
                 logits: zeros(&[n, 19, h, w]),
                 embedding: zeros(&[n, 1, h, w]),
-                embedding_lo: zeros(&[n, 1, h.div_ceil(8), w.div_ceil(8)]),
+                embedding_lo: zeros(&[n, 1, lo(h), lo(w)]),
             }
         };
         Outputs {

@@ -21,13 +21,21 @@ pub enum Error {
     /// field.
     #[error("model config: {0}")]
     ModelConfig(String),
+    /// A preset name that is neither `paper` nor `tiny`.
     #[error("unknown preset '{0}' (expected 'paper' or 'tiny')")]
     UnknownPreset(String),
 
     /// A training setting that cannot work: `setting` is the flag with its
     /// value as given (`--crop 0x64`), `problem` says why.
     #[error("{setting}: {problem}")]
-    Setting { setting: String, problem: String },
+    Setting {
+        /// The setting and its value.
+        setting: String,
+        /// Why it cannot work.
+        problem: String,
+    },
+    /// A data source that is none of `synthetic`, `kitti:PATH`,
+    /// `cityscapes:PATH`, `pairs:PATH`.
     #[error(
         "unknown data source '{0}' (expected synthetic, kitti:PATH, cityscapes:PATH or pairs:PATH)"
     )]
@@ -35,18 +43,35 @@ pub enum Error {
     /// `kitti:`, `cityscapes:` or `pairs:` without a folder; `given` is the whole
     /// argument.
     #[error("'{given}': give the folder after '{kind}:'")]
-    DataSourceWithoutFolder { given: String, kind: &'static str },
+    DataSourceWithoutFolder {
+        /// The whole argument.
+        given: String,
+        /// `kitti`, `cityscapes` or `pairs`.
+        kind: &'static str,
+    },
+    /// A name that is no term of the paper's table.
     #[error("unknown loss term '{0}' (the terms: {names})", names = TableTerm::names().join(", "))]
     UnknownLossTerm(String),
     /// A term that cannot join a loss (`dispsegnet::loss::Loss`): `name`
     /// is the term's name, `problem` says why.
     #[error("loss term '{name}': {problem}")]
-    LossTerm { name: String, problem: String },
+    LossTerm {
+        /// The term's name.
+        name: String,
+        /// Why it cannot join.
+        problem: String,
+    },
 
     /// `--sync-bn` on a step where some replicas' pairs have labels and
     /// others do not.
     #[error("--sync-bn: {with} of the {world} pairs of this step have segmentation labels; synchronised batch norm needs all or none of them to")]
-    SyncBnLabels { with: usize, world: usize },
+    SyncBnLabels {
+        /// Pairs with labels.
+        with: usize,
+        /// Pairs of the step.
+        world: usize,
+    },
+    /// A backward pass failed (autograd's error).
     #[error(transparent)]
     Backward(#[from] BackwardError),
 
@@ -66,7 +91,12 @@ pub enum Error {
     /// An output file cannot be made from its inputs (sizes, values,
     /// camera); nothing was written.
     #[error("{}: not written: {msg}", path.display())]
-    NotWritten { path: PathBuf, msg: String },
+    NotWritten {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        msg: String,
+    },
     /// The file system refused a write; the message names the file (and,
     /// from `layers::write_atomic`, the stage that failed).
     #[error("{0}")]

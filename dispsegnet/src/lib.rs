@@ -52,18 +52,32 @@
 //! # Ok::<(), autograd::BackwardError>(())
 //! ```
 
+#![warn(missing_docs)]
+// Documented item by item: audit, cli, loss, postprocess, train::config
+// (every field of TrainConfig with its default), weights. The modules
+// marked `allow(missing_docs)` below (and the train submodules marked so
+// in train/mod.rs) are not yet.
+
+#[allow(missing_docs)]
 pub mod ablation;
 pub mod audit;
 pub mod cli;
+#[allow(missing_docs)]
 pub mod data;
 mod error;
+#[allow(missing_docs)]
 pub mod evaluate;
 pub mod loss;
+#[allow(missing_docs)]
 pub mod metrics;
+#[allow(missing_docs)]
 pub mod model;
+#[allow(missing_docs)]
 pub mod output;
+#[allow(missing_docs)]
 pub mod plot;
 pub mod postprocess;
+#[allow(missing_docs)]
 pub mod settings;
 pub mod train;
 pub mod weights;

@@ -140,6 +140,7 @@ pub struct OccludedPhotometric {
 }
 
 impl OccludedPhotometric {
+    /// The term of `stage` and `view`.
     pub fn new(stage: Stage, view: View) -> OccludedPhotometric {
         OccludedPhotometric {
             name: format!("{}.occluded_photometric.{}", stage.name(), view_name(view)),

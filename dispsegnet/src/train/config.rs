@@ -64,14 +64,23 @@ fn setting(setting: impl Into<String>, problem: impl Into<String>) -> Error {
 /// of each loss within its stage.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WeightConfig {
+    /// Weight of the initial-disparity stage (`--w-init`); default 0.3.
     pub init: f64,
+    /// Weight of the refined-disparity stage (`--w-ref`); default 0.7.
     pub refined: f64,
+    /// Weight of L_seg (`--w-seg`); default 0.1.
     pub segmentation: f64,
+    /// Photometric loss within the initial stage; default 0.8.
     pub init_photometric: f64,
+    /// Left-right consistency within the initial stage; default 0.01.
     pub init_consistency: f64,
+    /// Regularisation within the initial stage; default 0.001.
     pub init_regularisation: f64,
+    /// Photometric loss within the refined stage; default 0.8.
     pub ref_photometric: f64,
+    /// Left-right consistency within the refined stage; default 0.05.
     pub ref_consistency: f64,
+    /// Smoothness within the refined stage; default 0.005.
     pub ref_smoothness: f64,
 }
 
@@ -124,58 +133,78 @@ impl Default for WeightConfig {
 /// A training run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
+    /// The network's size; default [`Preset::Tiny`].
     #[serde(with = "preset_name")]
     pub preset: Preset,
+    /// Where training pairs come from; default [`DataSource::Synthetic`].
     pub data: DataSource,
-    /// Synthetic data: how many pairs, their size (H, W), and where they live.
+    /// Synthetic data: how many pairs; default 200 (a fifth of them the
+    /// validation split).
     pub synth_count: usize,
+    /// Synthetic data: the size (H, W) of each pair; default (128, 256).
     pub synth_size: (usize, usize),
+    /// Synthetic data: the folder they are generated into (once, then
+    /// reused); default `runs/data`.
     pub synth_dir: PathBuf,
-    /// Random crop (H, W) of each training pair.
+    /// Random crop (H, W) of each training pair; default (128, 256).
     pub crop: (usize, usize),
+    /// Optimiser steps; default 1600.
     pub steps: u64,
+    /// Adam's learning rate; default 1e-3.
     pub lr: f64,
-    /// Halve the learning rate every this many steps (0: never).
+    /// Halve the learning rate every this many steps (0: never); default
+    /// 800.
     pub lr_halve_every: u64,
     /// The initialisation's seed: the initial weights, and the order and
     /// crops of the training samples; the scenes' too unless `data_seed`.
+    /// Default 0.
     pub seed: u64,
-    /// The seed of the generated scene set; None: `seed` (one seed moves
-    /// both, as before the two were separate).
+    /// The seed of the generated scene set; None (the default): `seed`
+    /// (one seed moves both, as before the two were separate).
     #[serde(default)]
     pub data_seed: Option<u64>,
+    /// The run's folder (log, curves, checkpoints, samples, summary);
+    /// default `runs/train`.
     pub out: PathBuf,
+    /// A checkpoint every this many steps; default 50.
     pub checkpoint_every: u64,
-    /// Checkpoints kept (the oldest are deleted).
+    /// Checkpoints kept (the oldest are deleted); default 3.
     pub keep_checkpoints: usize,
+    /// A validation every this many steps; default 100.
     pub validate_every: u64,
-    /// Validation pairs used during training (the final validation uses all).
+    /// Validation pairs used during training (the final validation uses
+    /// all); default 8.
     pub val_pairs: usize,
+    /// The loss weights of SPEC §4; default [`WeightConfig::default`] (the
+    /// paper's).
     pub weights: WeightConfig,
     /// The loss terms trained on, as the paper's table names them; without
-    /// a `ref.*` term the network has no refinement stage.
+    /// a `ref.*` term the network has no refinement stage. Default: all.
     pub losses: LossSet,
     /// Start from this checkpoint's weights with a fresh optimiser (a
-    /// fine-tune); recorded, not compared on resume.
+    /// fine-tune); recorded, not compared on resume. Default None.
     #[serde(default)]
     pub init: Option<PathBuf>,
     /// On a non-finite loss or gradient: skip the batch (else stop).
+    /// Default false.
     pub skip_nonfinite: bool,
-    /// Background loader threads.
+    /// Background loader threads; default 1.
     pub workers: usize,
     /// Log resident memory and open file descriptors every this many steps
-    /// (0: never).
+    /// (0, the default: never).
     #[serde(default)]
     pub resources_every: u64,
-    /// Data parallelism (absent from older checkpoints: one replica).
+    /// Data parallelism (absent from older checkpoints: one replica);
+    /// default one replica.
     #[serde(default)]
     pub parallel: ParallelConfig,
     /// Where the network trains; a run may resume on another device.
+    /// Default the CPU.
     #[serde(default, with = "device_name")]
     pub device: Device,
     /// The largest disparity instead of the preset's (an option beyond the
-    /// SPEC, for scenes nearer than the preset's range: `--maxdisp`); it
-    /// changes no parameter's shape.
+    /// SPEC, for scenes nearer than the preset's range); it changes no
+    /// parameter's shape. Default None.
     #[serde(default)]
     pub maxdisp: Option<usize>,
 }
@@ -225,6 +254,8 @@ impl TrainConfig {
         self.data_seed.unwrap_or(self.seed)
     }
 
+    /// The network this run trains: the preset's, without the refinement
+    /// stage when no `ref.*` term is trained, at `maxdisp` if given.
     pub fn model_config(&self) -> ModelConfig {
         let mut m = ModelConfig::preset(self.preset);
         m.refine = self.losses.has_refinement();
@@ -383,12 +414,20 @@ pub enum SizeError {
     NotHxW(String),
     /// The height or the width is empty.
     #[error("'{value}' is not a size HxW (height x width in pixels, e.g. 128x256): the {side} is missing")]
-    Missing { value: String, side: &'static str },
+    Missing {
+        /// The value given.
+        value: String,
+        /// `height` or `width`.
+        side: &'static str,
+    },
     /// The height or the width is not a whole number.
     #[error("'{value}' is not a size HxW (height x width in pixels, e.g. 128x256): the {side} '{text}' is not a whole number")]
     NotANumber {
+        /// The value given.
         value: String,
+        /// `height` or `width`.
         side: &'static str,
+        /// That side's text.
         text: String,
     },
 }

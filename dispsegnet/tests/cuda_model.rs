@@ -99,7 +99,7 @@ fn disp_gradient(m: &DispSegNet, i: &LossInputs, weights: &LossWeights) -> Vec<f
         &Var::constant(i.left.clone()),
         &Var::constant(i.right.clone()),
     );
-    let (loss, _) = total_loss(&out, i, weights);
+    let (loss, _) = total_loss(&out, i, weights).expect("the paper's terms are built-in");
     autograd::grad(
         &loss,
         &loss.value().ones_like(),

@@ -200,6 +200,7 @@ pub fn train_with(
     cfg.validate()?;
     let cfg = &cfg.absolute()?;
     let loss = cfg.loss()?.extended(extra)?;
+    extra.check_scalars(cfg.crop)?;
     let extra_weights = extra.weights();
     let run_id = checkpoints::claim(&cfg.out, resume)?;
     let start_time = Instant::now();

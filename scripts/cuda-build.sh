@@ -30,7 +30,7 @@ profile=${BIN_PROFILE:-release}
 dir=$([ "$profile" = test ] && echo debug || echo "$profile")
 cargo build --profile "$profile" --features cuda -p dispsegnet --bins 2>/dev/null
 # What travels must stay small (a device call carries at most 64 MiB).
-for b in train bench-model ablation infer eval; do
+for b in train bench-model ablation infer eval adapt; do
     [ -f "target/$dir/$b" ] && cp "target/$dir/$b" "$out/"
 done
 strip "$out"/* 2>/dev/null || true

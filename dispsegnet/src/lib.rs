@@ -21,7 +21,8 @@
 //!   parameter (the `audit` program runs them from the command line).
 //! - [`data`] (generated street scenes, KITTI, Cityscapes, a background
 //!   loader), [`evaluate`] and [`metrics`] (D1, EPE, mIoU),
-//!   [`postprocess`], [`output`] (PNG and PLY writers), [`weights`]
+//!   [`postprocess`], [`output`] (PNG and PLY writers), [`maps`] (a
+//!   pair's maps on disk, as `infer` and `adapt` write them), [`weights`]
 //!   (checkpoints and PyTorch `state_dict`s), [`ablation`], [`plot`].
 //! - [`Error`]: the library's typed failures, each naming what it is about.
 //!
@@ -68,6 +69,7 @@ mod error;
 #[allow(missing_docs)]
 pub mod evaluate;
 pub mod loss;
+pub mod maps;
 #[allow(missing_docs)]
 pub mod metrics;
 #[allow(missing_docs)]

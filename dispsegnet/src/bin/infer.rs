@@ -10,18 +10,10 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use dispsegnet::cli::{PairsFlags, RunFlags};
-use dispsegnet::data::image_file::{
-    read_color, read_disparity_file, resize_area, resize_bilinear, resize_nearest, scaled_size,
-};
-use dispsegnet::data::pfm::write_pfm;
-use dispsegnet::data::png_io::Image;
-use dispsegnet::data::{chw_to_rgb8, rgb8_to_chw, Split};
-use dispsegnet::evaluate::{model_dtype, predict};
+use dispsegnet::data::image_file::{read_color, read_disparity_file};
+use dispsegnet::data::Split;
+use dispsegnet::maps::{predict_pair, write_maps, MapOptions, Pair};
 use dispsegnet::model::{DispSegNet, Preset};
-use dispsegnet::output::{
-    write_disparity_color_png, write_disparity_png, write_error_map_png, write_point_cloud,
-    write_segmentation_png, CloudSource, PlyFormat,
-};
 use dispsegnet::train::{open_split, DataSource, TrainConfig};
 use tensor::Tensor;
 
@@ -113,71 +105,20 @@ fn write_raw(path: &Path, tensors: &[(String, Tensor)]) -> Result<()> {
     Ok(())
 }
 
-/// One pair at its own size, with its ground truth if any.
-struct Pair {
-    left: Image<u8>,
-    right: Image<u8>,
-    gt: Option<Vec<f32>>,
-}
-
-/// Predicts `pair` (at `--scale` of its size, the outputs brought back to
-/// it) and writes every output into `out`; returns the point count.
+/// The maps of `pair` into `out` as the flags say (and --raw's file);
+/// returns the point count.
 fn infer_pair(model: &DispSegNet, args: &Args, pair: &Pair, out: &Path) -> Result<usize> {
-    let (w, h) = (pair.left.width, pair.left.height);
-    let scale = args.pairs.scale;
-    let (nw, nh) = scaled_size(w, h, scale);
-    let (left, right) = if (nw, nh) == (w, h) {
-        (pair.left.clone(), pair.right.clone())
-    } else {
-        (
-            resize_area(&pair.left, 3, nw, nh),
-            resize_area(&pair.right, 3, nw, nh),
-        )
-    };
-    let dtype = model_dtype(model);
-    let to_tensor =
-        |rgb: &[u8]| Tensor::from_vec(rgb8_to_chw(rgb, nh, nw), &[1, 3, nh, nw]).to_dtype(dtype);
-    let pred = predict(model, &to_tensor(&left.data), &to_tensor(&right.data));
-    let disp = if args.postprocess {
-        pred.postprocessed()
-    } else {
-        pred.disp.clone()
-    };
-    let disp: Vec<f32> = disp.to_vec_f64().into_iter().map(|v| v as f32).collect();
-    let mut classes = pred.classes();
-    let disp = if (nw, nh) == (w, h) {
-        disp
-    } else {
-        classes = resize_nearest(&classes, nw, nh, w, h);
-        resize_bilinear(&disp, nw, nh, w, h, w as f32 / nw as f32)
-    };
-    std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create", out.display()))?;
-    let maxdisp = model.config().maxdisp as f32 * (w as f32 / nw as f32);
-    write_disparity_png(&out.join("disparity.png"), &disp, w, h)?;
-    write_pfm(&out.join("disparity.pfm"), &disp, w, h)?;
-    write_disparity_color_png(&out.join("disparity_color.png"), &disp, w, h, Some(maxdisp))?;
-    write_segmentation_png(&out.join("segmentation.png"), &classes, w, h)?;
-    if let Some(gt) = &pair.gt {
-        write_error_map_png(&out.join("error.png"), &disp, gt, None, w, h)?;
-    }
-    let cloud = CloudSource {
-        width: w,
-        height: h,
-        disparity: &disp,
-        rgb: &pair.left.data,
-        classes: Some(&classes),
+    let opts = MapOptions {
+        postprocess: args.postprocess,
         focal: args.focal,
         baseline: args.baseline,
     };
-    let points = write_point_cloud(
-        &out.join("points.ply"),
-        &cloud,
-        PlyFormat::BinaryLittleEndian,
-    )?;
+    let pred = predict_pair(model, pair, args.pairs.scale);
+    let written = write_maps(model, pair, &pred, &opts, out)?;
     if let Some(raw) = &args.raw {
         write_raw(raw, &pred.raw)?;
     }
-    Ok(points)
+    Ok(written.points)
 }
 
 /// The pair of --left, --right and --gt, checked before anything is written.
@@ -280,22 +221,8 @@ fn run(args: &Args) -> Result<()> {
     let model = args.run.load_model(&args.checkpoint, args.preset)?;
     for i in 0..ds.len() {
         let s = ds.get(i)?;
-        let (w, h) = (s.width, s.height);
-        let pair = Pair {
-            left: Image {
-                width: w,
-                height: h,
-                data: chw_to_rgb8(&s.left, h, w),
-            },
-            right: Image {
-                width: w,
-                height: h,
-                data: chw_to_rgb8(&s.right, h, w),
-            },
-            gt: s.disp_occ.clone(),
-        };
         let out = args.out.join(&s.name);
-        let points = infer_pair(&model, args, &pair, &out)?;
+        let points = infer_pair(&model, args, &Pair::of_sample(&s), &out)?;
         println!("{}: wrote {} ({points} points)", s.name, out.display());
     }
     println!("{} pairs from {}", ds.len(), ds.source());

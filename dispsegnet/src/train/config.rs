@@ -438,7 +438,12 @@ fn absolute(p: &Path) -> std::io::Result<PathBuf> {
     let whole = std::path::absolute(p)?;
     for part in whole.ancestors() {
         if let (Ok(real), Ok(rest)) = (part.canonicalize(), whole.strip_prefix(part)) {
-            return Ok(real.join(rest));
+            // Joining an empty rest would end a file's path in a separator.
+            return Ok(if rest.as_os_str().is_empty() {
+                real
+            } else {
+                real.join(rest)
+            });
         }
     }
     Ok(whole)
@@ -530,6 +535,23 @@ pub fn parse_size(s: &str) -> Result<(usize, usize), SizeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_existing_file_made_absolute_is_the_file() {
+        let dir = std::env::temp_dir().join(format!("dispsegnet-absolute-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("step-0000002.safetensors");
+        std::fs::write(&file, b"").unwrap();
+        let abs = absolute(&file).unwrap();
+        assert!(abs.is_file(), "{} is no file", abs.display());
+        assert_eq!(abs, file.canonicalize().unwrap());
+        let missing = dir.join("later/run");
+        assert_eq!(
+            absolute(&missing).unwrap(),
+            dir.canonicalize().unwrap().join("later/run")
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn data_sources_parse() {

@@ -101,6 +101,7 @@ pub fn exe(bin: &str) -> &'static str {
         "infer" => env!("CARGO_BIN_EXE_infer"),
         "synth" => env!("CARGO_BIN_EXE_synth"),
         "ablation" => env!("CARGO_BIN_EXE_ablation"),
+        "adapt" => env!("CARGO_BIN_EXE_adapt"),
         other => panic!("no binary {other}"),
     }
 }

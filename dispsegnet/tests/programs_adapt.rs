@@ -35,8 +35,9 @@ fn s(p: &Path) -> &str {
 }
 
 /// `adapt` on `pairs` into `out`, its starts under `starts`, with 2
-/// steps of each stage on 64×128 crops and 5 generated scenes.
-fn adapt(pairs: &Path, starts: &Path, out: &Path, more: &[&str]) -> Output {
+/// steps of the start and `steps` of the adaptation on 64×128 crops and 5
+/// generated scenes.
+fn adapt(pairs: &Path, starts: &Path, out: &Path, steps: &str, more: &[&str]) -> Output {
     let data = format!("pairs:{}", s(pairs));
     let mut args = vec![
         "--data",
@@ -48,7 +49,7 @@ fn adapt(pairs: &Path, starts: &Path, out: &Path, more: &[&str]) -> Output {
         "--start-steps",
         "2",
         "--steps",
-        "2",
+        steps,
         "--crop",
         "64x128",
         "--out",
@@ -69,7 +70,7 @@ fn adapt_makes_a_start_adapts_and_writes_every_pairs_maps() {
     let pairs = pairs_folder(&dir, 3);
     let starts = dir.join("starts");
     let out = dir.join("out");
-    let o = adapt(&pairs, &starts, &out, &[]);
+    let o = adapt(&pairs, &starts, &out, "2", &[]);
     assert!(o.status.success(), "adapt failed: {}", stderr(&o));
     let start = starts.join("tiny-seed0-5scenes-2steps/checkpoints/step-0000002.safetensors");
     assert!(
@@ -137,7 +138,7 @@ fn adapt_makes_a_start_adapts_and_writes_every_pairs_maps() {
 
     // Called again: both stages found done, the same maps.
     let before = std::fs::read(out.join("raw/000001_10/disparity.pfm")).unwrap();
-    let o = adapt(&pairs, &starts, &out, &[]);
+    let o = adapt(&pairs, &starts, &out, "2", &[]);
     assert!(o.status.success(), "second adapt failed: {}", stderr(&o));
     let said = stdout(&o);
     assert!(said.contains("synthetic start: done before"), "{said}");
@@ -148,7 +149,7 @@ fn adapt_makes_a_start_adapts_and_writes_every_pairs_maps() {
     );
 
     // Another output folder shares the start.
-    let o = adapt(&pairs, &starts, &dir.join("out2"), &["--steps", "1"]);
+    let o = adapt(&pairs, &starts, &dir.join("out2"), "1", &[]);
     assert!(o.status.success(), "third adapt failed: {}", stderr(&o));
     assert!(
         stdout(&o).contains("synthetic start: done before"),
@@ -157,7 +158,7 @@ fn adapt_makes_a_start_adapts_and_writes_every_pairs_maps() {
     );
 
     // Other settings into the first folder: refused, naming it.
-    let o = adapt(&pairs, &starts, &out, &["--steps", "3"]);
+    let o = adapt(&pairs, &starts, &out, "3", &[]);
     assert_refused(
         "other settings",
         &o,
@@ -171,10 +172,10 @@ fn bad_pairs_and_bad_starts_are_refused_before_anything_is_trained() {
     let pairs = pairs_folder(&dir, 2);
     let starts = dir.join("starts");
     let missing = dir.join("no-such-folder");
-    let o = adapt(&missing, &starts, &dir.join("out"), &[]);
+    let o = adapt(&missing, &starts, &dir.join("out"), "2", &[]);
     assert_refused("missing folder", &o, &["no-such-folder"]);
-    let o = adapt(&pairs, &starts, &dir.join("out"), &["--crop", "0x64"]);
-    assert_refused("bad crop", &o, &["--crop"]);
+    let o = adapt(&pairs, &starts, &dir.join("out"), "0", &[]);
+    assert_refused("no steps", &o, &["--steps"]);
     assert!(!starts.exists(), "a refused call made a start");
 
     let data = format!("pairs:{}", s(&pairs));

@@ -166,8 +166,7 @@ fn run(args: &Args) -> Result<()> {
     args.adaptation_config(data.clone(), Path::new("start"))
         .validate()?;
     if let Some(start) = &args.start {
-        checkpoints::read_saved_run(start)
-            .with_context(|| format!("--start {}", start.display()))?;
+        checkpoints::read_saved_run(start).context("--start")?;
     }
 
     let start = match &args.start {

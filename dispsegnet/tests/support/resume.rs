@@ -68,6 +68,9 @@ pub fn resumes_are_exact(dir: &Path, flags: &[&str], resumes: &[&[&str]]) -> Pat
         .map(String::from)
         .to_vec();
         args.extend(more.iter().map(|s| s.to_string()));
+        // The resume must write the step-4 checkpoint itself: one left
+        // from the uninterrupted run would make the comparison vacuous.
+        std::fs::remove_file(&last).unwrap();
         let o = train_in(&elsewhere, &args);
         assert!(o.status.success(), "resume {more:?}: {}", stderr(&o));
         assert!(

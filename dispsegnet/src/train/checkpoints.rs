@@ -84,6 +84,19 @@ fn new_run_id() -> String {
     )
 }
 
+/// The step the checkpoint at `path` (of metadata `meta`) was saved at;
+/// an error if it is no training checkpoint.
+fn saved_step(path: &Path, meta: &BTreeMap<String, String>) -> Result<u64> {
+    meta.get(STEP_KEY)
+        .and_then(|s| s.parse().ok())
+        .with_context(|| {
+            format!(
+                "{}: not a training checkpoint (no '{STEP_KEY}' in its metadata)",
+                path.display()
+            )
+        })
+}
+
 /// The run the checkpoint at `path` records, if it records one
 /// (checkpoints written before runs had identifiers do not).
 fn run_of(path: &Path) -> Result<Option<String>> {
@@ -101,7 +114,10 @@ pub fn claim(out: &Path, resume: Option<&Path>) -> Result<String> {
         refuse_existing_run(out)?;
         return Ok(new_run_id());
     };
-    let id = run_of(checkpoint)?;
+    // Not a training checkpoint: said so before any folder is compared.
+    let meta = Checkpoint::read(checkpoint)?.metadata();
+    saved_step(checkpoint, &meta)?;
+    let id = meta.get(RUN_KEY).cloned();
     let here = |p: &Path| p.parent().and_then(|d| d.canonicalize().ok());
     let lies_in_out = here(checkpoint).is_some_and(|d| Some(d) == folder(out).canonicalize().ok());
     if let (false, Some((_, newest))) = (lies_in_out, list(out).last()) {
@@ -334,15 +350,7 @@ pub fn resume(
             );
         }
     }
-    let step: u64 = meta
-        .get(STEP_KEY)
-        .and_then(|s| s.parse().ok())
-        .with_context(|| {
-            format!(
-                "{}: not a training checkpoint (no '{STEP_KEY}' in its metadata)",
-                path.display()
-            )
-        })?;
+    let step = saved_step(path, &meta)?;
     let saved = saved_run(&meta);
     let compared = match &saved {
         Ok(Some(run)) => changed_settings(run, cfg),

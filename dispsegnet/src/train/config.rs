@@ -438,7 +438,13 @@ fn absolute(p: &Path) -> std::io::Result<PathBuf> {
     let whole = std::path::absolute(p)?;
     for part in whole.ancestors() {
         if let (Ok(real), Ok(rest)) = (part.canonicalize(), whole.strip_prefix(part)) {
-            return Ok(real.join(rest));
+            // `join("")` would add a trailing `/`: a file's path would
+            // then name a folder ("Not a directory").
+            return Ok(if rest.as_os_str().is_empty() {
+                real
+            } else {
+                real.join(rest)
+            });
         }
     }
     Ok(whole)

@@ -1,13 +1,22 @@
 //! The mutation matrix of docs/audit.md: backward rules broken on purpose
 //! (×1.01, ×1.001, a sign flip, ×1.01 at one element only) in every
 //! built-in loss term, the census example's term, a `Var::from_op` term
-//! with its own backward, and the ops `warp`, `conv2d` and
-//! `depth_soft_argmin`, each checked by the default `gradcheck` (strict,
-//! full mode; and fast mode), by the audit of terms (`audit_outputs`, fast
-//! as the `audit` program's default, and full) and of parameters
-//! (`audit_params`), at term weights 1, 0.01 and 1e-4 and at sizes 12×16
-//! and 64×128. Every cell must fail; the same checks of the unbroken code
-//! must pass. The table it prints is docs/audit.md's.
+//! with its own backward, and the ops `warp`, `conv2d`,
+//! `depth_soft_argmin` and a `Var::from_op` op, each checked by the
+//! default `gradcheck` (strict, full mode; and fast mode), by the audit of
+//! terms (`audit_outputs`, fast as the `audit` program's default, and
+//! full) and by the audit of parameters (`audit_params`, fast and full, at
+//! 64×128: the network does not train at 12×16), at term weights 1, 0.01
+//! and 1e-4 and at sizes 12×16 and 64×128. Every broken cell must FAIL and
+//! every check of the unbroken code must pass; each test prints its part
+//! of the table of docs/audit.md and then fails, with the reports, on any
+//! cell that did not.
+//!
+//! Not cells, by construction: an error at one element in fast mode (a
+//! random projection gives that element a share of about 1/√n) and in the
+//! parameter audit (a parameter's gradient sums over every pixel); full
+//! mode catches them. Full mode at 64×128 only for the `from_op` term
+//! (two evaluations of a term per pixel are too slow for CI otherwise).
 
 #[path = "../examples/census_loss/term.rs"]
 mod census_term;
@@ -140,7 +149,11 @@ impl LossTerm for Charbonnier {
 
 /// A term subject: builds the term (broken or not, at a weight) and says
 /// which output its one-element mutation breaks and which parameters of
-/// the network lie just upstream of what it reads.
+/// the network lie upstream of what it reads: a weight and a small one
+/// (two to four elements, for full mode) whose gradient is not zero by
+/// construction (a bias of the last layer is not: the soft argmin ignores
+/// a constant added to every cost, and second differences one added to
+/// the disparity).
 struct TermSubject {
     name: String,
     read: &'static str,
@@ -193,7 +206,7 @@ fn term_subjects() -> Vec<TermSubject> {
                     } else {
                         "disp_init.right"
                     },
-                    ["cost.out.weight", "cost.e4.conv.weight"],
+                    ["cost.e4.conv.weight", "cost.d0.bn.bias"],
                 ),
                 "ref" => (
                     if view == "left" {
@@ -201,7 +214,7 @@ fn term_subjects() -> Vec<TermSubject> {
                     } else {
                         "disp.right"
                     },
-                    ["refine.out.weight", "refine.out.bias"],
+                    ["refine.out.weight", "refine.res2.c.bn.bias"],
                 ),
                 _ => (
                     if view == "left" {
@@ -209,7 +222,7 @@ fn term_subjects() -> Vec<TermSubject> {
                     } else {
                         "logits.right"
                     },
-                    ["seg.classifier.weight", "seg.classifier.bias"],
+                    ["seg.classifier.weight", "seg.mix.bn.bias"],
                 ),
             };
             TermSubject {
@@ -223,7 +236,7 @@ fn term_subjects() -> Vec<TermSubject> {
         subjects.push(TermSubject {
             name: name.into(),
             read: "disp.left",
-            params: ["refine.out.weight", "refine.out.bias"],
+            params: ["refine.out.weight", "refine.res2.c.bn.bias"],
         });
     }
     subjects
@@ -289,20 +302,50 @@ fn report(r: Result<GradcheckReport, GradcheckError>) -> GradcheckReport {
     }
 }
 
-/// Results by (subject, mutation name or "correct", check): failed, of.
-type Tally = Mutex<BTreeMap<(String, String, String), (usize, usize)>>;
+/// The cells of the matrix: for each (subject, check) and mutation (or
+/// the correct code), how many of its weights gave the expected verdict
+/// (FAIL for a mutation, pass for the correct code), and every cell that
+/// did not, with its report.
+#[derive(Default)]
+struct Matrix {
+    rows: Vec<(String, String)>,
+    cells: BTreeMap<(String, String, String), (usize, usize)>,
+    wrong: Vec<String>,
+}
 
-fn record(tally: &Tally, subject: &str, mutation: Option<&str>, check: &str, failed: bool) {
+type Tally = Mutex<Matrix>;
+
+const CORRECT: &str = "correct";
+
+#[allow(clippy::too_many_arguments)]
+fn record(
+    tally: &Tally,
+    subject: &str,
+    mutation: Option<&str>,
+    check: &str,
+    weight: f64,
+    failed: bool,
+    report: &dyn std::fmt::Display,
+) {
     let mut t = tally.lock().unwrap();
+    let row = (subject.to_string(), check.to_string());
+    if !t.rows.contains(&row) {
+        t.rows.push(row);
+    }
+    let mutation = mutation.unwrap_or(CORRECT);
+    let expected = mutation != CORRECT;
     let e = t
-        .entry((
-            subject.to_string(),
-            mutation.unwrap_or("correct").to_string(),
-            check.to_string(),
-        ))
+        .cells
+        .entry((subject.to_string(), check.to_string(), mutation.to_string()))
         .or_default();
-    e.0 += usize::from(failed);
+    e.0 += usize::from(failed == expected);
     e.1 += 1;
+    if failed != expected {
+        let verdict = if failed { "FAILED" } else { "PASSED" };
+        t.wrong.push(format!(
+            "{subject}, {mutation}, {check}, weight {weight}: {verdict}\n{report}"
+        ));
+    }
 }
 
 /// The checks of one term: (check name, options, size) for `gradcheck`
@@ -357,39 +400,21 @@ fn run_term(
                     &opts,
                 ));
                 let label = format!("gradcheck {mode} {}", size_text(size));
-                if mutation.is_none() {
-                    assert!(
-                        g.passed(),
-                        "{} correct, {label}, weight {weight}:\n{g}",
-                        subject.name
-                    );
-                } else {
-                    assert!(
-                        !g.passed(),
-                        "{} {mname:?}, {label}, weight {weight}:\n{g}",
-                        subject.name
-                    );
-                }
-                record(tally, &subject.name, mname, &label, !g.passed());
+                record(tally, &subject.name, mname, &label, weight, !g.passed(), &g);
 
                 let checks =
                     audit_outputs(out, batch, &subject.loss(mutation, weight), &opts).unwrap();
                 let failed = checks.iter().any(|c| !c.passed());
                 let label = format!("audit terms {mode} {}", size_text(size));
-                if mutation.is_none() {
-                    assert!(
-                        !failed,
-                        "{} correct, {label}, weight {weight}:\n{}",
-                        subject.name, checks[0]
-                    );
-                } else {
-                    assert!(
-                        failed,
-                        "{} {mname:?}, {label}, weight {weight}:\n{}",
-                        subject.name, checks[0]
-                    );
-                }
-                record(tally, &subject.name, mname, &label, failed);
+                record(
+                    tally,
+                    &subject.name,
+                    mname,
+                    &label,
+                    weight,
+                    failed,
+                    &checks.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"),
+                );
             }
         }
     }
@@ -412,7 +437,13 @@ fn micro_network() -> DispSegNet {
     model
 }
 
-fn run_params(subject: &TermSubject, model: &DispSegNet, batch: &LossInputs, tally: &Tally) {
+fn run_params(
+    subject: &TermSubject,
+    model: &DispSegNet,
+    batch: &LossInputs,
+    size: (usize, usize),
+    tally: &Tally,
+) {
     let mutations = std::iter::once((None, None)).chain(
         MUTATIONS
             .iter()
@@ -435,24 +466,20 @@ fn run_params(subject: &TermSubject, model: &DispSegNet, batch: &LossInputs, tal
                     .with_shared(subject.term(mutation, 1.0).into(), weight)
                     .unwrap();
                 let check = audit_params(model, batch, &loss, params, &opts).unwrap();
-                let label = format!("audit params {mode} 64×128");
-                if mutation.is_none() {
-                    assert!(
-                        check.passed(),
-                        "{} correct, {label}, weight {weight}:\n{check}",
-                        subject.name
-                    );
-                } else {
-                    assert!(
-                        !check.passed(),
-                        "{} {mname:?}, {label}, weight {weight}:\n{check}",
-                        subject.name
-                    );
-                }
-                record(tally, &subject.name, mname, &label, !check.passed());
+                let label = format!("audit params {mode} {}", size_text(size));
+                record(tally, &subject.name, mname, &label, weight, !check.passed(), &check);
             }
         }
     }
+}
+
+/// √(x² + 0.01) element by element, as a `Var::from_op` with its own
+/// backward x / √(x² + 0.01).
+fn charbonnier_op(x: &Var) -> Var {
+    let t = x.value();
+    let root = t.square().add_scalar(0.01).sqrt();
+    let slope = t.div(&root);
+    Var::from_op("charbonnier", root, &[x], move |g| vec![Some(g.mul(&slope))])
 }
 
 /// Named random inputs of an op at an (h, w) size.
@@ -466,7 +493,7 @@ struct OpSubject {
     op: fn(&[Var]) -> Var,
 }
 
-fn op_subjects() -> [OpSubject; 3] {
+fn op_subjects() -> [OpSubject; 4] {
     [
         OpSubject {
             name: "warp",
@@ -505,6 +532,13 @@ fn op_subjects() -> [OpSubject; 3] {
             },
             op: |v| v[0].depth_soft_argmin(6),
         },
+        OpSubject {
+            name: "from_op √(x² + 0.01)",
+            inputs: |(h, w), rng| {
+                vec![("x", Tensor::randn(&[1, 2, h, w], 0.0, 1.0, DType::F64, rng))]
+            },
+            op: |v| charbonnier_op(&v[0]),
+        },
     ]
 }
 
@@ -536,30 +570,48 @@ fn run_op(subject: &OpSubject, tally: &Tally) {
                 };
                 let g = report(gradcheck_named(f, &inputs, &opts));
                 let label = format!("gradcheck {mode} {}", size_text(size));
-                if mutation.is_none() {
-                    assert!(
-                        g.passed(),
-                        "{} correct, {label}, weight {weight}:\n{g}",
-                        subject.name
-                    );
-                } else {
-                    assert!(
-                        !g.passed(),
-                        "{} {mname:?}, {label}, weight {weight}:\n{g}",
-                        subject.name
-                    );
-                }
-                record(tally, subject.name, mname, &label, !g.passed());
+                record(tally, subject.name, mname, &label, weight, !g.passed(), &g);
             }
         }
     }
 }
 
-fn print_table(tally: &Tally) {
-    let t = tally.lock().unwrap();
-    for ((subject, mutation, check), (failed, of)) in t.iter() {
-        println!("| {subject} | {mutation} | {check} | {failed}/{of} |");
+/// Prints the matrix (one row per subject and check, one column per
+/// mutation; a cell is `FAIL` or `pass` with the count of weights that gave
+/// it, `-` where the check does not apply) and fails on any cell that did
+/// not give the expected verdict, with its report.
+fn finish(tally: Tally) {
+    let t = tally.into_inner().unwrap();
+    let columns: Vec<&str> = std::iter::once(CORRECT)
+        .chain(MUTATIONS.iter().map(|(n, _)| *n))
+        .collect();
+    println!("| subject | check | {} |", columns.join(" | "));
+    println!("|---|---|{}", "---|".repeat(columns.len()));
+    for (subject, check) in &t.rows {
+        let cells: Vec<String> = columns
+            .iter()
+            .map(|m| {
+                match t
+                    .cells
+                    .get(&(subject.clone(), check.clone(), m.to_string()))
+                {
+                    None => "-".to_string(),
+                    Some((right, of)) if right == of => {
+                        let v = if *m == CORRECT { "pass" } else { "FAIL" };
+                        format!("{v} {right}/{of}")
+                    }
+                    Some((right, of)) => format!("**{right}/{of} as expected**"),
+                }
+            })
+            .collect();
+        println!("| {subject} | {check} | {} |", cells.join(" | "));
     }
+    assert!(
+        t.wrong.is_empty(),
+        "{} cells did not give the expected verdict:\n\n{}",
+        t.wrong.len(),
+        t.wrong.join("\n\n")
+    );
 }
 
 #[test]
@@ -569,7 +621,7 @@ fn every_broken_term_fails_every_check() {
     for subject in term_subjects() {
         run_term(&subject, &points, &tally);
     }
-    print_table(&tally);
+    finish(tally);
 }
 
 #[test]
@@ -578,16 +630,19 @@ fn every_broken_op_fails_gradcheck() {
     for subject in op_subjects() {
         run_op(&subject, &tally);
     }
-    print_table(&tally);
+    finish(tally);
 }
 
 #[test]
 fn every_broken_term_fails_the_parameter_audit() {
     let tally = Tally::default();
     let model = micro_network();
+    // The network trains at 64×128 and not at 12×16: batch norm in
+    // training needs two values per channel at the cost network's coarsest
+    // level, which 12×16 (padded to 64×64) does not give.
     let (_, batch) = point(LARGE);
     for subject in term_subjects() {
-        run_params(&subject, &model, &batch, &tally);
+        run_params(&subject, &model, &batch, LARGE, &tally);
     }
-    print_table(&tally);
+    finish(tally);
 }

@@ -37,11 +37,13 @@
 //! of the point makes a central difference disagree with any gradient.
 //! An input some of whose comparisons fail is examined before it is
 //! failed (see the `evidence` module): a consistent ratio of analytic to
-//! numeric (a rule wrong by a factor or a sign) fails whatever else; in
-//! full mode so does disagreement at more than a few elements; a step
-//! sweep (eps/2, eps/4) that settles away from the analytic value fails;
-//! one that meets the analytic value as the step shrinks, or one that does
-//! not settle where a point shifted by a few eps passes, is a kink. The
+//! numeric (a rule wrong by a factor or a sign) fails (in fast mode, if it
+//! stays as the step shrinks); in full mode so does disagreement at more
+//! than a few elements; a step sweep (eps/2, eps/4, eps/16, eps/100) that
+//! settles away from the analytic value fails; one that meets the
+//! analytic value as the step shrinks (the disagreement halved at least,
+//! and within the rule at the shorter step), or one that does not settle
+//! where a point shifted by a few eps passes, is a kink. The
 //! verdict ([`Verdict`]) names the evidence: `pass`, `kink: …`, or e.g.
 //! `FAIL: consistent ratio 1.0100 over 3 projections`.
 //!

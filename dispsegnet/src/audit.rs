@@ -231,11 +231,12 @@ pub fn audit_terms(
 ///
 /// A term whose backward is 1 % off (a second-order smoothness of the
 /// disparity with a Charbonnier penalty, as a `Var::from_op` with its own
-/// backward), under a weight of 0.01 at 64×128, fails fast mode with the
-/// evidence:
+/// backward), under a weight of 0.01 at 64×128, fails fast mode and the
+/// default gradcheck, each naming the input and the evidence (issue 32's
+/// researcher saw both pass under fixed absolute tolerances):
 ///
 /// ```
-/// use autograd::{GradcheckOptions, Var, Verdict};
+/// use autograd::{gradcheck_named, GradcheckOptions, Var, Verdict};
 /// use dispsegnet::audit::audit_outputs;
 /// use dispsegnet::loss::{Loss, LossCache, LossInputs, LossTerm};
 /// use dispsegnet::model::Outputs;
@@ -280,6 +281,20 @@ pub fn audit_terms(
 /// assert_eq!(input.name, "disp.left");
 /// assert_eq!(input.verdict, Verdict::Fail("consistent ratio 1.0100 over 3 projections".into()));
 /// assert!(checks[0].to_string().contains("disp.left: FAIL: consistent ratio 1.0100"));
+///
+/// // The default gradcheck (full Jacobian, the same strict rule) of the term
+/// // into the disparity, as its author would run it first.
+/// let term = Charbonnier { weight: 0.01, factor: 1.01 };
+/// let err = gradcheck_named(
+///     |v| {
+///         let out = outputs.clone().with("disp.left", v[0].clone()).unwrap();
+///         term.compute(&out, &batch, &mut LossCache::default())
+///     },
+///     &[("disp.left", outputs.left.disp.value())],
+///     &GradcheckOptions::default(),
+/// )
+/// .unwrap_err();
+/// assert!(err.to_string().contains("'disp.left': FAIL: consistent ratio 1.0100"), "{err}");
 /// # Ok::<(), dispsegnet::Error>(())
 /// ```
 pub fn audit_outputs(

@@ -25,8 +25,10 @@ pub enum Error {
     #[error("unknown preset '{0}' (expected 'paper' or 'tiny')")]
     UnknownPreset(String),
 
-    /// A training setting that cannot work: `setting` is the flag with its
-    /// value as given (`--crop 0x64`), `problem` says why.
+    /// A training setting that cannot work: `setting` is the setting of
+    /// `TrainConfig` with its value and the flag of `train` that sets it
+    /// (`crop 0x64 (train --crop)`), or a flag of a program with its value;
+    /// `problem` says why.
     #[error("{setting}: {problem}")]
     Setting {
         /// The setting and its value.

@@ -413,7 +413,11 @@ fn run_term(
                     &label,
                     weight,
                     failed,
-                    &checks.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"),
+                    &checks
+                        .iter()
+                        .map(ToString::to_string)
+                        .collect::<Vec<_>>()
+                        .join("\n"),
                 );
             }
         }
@@ -467,7 +471,15 @@ fn run_params(
                     .unwrap();
                 let check = audit_params(model, batch, &loss, params, &opts).unwrap();
                 let label = format!("audit params {mode} {}", size_text(size));
-                record(tally, &subject.name, mname, &label, weight, !check.passed(), &check);
+                record(
+                    tally,
+                    &subject.name,
+                    mname,
+                    &label,
+                    weight,
+                    !check.passed(),
+                    &check,
+                );
             }
         }
     }
@@ -479,7 +491,9 @@ fn charbonnier_op(x: &Var) -> Var {
     let t = x.value();
     let root = t.square().add_scalar(0.01).sqrt();
     let slope = t.div(&root);
-    Var::from_op("charbonnier", root, &[x], move |g| vec![Some(g.mul(&slope))])
+    Var::from_op("charbonnier", root, &[x], move |g| {
+        vec![Some(g.mul(&slope))]
+    })
 }
 
 /// Named random inputs of an op at an (h, w) size.

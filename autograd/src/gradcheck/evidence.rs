@@ -6,17 +6,21 @@
 //! 2. a consistent ratio fails: one factor r explains every comparison
 //!    (|analytic − r·numeric| within the allowance, r fitted by least
 //!    squares to the failing ones, of which there are at least two), as a
-//!    rule wrong by a factor or a sign gives and a kink does not;
+//!    rule wrong by a factor or a sign gives and a kink does not; in fast
+//!    mode only if it stays as the step shrinks (the sweep of 4): a ratio
+//!    that fades, every failing projection meeting the analytic value, was
+//!    the kinks of a whole network pulling three projections alike;
 //! 3. in full mode, disagreement at more than max(3, 1 %) of the elements
 //!    fails (a kink is local);
 //! 4. a step sweep of each failing comparison, central differences at
-//!    eps/2 and eps/4: if they meet the analytic value (at eps/4, or
-//!    extrapolated to step 0 at first or second order: within the
-//!    allowance at eps/4 and at most half the disagreement at eps)
-//!    everywhere, the disagreement was a kink or curvature within the
-//!    longer step; if one settles (eps/2 and eps/4 agree within the
-//!    allowance) away from the analytic value, that is the derivative and
-//!    the rule is wrong;
+//!    eps/2 and eps/4, then eps/16 and eps/100: if they meet the analytic
+//!    value (at eps/4, or extrapolated to step 0 at first or second order,
+//!    or at eps/16 or eps/100: within the allowance at that step and at
+//!    most half the disagreement at eps) everywhere, the disagreement was
+//!    a kink or curvature within the longer step; if one settles (eps/2
+//!    and eps/4 agree within the allowance) away from the analytic value
+//!    and does not meet it at the shorter steps either, that is the
+//!    derivative and the rule is wrong;
 //! 5. otherwise (central differences that do not settle) the input is
 //!    checked again at a point shifted by 3–4 eps per element: a kink
 //!    moves off, a wrong rule fails again.
@@ -112,41 +116,77 @@ enum Outcome {
 
 struct Swept<'a> {
     m: &'a Measured,
-    /// Numeric values at eps, eps/2, eps/4.
-    n: [f64; 3],
+    /// Numeric values at eps / each divisor of `DIVISORS`, as far as the
+    /// sweep went.
+    n: Vec<(u32, f64)>,
     outcome: Outcome,
 }
 
-fn sweep<'a>(sweeper: &mut Sweeper, m: &'a Measured, tol: &Tolerance, eps: f64) -> Swept<'a> {
-    let n1 = m.c.numeric;
-    let n2 = sweeper.numeric(&m.probe, eps, 2);
-    let n4 = sweeper.numeric(&m.probe, eps, 4);
-    let at4 = Comparison {
-        numeric: n4,
+/// The steps of the sweep: eps/2 and eps/4 (a kink within eps, or one
+/// settled derivative), then eps/16 and eps/100 where those did not meet
+/// the analytic value. A parameter upstream of a whole network crosses
+/// many leaky ReLUs within eps (every activation moves), and their
+/// disagreement fades only at steps of eps/10 to eps/100 (measured:
+/// `trunk.stem.conv.weight` of the tiny preset, 3e-4 of the gradient at
+/// eps 1e-6, 8e-5 at 1e-7, 1.5e-7 at 1e-8).
+const DIVISORS: [u32; 4] = [2, 4, 16, 100];
+
+/// Whether `n`, the numeric value at step `h`, meets the analytic value
+/// of `m`: within the allowance at `h` and at most half the disagreement
+/// at eps (a wrong rule's disagreement does not shrink with the step, so
+/// it never meets; only one below the allowance at `h` and below half of
+/// a kink's disagreement at eps could hide behind one).
+fn meets(m: &Measured, n: f64, tol: &Tolerance, h: f64) -> bool {
+    let at = Comparison {
+        numeric: n,
         ..m.c.clone()
     };
-    let allowed = tol.allowance(&at4, eps / 4.0);
-    let a = m.c.analytic;
+    let d = (m.c.analytic - n).abs();
+    d <= tol.allowance(&at, h) && d <= 0.5 * m.c.abs_error()
+}
+
+fn sweep<'a>(sweeper: &mut Sweeper, m: &'a Measured, tol: &Tolerance, eps: f64) -> Swept<'a> {
+    let mut n = vec![(1, m.c.numeric)];
+    for d in &DIVISORS[..2] {
+        n.push((*d, sweeper.numeric(&m.probe, eps, *d)));
+    }
+    let (n2, n4) = (n[1].1, n[2].1);
     // Meeting the analytic value needs the disagreement to shrink (to half
     // of that at eps at least), not only to fall within the allowance at
     // eps/4, whose rounding part is four times that at eps: a wrong rule
     // whose error lies between the two does not converge.
-    let before = m.c.abs_error();
-    let outcome = if [n4, 2.0 * n4 - n2, (4.0 * n4 - n2) / 3.0]
+    let h4 = eps / 4.0;
+    if [n4, 2.0 * n4 - n2, (4.0 * n4 - n2) / 3.0]
         .iter()
-        .any(|x| (a - x).abs() <= allowed && (a - x).abs() <= 0.5 * before)
+        .any(|x| meets(m, *x, tol, h4))
     {
-        Outcome::Meets
-    } else if (n2 - n4).abs() <= allowed {
+        return Swept {
+            m,
+            n,
+            outcome: Outcome::Meets,
+        };
+    }
+    for d in &DIVISORS[2..] {
+        let x = sweeper.numeric(&m.probe, eps, *d);
+        n.push((*d, x));
+        if meets(m, x, tol, eps / f64::from(*d)) {
+            return Swept {
+                m,
+                n,
+                outcome: Outcome::Meets,
+            };
+        }
+    }
+    let settled = Comparison {
+        numeric: n4,
+        ..m.c.clone()
+    };
+    let outcome = if (n2 - n4).abs() <= tol.allowance(&settled, h4) {
         Outcome::Settles
     } else {
         Outcome::Wanders
     };
-    Swept {
-        m,
-        n: [n1, n2, n4],
-        outcome,
-    }
+    Swept { m, n, outcome }
 }
 
 /// `1.0100`, or more digits for a ratio within 1e-3 of 1.
@@ -180,9 +220,22 @@ fn consistent_ratio(measured: &[Measured], tol: &Tolerance, eps: f64) -> Option<
 }
 
 fn values(s: &Swept) -> String {
+    let steps: Vec<String> =
+        s.n.iter()
+            .map(|(d, _)| {
+                if *d == 1 {
+                    "eps".to_string()
+                } else {
+                    format!("eps/{d}")
+                }
+            })
+            .collect();
+    let numeric: Vec<String> = s.n.iter().map(|(_, x)| format!("{x:.6e}")).collect();
     format!(
-        "numeric {:.6e}, {:.6e}, {:.6e} at eps, eps/2, eps/4; analytic {:.6e}",
-        s.n[0], s.n[1], s.n[2], s.m.c.analytic
+        "numeric {} at {}; analytic {:.6e}",
+        numeric.join(", "),
+        steps.join(", "),
+        s.m.c.analytic
     )
 }
 
@@ -239,11 +292,38 @@ pub(super) fn judge(
         return Verdict::Fail("NaN among the analytic or numeric values".into());
     }
     let unit = if opts.fast { "projections" } else { "elements" };
+    let mut sweeper = Sweeper {
+        f,
+        inputs,
+        k,
+        pairs: HashMap::new(),
+    };
+    let location = |s: &Swept| {
+        let shape = inputs[k].shape();
+        s.m.probe.location(shape, output_shape).to_string()
+    };
     if let Some((r, over)) = consistent_ratio(measured, tol, eps) {
-        return Verdict::Fail(format!(
-            "consistent ratio {} over {over} {unit}",
-            ratio_text(r)
-        ));
+        let ratio = format!("consistent ratio {} over {over} {unit}", ratio_text(r));
+        // Three projections of a parameter upstream of a whole network can
+        // share a ratio by chance, when the kinks within eps pull all three
+        // the same way (seen at 1 − 3e-5): in fast mode a ratio stands when
+        // it stays as the step shrinks, as a wrong rule's does. A kink's
+        // fades: every failing projection then meets the analytic value.
+        if opts.fast {
+            let swept: Vec<Swept> = failing
+                .iter()
+                .map(|m| sweep(&mut sweeper, m, tol, eps))
+                .collect();
+            if swept.iter().all(|s| s.outcome == Outcome::Meets) {
+                let worst = &swept[0];
+                return Verdict::Kink(format!(
+                    "{ratio} at eps, which fades as the step shrinks: the central differences meet the analytic value (at {}: {})",
+                    location(worst),
+                    values(worst)
+                ));
+            }
+        }
+        return Verdict::Fail(ratio);
     }
     let (bad, of) = if opts.fast {
         (failing.len(), measured.len())
@@ -264,20 +344,10 @@ pub(super) fn judge(
         ));
     }
     let spread = format!("{bad} of {of} {unit} disagree, with no consistent ratio");
-    let mut sweeper = Sweeper {
-        f,
-        inputs,
-        k,
-        pairs: HashMap::new(),
-    };
     let swept: Vec<Swept> = failing
         .iter()
         .map(|m| sweep(&mut sweeper, m, tol, eps))
         .collect();
-    let location = |s: &Swept| {
-        let shape = inputs[k].shape();
-        s.m.probe.location(shape, output_shape).to_string()
-    };
     if let Some(s) = swept.iter().find(|s| s.outcome == Outcome::Settles) {
         return Verdict::Fail(format!(
             "central differences settle away from the analytic value as the step shrinks (at {}: {})",
@@ -288,7 +358,7 @@ pub(super) fn judge(
     let worst = &swept[0];
     if swept.iter().all(|s| s.outcome == Outcome::Meets) {
         return Verdict::Kink(format!(
-            "{spread}; as the step shrinks to eps/4 the central differences meet the analytic value (at {}: {})",
+            "{spread}; as the step shrinks the central differences meet the analytic value (at {}: {})",
             location(worst),
             values(worst)
         ));

@@ -55,9 +55,34 @@ impl FromStr for DataSource {
 
 /// A setting (a flag and its value, as `train` takes them) that cannot
 /// work, and why.
-fn setting(setting: impl Into<String>, problem: impl Into<String>) -> Error {
+/// An [`Error::Setting`] for `train`'s flag and value (`--crop 0x64`),
+/// spoken of as the setting of [`TrainConfig`] that it sets, the flag
+/// after it: `crop 0x64 (train --crop)`. `train_with` reports the same
+/// errors to a caller who never saw the flags.
+fn setting(flag_and_value: impl Into<String>, problem: impl Into<String>) -> Error {
+    let given = flag_and_value.into();
+    let setting = match given.strip_prefix("--") {
+        Some(rest) => {
+            let (flag, value) = rest.split_once(' ').unwrap_or((rest, ""));
+            let field = match flag {
+                "replicas" => "parallel.replicas".to_string(),
+                "w-init" => "weights.init".to_string(),
+                "w-ref" => "weights.refined".to_string(),
+                "w-seg" => "weights.segmentation".to_string(),
+                w if w.starts_with("w-") => format!("weights.{}", w[2..].replace('-', "_")),
+                f => f.replace('-', "_"),
+            };
+            let value = if value.is_empty() {
+                String::new()
+            } else {
+                format!(" {value}")
+            };
+            format!("{field}{value} (train --{flag})")
+        }
+        None => given,
+    };
     Error::Setting {
-        setting: setting.into(),
+        setting,
         problem: problem.into(),
     }
 }
@@ -339,8 +364,9 @@ impl TrainConfig {
         )?)
     }
 
-    /// Sizes that cannot work: an [`Error::Setting`] naming the flag
-    /// and its value.
+    /// Settings that cannot work: an [`Error::Setting`] naming the
+    /// setting, its value and the flag of `train` that sets it
+    /// (`crop 0x64 (train --crop): both sides must be positive`).
     pub fn validate(&self) -> Result<(), Error> {
         if let Some(d) = self.maxdisp {
             if d == 0 || !d.is_multiple_of(crate::model::SIZE_MULTIPLE) {
@@ -405,7 +431,7 @@ impl TrainConfig {
             return Err(setting(
                 format!("--replicas {}", self.parallel.replicas),
                 format!(
-                    "replicas run on CPU threads, not with --device {} (--devices is for several GPUs)",
+                    "replicas run on CPU threads, not with device {} (several GPUs are the `train` program's --devices)",
                     self.device
                 ),
             ));
@@ -418,7 +444,7 @@ impl TrainConfig {
             if h < ch || w < cw {
                 return Err(setting(
                     crop,
-                    format!("larger than the synthetic images ({h}x{w}, --synth-size)"),
+                    format!("larger than the synthetic images ({h}x{w}, synth_size)"),
                 ));
             }
             if self.synth_count < 5 {
@@ -613,7 +639,7 @@ mod tests {
     }
 
     #[test]
-    fn settings_that_cannot_work_name_their_flag_and_value() {
+    fn settings_that_cannot_work_name_the_setting_its_value_and_flag() {
         let problem = |cfg: TrainConfig| match cfg.validate() {
             Err(Error::Setting { setting, problem }) => format!("{setting}: {problem}"),
             other => panic!("{other:?}"),
@@ -624,21 +650,31 @@ mod tests {
                 checkpoint_every: 0,
                 ..d()
             }),
-            "--checkpoint-every 0: must be at least 1"
+            "checkpoint_every 0 (train --checkpoint-every): must be at least 1"
         );
         assert_eq!(
             problem(TrainConfig {
                 validate_every: 0,
                 ..d()
             }),
-            "--validate-every 0: must be at least 1"
+            "validate_every 0 (train --validate-every): must be at least 1"
         );
         assert_eq!(
             problem(TrainConfig {
                 crop: (0, 64),
                 ..d()
             }),
-            "--crop 0x64: both sides must be positive"
+            "crop 0x64 (train --crop): both sides must be positive"
+        );
+        assert_eq!(
+            problem(TrainConfig {
+                weights: WeightConfig {
+                    ref_smoothness: -1.0,
+                    ..Default::default()
+                },
+                ..d()
+            }),
+            "weights.ref_smoothness -1 (train --w-ref-smoothness): a loss weight must be a number >= 0"
         );
         assert!(d().validate().is_ok());
     }

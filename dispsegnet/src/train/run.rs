@@ -318,7 +318,7 @@ fn check_something_to_train(
         && !train_set.has_labels()
     {
         bail!(
-            "--losses {}: the training data has no semantic labels, so L_seg is 0 and there is nothing to train on",
+            "losses {} (train --losses): the training data has no semantic labels, so L_seg is 0 and there is nothing to train on",
             cfg.losses
         );
     }
@@ -330,7 +330,7 @@ fn check_something_to_train(
 fn prepared_model(cfg: &TrainConfig, resume: Option<&Path>) -> Result<DispSegNet> {
     let model = initial_model(cfg)?;
     tensor::device::check_available(cfg.device)
-        .map_err(|e| anyhow::anyhow!("--device {}: {e}", cfg.device))?;
+        .map_err(|e| anyhow::anyhow!("device {} (train --device): {e}", cfg.device))?;
     model.to_device(cfg.device);
     if let (Some(init), None) = (&cfg.init, resume) {
         crate::weights::init_from(init, &model, cfg.preset)?;

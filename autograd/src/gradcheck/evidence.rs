@@ -309,17 +309,19 @@ pub(super) fn judge(
         // the same way (seen at 1 − 3e-5): in fast mode a ratio stands when
         // it stays as the step shrinks, as a wrong rule's does. A kink's
         // fades: every failing projection then meets the analytic value.
+        // (The first projection that does not meet decides: a wrong
+        // rule's costs one sweep.)
         if opts.fast {
-            let swept: Vec<Swept> = failing
-                .iter()
-                .map(|m| sweep(&mut sweeper, m, tol, eps))
-                .collect();
-            if swept.iter().all(|s| s.outcome == Outcome::Meets) {
-                let worst = &swept[0];
+            let worst = sweep(&mut sweeper, failing[0], tol, eps);
+            if worst.outcome == Outcome::Meets
+                && failing[1..]
+                    .iter()
+                    .all(|m| sweep(&mut sweeper, m, tol, eps).outcome == Outcome::Meets)
+            {
                 return Verdict::Kink(format!(
                     "{ratio} at eps, which fades as the step shrinks: the central differences meet the analytic value (at {}: {})",
-                    location(worst),
-                    values(worst)
+                    location(&worst),
+                    values(&worst)
                 ));
             }
         }

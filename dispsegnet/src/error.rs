@@ -27,7 +27,7 @@ pub enum Error {
 
     /// A training setting that cannot work: `setting` is the setting of
     /// `TrainConfig` with its value and the flag of `train` that sets it
-    /// (`crop 0x64 (train --crop)`), or a flag of a program with its value;
+    /// (`crop 0x64 (train --crop 0x64)`), or a flag of a program with its value;
     /// `problem` says why.
     #[error("{setting}: {problem}")]
     Setting {

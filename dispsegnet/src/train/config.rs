@@ -57,7 +57,7 @@ impl FromStr for DataSource {
 /// work, and why.
 /// An [`Error::Setting`] for `train`'s flag and value (`--crop 0x64`),
 /// spoken of as the setting of [`TrainConfig`] that it sets, the flag
-/// after it: `crop 0x64 (train --crop)`. `train_with` reports the same
+/// after it: `crop 0x64 (train --crop 0x64)`. `train_with` reports the same
 /// errors to a caller who never saw the flags.
 fn setting(flag_and_value: impl Into<String>, problem: impl Into<String>) -> Error {
     let given = flag_and_value.into();
@@ -77,7 +77,7 @@ fn setting(flag_and_value: impl Into<String>, problem: impl Into<String>) -> Err
             } else {
                 format!(" {value}")
             };
-            format!("{field}{value} (train --{flag})")
+            format!("{field}{value} (train --{flag}{value})")
         }
         None => given,
     };
@@ -366,7 +366,7 @@ impl TrainConfig {
 
     /// Settings that cannot work: an [`Error::Setting`] naming the
     /// setting, its value and the flag of `train` that sets it
-    /// (`crop 0x64 (train --crop): both sides must be positive`).
+    /// (`crop 0x64 (train --crop 0x64): both sides must be positive`).
     pub fn validate(&self) -> Result<(), Error> {
         if let Some(d) = self.maxdisp {
             if d == 0 || !d.is_multiple_of(crate::model::SIZE_MULTIPLE) {
@@ -650,21 +650,21 @@ mod tests {
                 checkpoint_every: 0,
                 ..d()
             }),
-            "checkpoint_every 0 (train --checkpoint-every): must be at least 1"
+            "checkpoint_every 0 (train --checkpoint-every 0): must be at least 1"
         );
         assert_eq!(
             problem(TrainConfig {
                 validate_every: 0,
                 ..d()
             }),
-            "validate_every 0 (train --validate-every): must be at least 1"
+            "validate_every 0 (train --validate-every 0): must be at least 1"
         );
         assert_eq!(
             problem(TrainConfig {
                 crop: (0, 64),
                 ..d()
             }),
-            "crop 0x64 (train --crop): both sides must be positive"
+            "crop 0x64 (train --crop 0x64): both sides must be positive"
         );
         assert_eq!(
             problem(TrainConfig {
@@ -674,7 +674,7 @@ mod tests {
                 },
                 ..d()
             }),
-            "weights.ref_smoothness -1 (train --w-ref-smoothness): a loss weight must be a number >= 0"
+            "weights.ref_smoothness -1 (train --w-ref-smoothness -1): a loss weight must be a number >= 0"
         );
         assert!(d().validate().is_ok());
     }

@@ -70,11 +70,11 @@ pub fn init_from(path: &Path, model: &DispSegNet, preset: Preset) -> Result<()> 
     if let Some(p) = ckpt.metadata().get(PRESET_KEY) {
         if *p != preset.to_string() {
             bail!(
-                "--init {}: checkpoint of preset '{p}', but this run is '{preset}' (--preset)",
+                "init {} (train --init): checkpoint of preset '{p}', but this run's preset is '{preset}' (train --preset)",
                 path.display()
             );
         }
     }
     ckpt.load_module(model, true)
-        .map_err(|e| anyhow::anyhow!("--init: {e}"))
+        .map_err(|e| anyhow::anyhow!("init (train --init): {e}"))
 }

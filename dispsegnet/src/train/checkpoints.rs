@@ -53,7 +53,7 @@ pub fn list(out: &Path) -> Vec<(u64, PathBuf)> {
 fn refuse_existing_run(out: &Path) -> Result<()> {
     if let Some((_, newest)) = list(out).last() {
         bail!(
-            "--out {}: already holds a run ({}); continue it with --resume {}, or choose another --out",
+            "out {} (train --out): already holds a run ({}); continue it, resuming from {} (train --resume), or choose another out folder",
             out.display(),
             newest.strip_prefix(out).unwrap_or(newest).display(),
             newest.display()
@@ -124,7 +124,7 @@ pub fn claim(out: &Path, resume: Option<&Path>) -> Result<String> {
         let theirs = run_of(newest)?;
         if id.is_none() || theirs != id {
             bail!(
-                "--out {}: holds another run ({}) than the one of {}; resume into another folder with --out DIR",
+                "out {} (train --out): holds another run ({}) than the one of {}; resume into another out folder",
                 out.display(),
                 newest.display(),
                 checkpoint.display()

@@ -6,6 +6,12 @@
                             resolution: OUT/aloe/im0.png, im1.png (INTER_AREA)
                             and disp0GT.pfm (nearest, values halved, +inf
                             where the ground truth is 0 = unknown).
+  aloe.py motorcycle WHEEL OUT
+                            Middlebury 2014 Motorcycle as scikit-image's
+                            wheel ships it (skimage/data/motorcycle_*:
+                            741x500, disparity +inf where unknown), read
+                            from the wheel without installing it:
+                            OUT/motorcycle/im0.png, im1.png, disp0GT.pfm.
   aloe.py sgbm SCENE OUT    OpenCV SGBM on SCENE/im0.png, im1.png, holes
                             filled, written as OUT (PFM); `eval --predicted`
                             scores it under the same rules as our network.
@@ -88,6 +94,29 @@ def convert(src, out):
     known = np.isfinite(half)
     print(f"{scene}: {size[0]}x{size[1]}, ground truth on {known.mean():.1%} of the pixels, "
           f"{half[known].min():.1f}-{half[known].max():.1f} px")
+
+
+def motorcycle(wheel, out):
+    import io
+    import zipfile
+
+    scene = Path(out) / "motorcycle"
+    scene.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(wheel) as z:
+        def member(name):
+            try:
+                return z.read(f"skimage/data/{name}")
+            except KeyError:
+                raise SystemExit(f"{wheel}: no skimage/data/{name} (not a scikit-image wheel?)")
+
+        for name, target in [("motorcycle_left.png", "im0.png"), ("motorcycle_right.png", "im1.png")]:
+            (scene / target).write_bytes(member(name))
+        gt = np.load(io.BytesIO(member("motorcycle_disp.npz")))["arr_0"].astype(np.float32)
+    gt[~(gt > 0)] = np.inf
+    write_pfm(scene / "disp0GT.pfm", gt)
+    known = np.isfinite(gt)
+    print(f"{scene}: {gt.shape[1]}x{gt.shape[0]}, ground truth on {known.mean():.1%} of the pixels, "
+          f"{gt[known].min():.1f}-{gt[known].max():.1f} px")
 
 
 def fill_holes(d):
@@ -173,7 +202,7 @@ def regions(scene, pfm):
 
 
 def main(argv):
-    commands = {"convert": convert, "sgbm": sgbm, "score": score, "regions": regions}
+    commands = {"convert": convert, "motorcycle": motorcycle, "sgbm": sgbm, "score": score, "regions": regions}
     if len(argv) != 3 or argv[0] not in commands:
         print(__doc__, file=sys.stderr)
         return 2

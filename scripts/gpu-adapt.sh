@@ -18,6 +18,10 @@
 # command on an idle GPU (synthetic start made, adaptation, maps); then
 # seed 0 on Motorcycle (its start reused) beside seeds 1 and 2 (each its
 # own start, Aloe then Motorcycle), three processes sharing the GPU.
+#
+#   there:  LEVER="--occlusion-mask" scripts/gpu-adapt.sh lever
+# one call (under 10 minutes): seed 0's start, then both pairs adapted
+# side by side with the flags of LEVER added, reported as above.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 work=/tmp/gpu-adapt
@@ -41,9 +45,10 @@ pack() {
 one_run() {
     local pair=$1 seed=$2 log="$work/log/$1-$2.log" t0=$SECONDS
     local out="$work/runs/$pair-$seed"
+    # shellcheck disable=SC2086
     "$work/bin/adapt" --data "pairs:$work/pairs/$pair" --preset paper --device cuda \
         --precision tf32 --seed "$seed" --starts "$work/starts-$seed" --out "$out" \
-        --quiet >"$log" 2>&1
+        --quiet ${LEVER:-} >"$log" 2>&1
     echo "adapt exit $? after $((SECONDS - t0)) s wall" >>"$log"
     local ckpt
     ckpt=$(ls "$out"/train/checkpoints/step-*.safetensors 2>/dev/null | tail -n 1)
@@ -88,6 +93,20 @@ wait_done() {
     while [ ! -e "$work/done" ] && [ $((SECONDS - t0)) -lt "$wait_s" ]; do sleep 5; done
 }
 
+# Seed 0 on Aloe makes the start; Motorcycle starts once the adaptation
+# on Aloe has (so that the start is there to reuse), both then at once.
+lever() {
+    SECONDS=0
+    nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >"$work/log/device.txt" 2>&1
+    echo "lever: ${LEVER:-none}" >>"$work/log/progress.log"
+    one_run aloe 0 &
+    until grep -q "^adaptation: .* into" "$work/log/aloe-0.log" 2>/dev/null || [ $SECONDS -gt 400 ]; do
+        sleep 2
+    done
+    one_run motorcycle 0 &
+    wait
+}
+
 case ${1:-} in
 pack) pack ;;
 launch)
@@ -98,12 +117,18 @@ launch)
     report
     ;;
 job) job ;;
+lever)
+    rm -rf "$work" && mkdir -p "$work/log" "$work/runs"
+    tar -C "$work" -xJf "$carry"
+    lever
+    report
+    ;;
 collect)
     wait_done
     report
     ;;
 *)
-    echo "usage: $0 pack|launch|collect" >&2
+    echo "usage: $0 pack|launch|collect|lever" >&2
     exit 2
     ;;
 esac

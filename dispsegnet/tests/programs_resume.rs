@@ -107,6 +107,43 @@ fn a_run_with_the_occlusion_mask_resumes_exactly_from_its_checkpoint_alone() {
 }
 
 #[test]
+fn a_run_whose_refinement_sees_the_image_resumes_exactly_and_loads_as_that_network() {
+    let dir = temp_dir("resume-refine-image");
+    let out = resumes_are_exact(&dir, &["--refine-image"], &[&[], &["--refine-image"]]);
+    let last = out.join("checkpoints/step-0000004.safetensors");
+    // The tiny refinement's input: D_init, the 8 embedding channels and
+    // the image's 3.
+    let ckpt = layers::checkpoint::Checkpoint::read(&last).unwrap();
+    let w = ckpt.tensor("refine.inp.conv.weight").unwrap();
+    assert_eq!(w.shape(), [8, 12, 3, 3]);
+    let model = dispsegnet::weights::load_model(&last, None).unwrap();
+    assert!(
+        model.config().refine_image,
+        "infer and eval would build another network"
+    );
+
+    // A start of the SPEC's network does not fit it, and the refusal says
+    // which tensor and which flag.
+    let plain = dir.join("plain");
+    let o = train_in(&plain, &small_relative(&[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let start = plain.join("runs/train/checkpoints/step-0000004.safetensors");
+    let o = train_in(
+        &dir.join("init"),
+        &small_relative(&["--refine-image", "--init", start.to_str().unwrap()]),
+    );
+    assert!(!o.status.success(), "a start of another network was taken");
+    for part in ["--init", "refine.inp.conv.weight"] {
+        assert!(
+            stderr(&o).contains(part),
+            "{part} not named: {}",
+            stderr(&o)
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_resume_restating_the_runs_seed_flags_is_exact() {
     let dir = temp_dir("resume-seeds");
     resumes_are_exact(

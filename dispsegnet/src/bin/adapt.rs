@@ -52,8 +52,9 @@ struct Args {
     /// earlier `adapt`); without it one is made, or reused, under --starts.
     #[arg(long, value_name = "CHECKPOINT")]
     start: Option<PathBuf>,
-    /// Where synthetic starts are kept, one folder per preset, seed,
-    /// --maxdisp, --start-scenes and --start-steps, beside the generated
+    /// Where synthetic starts are kept, one folder per preset,
+    /// --refine-image, seed, --maxdisp, --start-scenes and --start-steps,
+    /// beside the generated
     /// scenes they train on (STARTS/data).
     #[arg(long, default_value = "runs/starts", conflicts_with = "start")]
     starts: PathBuf,
@@ -80,6 +81,10 @@ struct Args {
     /// --occlusion-mask`).
     #[arg(long)]
     occlusion_mask: bool,
+    /// A refinement that sees the image (`train --refine-image`), in both
+    /// stages: the synthetic start is then one of its own.
+    #[arg(long)]
+    refine_image: bool,
     /// Output folder: train/, raw/, postprocessed/ and scores.json.
     #[arg(long, default_value = "runs/adapt")]
     out: PathBuf,
@@ -104,6 +109,7 @@ impl Args {
             seed: self.seed,
             device: self.run.device,
             maxdisp: self.maxdisp,
+            refine_image: self.refine_image,
             ..TrainConfig::default()
         }
     }
@@ -113,8 +119,13 @@ impl Args {
         let range = self
             .maxdisp
             .map_or(String::new(), |d| format!("-maxdisp{d}"));
+        let refine = if self.refine_image {
+            "-refineimage"
+        } else {
+            ""
+        };
         let name = format!(
-            "{}-seed{}{range}-{}scenes-{}steps",
+            "{}{refine}-seed{}{range}-{}scenes-{}steps",
             self.preset.name(),
             self.seed,
             self.start_scenes,

@@ -44,6 +44,13 @@ struct Args {
     /// SPEC; the cost volume grows with it).
     #[arg(long)]
     maxdisp: Option<usize>,
+    /// The refinement sees the view's image too (beyond the SPEC, for
+    /// sharper depth edges): its input is concat(D_init / maxdisp,
+    /// embedding, image), 3 more input channels in refine.inp (recorded in
+    /// the checkpoints: a resume keeps it; --init needs a checkpoint of
+    /// the same network).
+    #[arg(long)]
+    refine_image: bool,
     /// Random crop of each training pair, HxW.
     #[arg(long, default_value = "128x256", value_parser = parse_size)]
     crop: (usize, usize),
@@ -217,6 +224,7 @@ impl Args {
             },
             device: self.device,
             maxdisp: self.maxdisp,
+            refine_image: self.refine_image,
         })
     }
 

@@ -64,6 +64,12 @@ pub struct ModelConfig {
     /// Run the refinement stage; when false (an ablation) the refined
     /// disparity is the initial one and `refine.*` holds no parameters.
     pub refine: bool,
+    /// The refinement also sees the view's image (an option beyond the
+    /// SPEC, for sharper depth edges, as StereoNet's refinement): its
+    /// input is concat(D_init / maxdisp, embedding, image), so
+    /// `refine.inp.conv.weight` has 1 + E + 3 input channels, not 1 + E.
+    /// Default false (the SPEC's network).
+    pub refine_image: bool,
 }
 
 /// Inputs are padded to multiples of this (the trunk's and cost
@@ -85,6 +91,7 @@ impl ModelConfig {
                 refine_channels: 32,
                 classes: 19,
                 refine: true,
+                refine_image: false,
             },
             Preset::Tiny => ModelConfig {
                 width: 8,
@@ -96,6 +103,7 @@ impl ModelConfig {
                 refine_channels: 8,
                 classes: 19,
                 refine: true,
+                refine_image: false,
             },
         }
     }

@@ -108,8 +108,9 @@ impl DispSegNet {
         };
         // In a block, so that without a graph the trunk's maps are freed
         // before the cost network runs.
+        let images = [pad(left), pad(right)];
         let (features, embedding, logits) = {
-            let (l1, l4) = self.trunk.forward(&Var::cat(&[&pad(left), &pad(right)], 0));
+            let (l1, l4) = self.trunk.forward(&Var::cat(&[&images[0], &images[1]], 0));
             let features = self.stereo_head.forward(&l1);
             let (embedding, logits) = self.seg.forward(&l4);
             (features, embedding, logits)
@@ -128,7 +129,7 @@ impl DispSegNet {
             };
             let emb = embedding.narrow(0, i * n, n);
             let disp = match &self.refine {
-                Some(r) => r.forward(&disp_init, &emb),
+                Some(r) => r.forward(&disp_init, &emb, &images[i]),
                 None => disp_init.clone(),
             };
             ViewOutputs {

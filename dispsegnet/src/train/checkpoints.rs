@@ -189,7 +189,7 @@ pub struct Resumed {
 /// The configuration keys whose change alters what a resumed run learns
 /// (the others, such as the step count, intervals, workers or device, may
 /// change freely).
-const LEARNING_KEYS: [&str; 14] = [
+const LEARNING_KEYS: [&str; 15] = [
     "data",
     "synth_count",
     "synth_size",
@@ -204,6 +204,7 @@ const LEARNING_KEYS: [&str; 14] = [
     "occlusion_mask",
     "parallel",
     "maxdisp",
+    "refine_image",
 ];
 
 /// The switches that checkpoints written before `--losses` record instead

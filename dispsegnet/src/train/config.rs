@@ -240,6 +240,11 @@ pub struct TrainConfig {
     /// parameter's shape. Default None.
     #[serde(default)]
     pub maxdisp: Option<usize>,
+    /// The refinement sees the view's image as well (an option beyond the
+    /// SPEC, [`ModelConfig::refine_image`]): it adds 3 input channels to
+    /// `refine.inp`. Default false.
+    #[serde(default)]
+    pub refine_image: bool,
 }
 
 impl Default for TrainConfig {
@@ -278,6 +283,7 @@ impl Default for TrainConfig {
             parallel: ParallelConfig::default(),
             device: Device::Cpu,
             maxdisp: None,
+            refine_image: false,
         }
     }
 }
@@ -319,10 +325,12 @@ impl TrainConfig {
     }
 
     /// The network this run trains: the preset's, without the refinement
-    /// stage when no `ref.*` term is trained, at `maxdisp` if given.
+    /// stage when no `ref.*` term is trained, at `maxdisp` if given, its
+    /// refinement seeing the image under `refine_image`.
     pub fn model_config(&self) -> ModelConfig {
         let mut m = ModelConfig::preset(self.preset);
         m.refine = self.losses.has_refinement();
+        m.refine_image = self.refine_image;
         if let Some(d) = self.maxdisp {
             m.maxdisp = d;
         }

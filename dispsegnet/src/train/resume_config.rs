@@ -18,7 +18,7 @@ use super::config::TrainConfig;
 /// where it names a folder of pairs as the checkpoint's data is, it
 /// replaces the folder only, and the pairs options keep their values but
 /// for the flags given.
-pub const FLAGS: [(&str, &str); 41] = [
+pub const FLAGS: [(&str, &str); 42] = [
     ("preset", "preset"),
     ("data", "data"),
     ("data.Pairs.scale", "scale"),
@@ -37,6 +37,7 @@ pub const FLAGS: [(&str, &str); 41] = [
     ("data_seed", "seed"),
     ("data_seed", "data_seed"),
     ("maxdisp", "maxdisp"),
+    ("refine_image", "refine_image"),
     ("out", "out"),
     ("checkpoint_every", "checkpoint_every"),
     ("keep_checkpoints", "keep_checkpoints"),

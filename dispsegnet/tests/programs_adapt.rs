@@ -167,6 +167,75 @@ fn adapt_makes_a_start_adapts_and_writes_every_pairs_maps() {
 }
 
 #[test]
+fn adapt_from_scratch_makes_no_start_and_a_refinement_seeing_the_image_its_own() {
+    let dir = temp_dir("adapt-scratch");
+    let pairs = pairs_folder(&dir, 2);
+    let data = format!("pairs:{}", s(&pairs));
+    let out = dir.join("scratch");
+    let o = run(
+        "adapt",
+        &[
+            "--data",
+            &data,
+            "--scratch",
+            "--steps",
+            "2",
+            "--crop",
+            "64x128",
+            "--out",
+            s(&out),
+            "--quiet",
+        ],
+    );
+    assert!(o.status.success(), "adapt --scratch failed: {}", stderr(&o));
+    assert!(!stdout(&o).contains("synthetic start"), "{}", stdout(&o));
+    assert!(out
+        .join("train/checkpoints/step-0000002.safetensors")
+        .is_file());
+    assert!(out.join("raw/000001_10/disparity.pfm").is_file());
+    let o = run(
+        "adapt",
+        &["--data", &data, "--scratch", "--start-steps", "5"],
+    );
+    assert!(
+        !o.status.success(),
+        "--scratch with --start-steps was taken"
+    );
+    assert!(
+        stderr(&o).contains("'--scratch' cannot be used with '--start-steps"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A refinement that sees the image needs a start of that network: one
+    // of its own, beside the SPEC network's.
+    let starts = dir.join("starts");
+    let o = adapt(
+        &pairs,
+        &starts,
+        &dir.join("image"),
+        "1",
+        &["--refine-image"],
+    );
+    assert!(
+        o.status.success(),
+        "adapt --refine-image failed: {}",
+        stderr(&o)
+    );
+    let start =
+        starts.join("tiny-refineimage-seed0-5scenes-2steps/checkpoints/step-0000002.safetensors");
+    assert!(start.is_file(), "{}", stdout(&o));
+    let adapted = dir.join("image/train/checkpoints/step-0000001.safetensors");
+    let w = layers::checkpoint::Checkpoint::read(&adapted)
+        .unwrap()
+        .tensor("refine.inp.conv.weight")
+        .unwrap()
+        .shape()
+        .to_vec();
+    assert_eq!(w, [8, 12, 3, 3]);
+}
+
+#[test]
 fn bad_pairs_and_bad_starts_are_refused_before_anything_is_trained() {
     let dir = temp_dir("adapt-bad");
     let pairs = pairs_folder(&dir, 2);

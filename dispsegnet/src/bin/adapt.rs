@@ -4,7 +4,7 @@
 //! 1. the synthetic start: the preset trained on generated street scenes
 //!    as the default `train` run trains it (`--start-steps`), made once per
 //!    preset, seed and length under `--starts` and reused by later calls
-//!    (or given with `--start CHECKPOINT`);
+//!    (or given with `--start CHECKPOINT`; none with `--scratch`);
 //! 2. the adaptation: that network trained on the pairs, unsupervised, on
 //!    random crops (`--steps`, `--crop`, `--lr-halve-every`), in OUT/train;
 //! 3. every pair's maps, raw in OUT/raw/NAME and post-processed in
@@ -52,18 +52,23 @@ struct Args {
     /// earlier `adapt`); without it one is made, or reused, under --starts.
     #[arg(long, value_name = "CHECKPOINT")]
     start: Option<PathBuf>,
+    /// No synthetic start: the adaptation trains the network from its
+    /// initial weights (--seed's). The paper preset learns this way too
+    /// (docs/real-pairs.md: on a GPU, raw as good, post-processed about 3
+    /// points of bad-2.0 behind a synthetic start on Aloe).
+    #[arg(long, conflicts_with = "start")]
+    scratch: bool,
     /// Where synthetic starts are kept, one folder per preset,
     /// --refine-image, seed, --maxdisp, --start-scenes and --start-steps,
-    /// beside the generated
-    /// scenes they train on (STARTS/data).
-    #[arg(long, default_value = "runs/starts", conflicts_with = "start")]
+    /// beside the generated scenes they train on (STARTS/data).
+    #[arg(long, default_value = "runs/starts", conflicts_with_all = ["start", "scratch"])]
     starts: PathBuf,
     /// Generated scenes of the synthetic start (the default `train`
     /// run's).
-    #[arg(long, default_value_t = TrainConfig::default().synth_count, conflicts_with = "start")]
+    #[arg(long, default_value_t = TrainConfig::default().synth_count, conflicts_with_all = ["start", "scratch"])]
     start_scenes: usize,
     /// Steps of the synthetic start (the default `train` run's).
-    #[arg(long, default_value_t = TrainConfig::default().steps, conflicts_with = "start")]
+    #[arg(long, default_value_t = TrainConfig::default().steps, conflicts_with_all = ["start", "scratch"])]
     start_steps: u64,
     /// Steps of the adaptation on the pairs.
     #[arg(long, default_value_t = 3000)]
@@ -140,15 +145,16 @@ impl Args {
         }
     }
 
-    /// The adaptation of the network of `start` on the pairs `data`.
-    fn adaptation_config(&self, data: DataSource, start: &Path) -> TrainConfig {
+    /// The adaptation of the network of `start` (None: the initial
+    /// weights) on the pairs `data`.
+    fn adaptation_config(&self, data: DataSource, start: Option<&Path>) -> TrainConfig {
         TrainConfig {
             data,
             crop: self.crop,
             steps: self.steps,
             lr_halve_every: self.lr_halve_every,
             occlusion_mask: self.occlusion_mask,
-            init: Some(start.to_path_buf()),
+            init: start.map(Path::to_path_buf),
             out: self.out.join("train"),
             ..self.base()
         }
@@ -174,18 +180,19 @@ fn run(args: &Args) -> Result<()> {
     }
     let start_cfg = args.start_config();
     start_cfg.validate()?;
-    args.adaptation_config(data.clone(), Path::new("start"))
+    args.adaptation_config(data.clone(), Some(Path::new("start")))
         .validate()?;
     if let Some(start) = &args.start {
         checkpoints::read_saved_run(start).context("--start")?;
     }
 
     let start = match &args.start {
-        Some(p) => p.clone(),
-        None => finish(&start_cfg, "synthetic start", args.quiet)?,
+        Some(p) => Some(p.clone()),
+        None if args.scratch => None,
+        None => Some(finish(&start_cfg, "synthetic start", args.quiet)?),
     };
     let adaptation = finish(
-        &args.adaptation_config(data, &start),
+        &args.adaptation_config(data, start.as_deref()),
         "adaptation",
         args.quiet,
     )?;

@@ -82,9 +82,11 @@
 
 mod evidence;
 mod report;
+mod second_order;
 mod tolerance;
 
 pub use report::{CheckMode, Comparison, GradcheckReport, InputReport, Location, Verdict};
+pub use second_order::{gradgradcheck, gradgradcheck_named, GradgradcheckError};
 pub use tolerance::Tolerance;
 
 use tensor::{DType, Rng, Tensor};
@@ -219,6 +221,17 @@ fn check(
     inputs: &[Tensor],
     opts: &GradcheckOptions,
 ) -> Result<GradcheckReport, GradcheckError> {
+    check_order(1, f, names, inputs, opts)
+}
+
+/// [`check`], the report saying which derivative (`order`) `f` is.
+fn check_order(
+    order: usize,
+    f: &dyn Fn(&[Var]) -> Var,
+    names: &[String],
+    inputs: &[Tensor],
+    opts: &GradcheckOptions,
+) -> Result<GradcheckReport, GradcheckError> {
     for (name, t) in names.iter().zip(inputs) {
         if t.dtype() != DType::F64 {
             return Err(GradcheckError::NotFloat64 {
@@ -243,6 +256,7 @@ fn check(
         })
         .collect();
     let report = GradcheckReport {
+        order,
         mode: if opts.fast {
             CheckMode::Fast
         } else {

@@ -14,6 +14,11 @@
 //!   closure's saved tensors as soon as it has run. [`grad`] returns
 //!   gradients without touching `grad` (as `torch.autograd.grad`);
 //!   [`no_grad`] runs code without recording.
+//! - [`grad_vars`] with `create_graph` returns gradients as recorded
+//!   `Var`s, differentiable again (gradient penalties, Hessian-vector
+//!   products): each op has a graph-building backward beside its tensor
+//!   one, which first-order passes never touch. [`gradgradcheck`] audits
+//!   second derivatives as [`gradcheck()`] audits first ones.
 //! - [`gradcheck()`] audits any function of `Var`s against float64 central
 //!   differences and returns a [`GradcheckReport`], pass or fail.
 //! - [`Communicator`]: the collectives of data-parallel training;
@@ -36,14 +41,20 @@
 #![warn(missing_docs)]
 
 pub mod comm;
+mod grad_graph;
 pub mod gradcheck;
 pub mod ops;
 pub mod profile;
 mod var;
 
 pub use comm::{Communicator, Solo};
+pub use grad_graph::{grad_vars, GradError};
 pub use gradcheck::{
-    gradcheck, gradcheck_named, CheckMode, Comparison, GradcheckError, GradcheckOptions,
-    GradcheckReport, InputReport, Location, Tolerance, Verdict,
+    gradcheck, gradcheck_named, gradgradcheck, gradgradcheck_named, CheckMode, Comparison,
+    GradcheckError, GradcheckOptions, GradcheckReport, GradgradcheckError, InputReport, Location,
+    Tolerance, Verdict,
 };
-pub use var::{grad, is_grad_enabled, no_grad, BackwardError, BackwardFn, NoGradGuard, Var};
+pub use var::{
+    enable_grad, grad, is_grad_enabled, no_grad, BackwardError, BackwardFn, GraphBackwardFn,
+    NoGradGuard, OpNodes, Var,
+};

@@ -23,15 +23,29 @@ use crate::profile::{self, Phase};
 /// the tensors it saved are freed as soon as it has run.
 pub type BackwardFn = Box<dyn FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync>;
 
-struct GradFn {
-    name: &'static str,
-    parents: Vec<Parent>,
-    backward: BackwardFn,
+/// A graph-building backward: given the gradient of the op's output as a
+/// [`Var`], the gradient of each parent as a `Var` built from recorded
+/// ops, so that it can itself be differentiated (see [`grad_vars`]).
+/// [`OpNodes`] turns the tensors the op saved back into `Var`s attached to
+/// the op's inputs and output. It may run any number of times (each
+/// graph-building pass leaves the graph in place).
+///
+/// [`grad_vars`]: crate::grad_vars
+pub type GraphBackwardFn = Arc<dyn Fn(&Var, &OpNodes) -> Vec<Option<Var>> + Send + Sync>;
+
+pub(crate) struct GradFn {
+    pub(crate) name: &'static str,
+    pub(crate) parents: Vec<Parent>,
+    /// The first-order rule on tensors; None for an op defined by its
+    /// graph-building rule alone ([`Var::from_op_differentiable`]).
+    backward: Option<BackwardFn>,
+    /// The graph-building rule, if the op has one.
+    pub(crate) graph: Option<GraphBackwardFn>,
 }
 
 /// What an op keeps of one of its inputs.
 #[derive(Clone)]
-enum Parent {
+pub(crate) enum Parent {
     /// Needs no gradient: nothing.
     Constant,
     /// A leaf that collects a gradient: the whole handle (its value is
@@ -42,7 +56,7 @@ enum Parent {
 }
 
 impl Parent {
-    fn of(v: &Var) -> Parent {
+    pub(crate) fn of(v: &Var) -> Parent {
         match (v.requires_grad(), v.node.is_op) {
             (false, _) => Parent::Constant,
             (true, false) => Parent::Leaf(v.clone()),
@@ -50,7 +64,7 @@ impl Parent {
         }
     }
 
-    fn node(&self) -> Option<&Arc<Node>> {
+    pub(crate) fn node(&self) -> Option<&Arc<Node>> {
         match self {
             Parent::Constant => None,
             Parent::Leaf(v) => Some(&v.node),
@@ -59,16 +73,74 @@ impl Parent {
     }
 }
 
-struct Node {
-    id: u64,
+pub(crate) struct Node {
+    pub(crate) id: u64,
     /// Fixed for an op's result; a leaf's may be switched (freezing).
     requires_grad: AtomicBool,
     /// Produced by a recorded op (its closure may since have run).
-    is_op: bool,
+    pub(crate) is_op: bool,
     /// The value's shape, to check the gradients backward gives it.
-    shape: Box<[usize]>,
+    pub(crate) shape: Box<[usize]>,
     grad: Mutex<Option<Tensor>>,
-    grad_fn: Mutex<Option<GradFn>>,
+    pub(crate) grad_fn: Mutex<Option<GradFn>>,
+}
+
+/// The graph nodes of an op's inputs and output, handed to its
+/// graph-building backward ([`GraphBackwardFn`]): they turn a tensor the
+/// op saved at forward time back into a `Var` attached to the graph, so
+/// that what the backward computes from it is differentiable with respect
+/// to that input (or, through the output, to everything the output
+/// depends on).
+pub struct OpNodes<'a> {
+    pub(crate) name: &'static str,
+    pub(crate) parents: &'a [Parent],
+    pub(crate) output: &'a Arc<Node>,
+}
+
+impl OpNodes<'_> {
+    /// Input `i` of the op (in the order of its parents), with `value`, the
+    /// value it had at forward time. An input that needs no gradient comes
+    /// back as a constant.
+    ///
+    /// # Panics
+    /// If there is no input `i`, or `value` is not of the input's shape.
+    pub fn input(&self, i: usize, value: &Tensor) -> Var {
+        let parent = self.parents.get(i).unwrap_or_else(|| {
+            panic!(
+                "{}: input {i} asked of an op of {} inputs",
+                self.name,
+                self.parents.len()
+            )
+        });
+        match parent.node() {
+            None => Var::constant(value.clone()),
+            Some(node) => self.bind(node, value, &format!("input {i}")),
+        }
+    }
+
+    /// The op's own output, with `value` (the forward's result, as the op
+    /// saved it).
+    ///
+    /// # Panics
+    /// If `value` is not of the output's shape.
+    pub fn output(&self, value: &Tensor) -> Var {
+        self.bind(self.output, value, "the output")
+    }
+
+    fn bind(&self, node: &Arc<Node>, value: &Tensor, what: &str) -> Var {
+        assert_eq!(
+            value.shape(),
+            &node.shape[..],
+            "{}: a value of shape {:?} given for {what}, of shape {:?}",
+            self.name,
+            value.shape(),
+            node.shape
+        );
+        Var {
+            node: node.clone(),
+            value: Arc::new(RwLock::new(value.clone())),
+        }
+    }
 }
 
 /// A node of the computation graph with its value. Clones share both.
@@ -95,6 +167,13 @@ pub fn no_grad<R>(f: impl FnOnce() -> R) -> R {
     f()
 }
 
+/// Run `f` recording ops, even inside [`no_grad`] (as
+/// `torch.enable_grad()`).
+pub fn enable_grad<R>(f: impl FnOnce() -> R) -> R {
+    let _guard = NoGradGuard::set(true);
+    f()
+}
+
 /// Disables recording on this thread until dropped.
 pub struct NoGradGuard {
     previous: bool,
@@ -104,8 +183,13 @@ impl NoGradGuard {
     /// Stop recording until the guard is dropped (then the previous
     /// setting comes back).
     pub fn new() -> NoGradGuard {
+        NoGradGuard::set(false)
+    }
+
+    /// Record (`on`) or not until the guard is dropped.
+    pub(crate) fn set(on: bool) -> NoGradGuard {
         NoGradGuard {
-            previous: GRAD_ENABLED.with(|g| g.replace(false)),
+            previous: GRAD_ENABLED.with(|g| g.replace(on)),
         }
     }
 }
@@ -154,7 +238,9 @@ impl Var {
 
     /// The result of an op: the way to define a differentiable op of your
     /// own, with its own backward (the role of `torch.autograd.Function`
-    /// or `jax.custom_vjp`). Every op of this crate is written with it.
+    /// or `jax.custom_vjp`), for a first-order backward on tensors (the
+    /// ops of this crate add a graph-building one beside it with
+    /// [`Var::from_op_with_graph`]).
     ///
     /// You compute the forward `value` from the parents' values (on
     /// tensors, under no recording), and give `backward`, the op's
@@ -210,9 +296,14 @@ impl Var {
     ///   are cheap shared handles), which stays alive until it has run or
     ///   the graph is dropped. A second backward through the same graph
     ///   panics: run the forward again.
-    /// - It works on tensors, and what it computes is not recorded: there
-    ///   are no gradients of gradients (no double backward, no
-    ///   `create_graph`) in this crate.
+    /// - It works on tensors, and what it computes is not recorded: an op
+    ///   made with `from_op` has no second derivative. A graph-building
+    ///   [`grad_vars`](crate::grad_vars) through it fails with
+    ///   [`GradError::NoGraphBackward`](crate::GradError::NoGraphBackward)
+    ///   naming the op. For gradients of gradients write the backward in
+    ///   `Var` ops: [`Var::from_op_differentiable`] (one rule for every
+    ///   order) or [`Var::from_op_with_graph`] (a tensor rule for the first
+    ///   order beside it).
     /// - The gradient is that of `value` as a function of the parents'
     ///   values only; anything else the forward reads (captured tensors,
     ///   scalars) is a constant. Nothing checks that `backward` is the
@@ -233,6 +324,95 @@ impl Var {
         parents: &[&Var],
         backward: impl FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync + 'static,
     ) -> Var {
+        Var::record(name, value, parents, Some(Box::new(backward)), None)
+    }
+
+    /// As [`Var::from_op`], with a second, graph-building backward beside
+    /// the tensor one: `backward` serves first-order passes (`backward`,
+    /// [`grad`]) as in `from_op`, `graph_backward` the graph-building ones
+    /// ([`grad_vars`](crate::grad_vars) with `create_graph`), whose result
+    /// can be differentiated again. Both must compute the same gradient;
+    /// [`gradgradcheck`](crate::gradgradcheck()) checks that they do, and
+    /// that `graph_backward`'s own derivative is right. Every op of this
+    /// crate is written with it.
+    ///
+    /// `graph_backward` is called with the output's gradient as a `Var`
+    /// and the op's [`OpNodes`], which attach the tensors it saved to the
+    /// op's inputs and output. It should save only what `backward` saves
+    /// (the same tensor handles), so that a first-order pass keeps its
+    /// memory.
+    pub fn from_op_with_graph(
+        name: &'static str,
+        value: Tensor,
+        parents: &[&Var],
+        backward: impl FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync + 'static,
+        graph_backward: impl Fn(&Var, &OpNodes) -> Vec<Option<Var>> + Send + Sync + 'static,
+    ) -> Var {
+        Var::record(
+            name,
+            value,
+            parents,
+            Some(Box::new(backward)),
+            Some(Arc::new(graph_backward)),
+        )
+    }
+
+    /// An op of your own whose backward is written in `Var` ops: it gets
+    /// derivatives of every order for free. `backward` receives the
+    /// output's gradient `g` as a `Var` and the op's [`OpNodes`], through
+    /// which it turns the tensors it saved back into `Var`s
+    /// (`nodes.input(i, &x)` for input `i`, `nodes.output(&y)` for the
+    /// output), and returns one entry per parent, as [`Var::from_op`]'s
+    /// backward does. A first-order pass runs it without recording.
+    ///
+    /// # Example
+    ///
+    /// softplus again, its derivative σ(x) = 1 − e^(−softplus(x)) written
+    /// from the saved output; its second derivative comes with it:
+    ///
+    /// ```
+    /// use autograd::{gradgradcheck, grad_vars, GradcheckOptions, Var};
+    /// use tensor::{DType, Rng, Tensor};
+    ///
+    /// fn softplus(x: &Var) -> Var {
+    ///     let y = x.value().exp().add_scalar(1.0).log();
+    ///     let saved = y.clone();
+    ///     Var::from_op_differentiable("softplus", y, &[x], move |g, nodes| {
+    ///         let sigma = nodes.output(&saved).neg().exp().neg().add_scalar(1.0);
+    ///         vec![Some(g.mul(&sigma))]
+    ///     })
+    /// }
+    ///
+    /// let x = Tensor::randn(&[3, 4], 0.0, 2.0, DType::F64, &mut Rng::new(0));
+    /// let report = gradgradcheck(|v| softplus(&v[0]), &[x], &GradcheckOptions::default())
+    ///     .unwrap_or_else(|e| panic!("{e}"));
+    /// assert!(report.passed());
+    ///
+    /// // d²/dx² softplus = σ(x)(1 − σ(x)): 1/4 at 0.
+    /// let p = Var::param(Tensor::from_vec(vec![0.0f64], &[1]));
+    /// let y = softplus(&p).sum_all();
+    /// let dy = grad_vars(&y, &Var::constant(y.value().ones_like()), &[&p], true).unwrap();
+    /// let dy = dy[0].as_ref().unwrap();
+    /// assert!((dy.value().to_vec_f64()[0] - 0.5).abs() < 1e-12);
+    /// dy.sum_all().backward().unwrap();
+    /// assert!((p.grad().unwrap().to_vec_f64()[0] - 0.25).abs() < 1e-12);
+    /// ```
+    pub fn from_op_differentiable(
+        name: &'static str,
+        value: Tensor,
+        parents: &[&Var],
+        backward: impl Fn(&Var, &OpNodes) -> Vec<Option<Var>> + Send + Sync + 'static,
+    ) -> Var {
+        Var::record(name, value, parents, None, Some(Arc::new(backward)))
+    }
+
+    fn record(
+        name: &'static str,
+        value: Tensor,
+        parents: &[&Var],
+        backward: Option<BackwardFn>,
+        graph: Option<GraphBackwardFn>,
+    ) -> Var {
         if profile::active() {
             profile::mark(Phase::Forward, name, value.device());
         }
@@ -240,7 +420,8 @@ impl Var {
             let grad_fn = GradFn {
                 name,
                 parents: parents.iter().copied().map(Parent::of).collect(),
-                backward: Box::new(backward),
+                backward,
+                graph,
             };
             Var::new_node(value, true, Some(grad_fn))
         } else {
@@ -399,7 +580,7 @@ pub fn grad(output: &Var, upstream: &Tensor, inputs: &[&Var]) -> Vec<Option<Tens
 /// The nodes under `root` (the root first as a parent handle) in DFS
 /// post-order, and how many times each leaf is an input of a recorded op
 /// among them.
-fn topo_order(root: Parent) -> (Vec<Parent>, HashMap<u64, usize>) {
+pub(crate) fn topo_order(root: Parent) -> (Vec<Parent>, HashMap<u64, usize>) {
     // Iterative DFS post-order over nodes that have a recorded op.
     let mut order = Vec::new();
     let mut uses = HashMap::new();
@@ -487,8 +668,27 @@ fn run_backward(
             name,
             parents,
             backward,
+            graph,
         } = grad_fn;
-        let parent_grads = backward(&g);
+        let parent_grads = match backward {
+            Some(backward) => {
+                // Its saved tensors go with the tensor rule's, not later.
+                drop(graph);
+                backward(&g)
+            }
+            None => {
+                let graph = graph.expect("an op has a tensor or a graph-building backward");
+                let nodes = OpNodes {
+                    name,
+                    parents: &parents,
+                    output: node,
+                };
+                no_grad(|| graph(&Var::constant(g.clone()), &nodes))
+                    .into_iter()
+                    .map(|pg| pg.map(|v| v.value()))
+                    .collect()
+            }
+        };
         assert_eq!(
             parent_grads.len(),
             parents.len(),

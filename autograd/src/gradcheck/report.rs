@@ -177,6 +177,10 @@ impl InputReport {
 /// What [`gradcheck`](super::gradcheck) found, for every input.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GradcheckReport {
+    /// The derivative checked: 1 for [`gradcheck`](super::gradcheck) (the
+    /// gradient), 2 for [`gradgradcheck`](super::gradgradcheck) (the
+    /// gradient of the gradient).
+    pub order: usize,
     /// Full Jacobian or projections.
     pub mode: CheckMode,
     /// The step of the central differences.
@@ -206,8 +210,13 @@ impl GradcheckReport {
             CheckMode::Full => "full Jacobian",
             CheckMode::Fast => "fast (projections vᵀJu)",
         };
+        let check = if self.order == 2 {
+            "gradgradcheck (second order; grad_output is the output cotangent)"
+        } else {
+            "gradcheck"
+        };
         format!(
-            "gradcheck, {mode}, output {:?}: eps {}, {}",
+            "{check}, {mode}, output {:?}: eps {}, {}",
             self.output_shape,
             number(self.eps),
             self.tolerance

@@ -13,7 +13,14 @@ impl Var {
         let x = self.value();
         let w = weight.value();
         let (y, stats) = x.batch_norm_train(&w, &bias.value(), eps);
-        let out = normalised(self, weight, bias, y, (&stats.mean, &stats.invstd), true);
+        let out = normalised(
+            self,
+            weight,
+            bias,
+            y,
+            (&stats.mean, &stats.invstd),
+            Some(eps),
+        );
         (out, stats)
     }
 
@@ -53,26 +60,115 @@ impl Var {
         let invstd = running_var.batch_norm_invstd(eps);
         let y = x.batch_norm_apply(&mean, &invstd, &weight.value(), &bias.value());
         (
-            normalised(self, weight, bias, y, (&mean, &invstd), false),
+            normalised(self, weight, bias, y, (&mean, &invstd), None),
             None,
         )
     }
 }
 
 /// The recorded op: `y`, normalised from `x` by `(mean, invstd)` (the
-/// batch's own statistics in training, the running ones otherwise).
+/// batch's own statistics, taken with `batch_eps`, in training; the
+/// running ones, constants, otherwise).
 fn normalised(
     x: &Var,
     weight: &Var,
     bias: &Var,
     y: Tensor,
     (mean, invstd): (&Tensor, &Tensor),
-    training: bool,
+    batch_eps: Option<f64>,
 ) -> Var {
     let (xv, w) = (x.value(), weight.value());
     let (mean, invstd) = (mean.clone(), invstd.clone());
-    Var::from_op("batch_norm", y, &[x, weight, bias], move |g| {
-        let (gx, gw, gb) = xv.batch_norm_backward(g, &mean, &invstd, &w, training);
-        vec![Some(gx), Some(gw), Some(gb)]
-    })
+    let (gxv, gwv, gmean, ginvstd) = (xv.clone(), w.clone(), mean.clone(), invstd.clone());
+    let training = batch_eps.is_some();
+    Var::from_op_with_graph(
+        "batch_norm",
+        y,
+        &[x, weight, bias],
+        move |g| {
+            let (gx, gw, gb) = xv.batch_norm_backward(g, &mean, &invstd, &w, training);
+            vec![Some(gx), Some(gw), Some(gb)]
+        },
+        move |g, n| {
+            let (x, w) = (n.input(0, &gxv), n.input(1, &gwv));
+            let stats = match batch_eps {
+                Some(eps) => Stats::of_batch(&x, eps),
+                None => Stats::running(&x, &gmean, &ginvstd),
+            };
+            graph_backward(g, &x, &w, &stats, training)
+        },
+    )
+}
+
+/// The statistics a graph-building rule normalises by, per channel and
+/// shaped `1×C×1…` to broadcast.
+struct Stats {
+    /// `x − mean`.
+    centred: Var,
+    invstd: Var,
+    /// The axes the statistics are taken over (all but the channels).
+    dims: Vec<isize>,
+}
+
+impl Stats {
+    /// The batch's own, as functions of `x` (so that their derivatives
+    /// take part): mean, biased variance, `1/√(var + eps)`.
+    fn of_batch(x: &Var, eps: f64) -> Stats {
+        let dims = channel_dims(x);
+        let centred = x.sub(&x.mean(&dims, true));
+        let invstd = centred
+            .square()
+            .mean(&dims, true)
+            .add_scalar(eps)
+            .powf(-0.5);
+        Stats {
+            centred,
+            invstd,
+            dims,
+        }
+    }
+
+    /// The running statistics (f64 `[C]`), constants.
+    fn running(x: &Var, mean: &Tensor, invstd: &Tensor) -> Stats {
+        let v = x.value();
+        let shape = channel_shape(v.shape());
+        let cast = |t: &Tensor| Var::constant(t.to_dtype(v.dtype()).reshape(&shape));
+        Stats {
+            centred: x.sub(&cast(mean)),
+            invstd: cast(invstd),
+            dims: channel_dims(x),
+        }
+    }
+}
+
+/// Every axis but the channel one.
+fn channel_dims(x: &Var) -> Vec<isize> {
+    (0..x.shape().len() as isize).filter(|&d| d != 1).collect()
+}
+
+/// `1×C×1…` for an `N×C×…` shape.
+fn channel_shape(shape: &[usize]) -> Vec<usize> {
+    let mut s = vec![1; shape.len()];
+    s[1] = shape[1];
+    s
+}
+
+/// The gradients to x, weight and bias in `Var` ops. With the batch's
+/// statistics, `gx = w·invstd·(g − mean(g) − x̂·mean(g·x̂))`; with
+/// constant ones, `gx = w·invstd·g`.
+fn graph_backward(g: &Var, x: &Var, w: &Var, stats: &Stats, training: bool) -> Vec<Option<Var>> {
+    let dims = &stats.dims;
+    let xhat = stats.centred.mul(&stats.invstd);
+    let w_c = w.reshape(&channel_shape(&x.shape()));
+    let inner = if training {
+        let mean_g = g.mean(dims, true);
+        let mean_gx = g.mul(&xhat).mean(dims, true);
+        g.sub(&mean_g).sub(&xhat.mul(&mean_gx))
+    } else {
+        g.clone()
+    };
+    let gx = inner.mul(&stats.invstd).mul(&w_c);
+    let gw = g.mul(&xhat).sum(dims, false);
+    let gb = g.sum(dims, false);
+    vec![Some(gx), Some(gw), Some(gb)]
 }

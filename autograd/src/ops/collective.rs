@@ -17,8 +17,13 @@ impl Var {
     pub fn all_reduce_sum(&self, comm: &Arc<dyn Communicator>) -> Var {
         let y = comm.all_reduce_sum(&self.value());
         let comm = Arc::clone(comm);
-        Var::from_op("all_reduce_sum", y, &[self], move |g| {
-            vec![Some(comm.all_reduce_sum(g))]
-        })
+        let gcomm = Arc::clone(&comm);
+        Var::from_op_with_graph(
+            "all_reduce_sum",
+            y,
+            &[self],
+            move |g| vec![Some(comm.all_reduce_sum(g))],
+            move |g, _| vec![Some(g.all_reduce_sum(&gcomm))],
+        )
     }
 }

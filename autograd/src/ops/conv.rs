@@ -1,6 +1,7 @@
 //! Convolutions and the 3-D transposed convolution. Each saves only what
 //! its gradients need: the input for the weight gradient, the weight for
-//! the input gradient.
+//! the input gradient. Their graph-building rules are the differentiable
+//! gradient ops of [`super::conv_grad`].
 
 use tensor::{ConvParams, Tensor};
 
@@ -13,10 +14,26 @@ fn parents<'a>(x: &'a Var, w: &'a Var, b: Option<&'a Var>) -> Vec<&'a Var> {
     p
 }
 
+/// The op's name for a convolution over `params.spatial()` axes.
+pub(super) fn conv_name(params: &ConvParams) -> &'static str {
+    match params.spatial() {
+        2 => "conv2d",
+        3 => "conv3d",
+        d => panic!("conv: {d} spatial axes; 2 or 3 are supported"),
+    }
+}
+
+/// A bias's gradient in `Var` ops: the output gradient summed over every
+/// axis but the channel one.
+fn bias_grad(g: &Var) -> Var {
+    let dims: Vec<isize> = (0..g.shape().len() as isize).filter(|&d| d != 1).collect();
+    g.sum(&dims, false)
+}
+
 impl Var {
     /// Convolution over 2 or 3 spatial axes (as given by `params`),
     /// recorded as `name`.
-    fn conv_nd(
+    pub(super) fn conv_nd(
         &self,
         name: &'static str,
         weight: &Var,
@@ -36,20 +53,41 @@ impl Var {
         let saved_x = rw.then_some(x);
         let saved_w = rx.then_some(w);
         let has_bias = bias.is_some();
-        Var::from_op(name, y, &parents(self, weight, bias), move |g| {
-            let mut grads = vec![
-                saved_w
-                    .as_ref()
-                    .map(|w| g.conv_input_grad(w, &x_shape, &params)),
-                saved_x
-                    .as_ref()
-                    .map(|x| x.conv_weight_grad(g, &w_shape, &params)),
-            ];
-            if has_bias {
-                grads.push(rb.then(|| g.conv_bias_grad()));
-            }
-            grads
-        })
+        let (gsaved_x, gsaved_w) = (saved_x.clone(), saved_w.clone());
+        let (gx_shape, gw_shape, gparams) = (x_shape.clone(), w_shape.clone(), params.clone());
+        Var::from_op_with_graph(
+            name,
+            y,
+            &parents(self, weight, bias),
+            move |g| {
+                let mut grads = vec![
+                    saved_w
+                        .as_ref()
+                        .map(|w| g.conv_input_grad(w, &x_shape, &params)),
+                    saved_x
+                        .as_ref()
+                        .map(|x| x.conv_weight_grad(g, &w_shape, &params)),
+                ];
+                if has_bias {
+                    grads.push(rb.then(|| g.conv_bias_grad()));
+                }
+                grads
+            },
+            move |g, n| {
+                let mut grads = vec![
+                    gsaved_w
+                        .as_ref()
+                        .map(|w| g.conv_input_grad(&n.input(1, w), &gx_shape, &gparams)),
+                    gsaved_x
+                        .as_ref()
+                        .map(|x| n.input(0, x).conv_weight_grad(g, &gw_shape, &gparams)),
+                ];
+                if has_bias {
+                    grads.push(rb.then(|| bias_grad(g)));
+                }
+                grads
+            },
+        )
     }
 
     /// Convolution over `D` spatial axes (2 or 3): `self` is
@@ -63,13 +101,8 @@ impl Var {
         padding: [usize; D],
         dilation: [usize; D],
     ) -> Var {
-        let name = match D {
-            2 => "conv2d",
-            3 => "conv3d",
-            _ => panic!("conv: {D} spatial axes; 2 or 3 are supported"),
-        };
         let params = ConvParams::new(&stride, &padding, &dilation);
-        self.conv_nd(name, weight, bias, params)
+        self.conv_nd(conv_name(&params), weight, bias, params)
     }
 
     /// 2-D convolution: `self` is `N × C_in × H × W`, `weight` is
@@ -121,7 +154,9 @@ impl Var {
         let saved_x = rw.then_some(x);
         let saved_w = rx.then_some(w);
         let has_bias = bias.is_some();
-        Var::from_op(
+        let (gsaved_x, gsaved_w) = (saved_x.clone(), saved_w.clone());
+        let (gw_shape, gparams) = (w_shape.clone(), params.clone());
+        Var::from_op_with_graph(
             "conv_transpose3d",
             y,
             &parents(self, weight, bias),
@@ -135,6 +170,20 @@ impl Var {
                 ];
                 if has_bias {
                     grads.push(rb.then(|| g.conv_bias_grad()));
+                }
+                grads
+            },
+            move |g, n| {
+                let mut grads = vec![
+                    gsaved_w
+                        .as_ref()
+                        .map(|w| g.conv_nd("conv3d", &n.input(1, w), None, gparams.clone())),
+                    gsaved_x
+                        .as_ref()
+                        .map(|x| g.conv_weight_grad(&n.input(0, x), &gw_shape, &gparams)),
+                ];
+                if has_bias {
+                    grads.push(rb.then(|| bias_grad(g)));
                 }
                 grads
             },

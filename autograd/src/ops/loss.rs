@@ -2,6 +2,7 @@
 
 use tensor::Tensor;
 
+use super::softmax::log_softmax_from;
 use crate::Var;
 
 impl Var {
@@ -38,12 +39,29 @@ impl Var {
         let inv_n = valid.sum_all().maximum(&one).recip();
         let picked = logp.mul(&onehot).sum_all();
         let loss = picked.mul(&inv_n).mul_scalar(-1.0);
-        Var::from_op("cross_entropy", loss, &[self], move |g| {
-            // d/dx = (softmax − onehot) · valid / n
-            let p = logp.exp().mul(&valid);
-            let d = p.sub(&onehot).mul(&g.mul(&inv_n));
-            vec![Some(d)]
-        })
+        let (glogp, gonehot, gvalid, ginv_n) =
+            (logp.clone(), onehot.clone(), valid.clone(), inv_n.clone());
+        Var::from_op_with_graph(
+            "cross_entropy",
+            loss,
+            &[self],
+            move |g| {
+                // d/dx = (softmax − onehot) · valid / n
+                let p = logp.exp().mul(&valid);
+                let d = p.sub(&onehot).mul(&g.mul(&inv_n));
+                vec![Some(d)]
+            },
+            move |g, n| {
+                // The softmax as a function of the logits, from the saved
+                // log-softmax: the op reads only its output, so the saved
+                // log-softmax stands in for the logits' value.
+                let logits = n.input(0, &glogp);
+                let p = log_softmax_from(&logits, glogp.clone(), 1).exp();
+                let p = p.mul(&Var::constant(gvalid.clone()));
+                let scale = g.mul(&Var::constant(ginv_n.clone()));
+                vec![Some(p.sub(&Var::constant(gonehot.clone())).mul(&scale))]
+            },
+        )
     }
 }
 

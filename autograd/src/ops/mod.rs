@@ -4,6 +4,7 @@
 pub mod batch_norm;
 pub mod collective;
 pub mod conv;
+pub mod conv_grad;
 pub mod cost_volume;
 pub mod elementwise;
 pub mod loss;

@@ -55,7 +55,9 @@ impl Var {
         let kshape = keepdim_shape(&shape, dims);
         let count = shape.iter().product::<usize>() / kshape.iter().product::<usize>().max(1);
         let y = x.reduce(op, dims, keepdim);
-        Var::from_op(
+        let (gk, gs) = (kshape.clone(), shape.clone());
+        let scale = (op == ReduceOp::Mean).then(|| 1.0 / count as f64);
+        Var::from_op_with_graph(
             if op == ReduceOp::Sum { "sum" } else { "mean" },
             y,
             &[self],
@@ -67,6 +69,27 @@ impl Var {
                     g
                 })]
             },
+            move |g, _| {
+                let g = g.reshape(&gk).broadcast_to(&gs);
+                vec![Some(match scale {
+                    Some(s) => g.mul_scalar(s),
+                    None => g,
+                })]
+            },
+        )
+    }
+
+    /// Sum down to `shape`, from which `self`'s shape broadcasts (the
+    /// gradient of a broadcast operand); the gradient is broadcast back.
+    pub fn sum_to_shape(&self, shape: &[usize]) -> Var {
+        let old = self.shape();
+        let gold = old.clone();
+        Var::from_op_with_graph(
+            "sum_to_shape",
+            self.value().sum_to_shape(shape),
+            &[self],
+            move |g| vec![Some(g.broadcast_to(&old))],
+            move |g, _| vec![Some(g.broadcast_to(&gold))],
         )
     }
 
@@ -86,7 +109,8 @@ impl Var {
         let y = x.reduce(op, dims, keepdim);
         let ys = y.clone();
         let dims = dims.to_vec();
-        Var::from_op(
+        let (gx, gy, gk, gd) = (x.clone(), ys.clone(), kshape.clone(), dims.clone());
+        Var::from_op_with_graph(
             if op == ReduceOp::Max { "max" } else { "min" },
             y,
             &[self],
@@ -95,6 +119,13 @@ impl Var {
                 let count = hit.sum(&dims, true);
                 let share: Tensor = g.reshape(&kshape).div(&count);
                 vec![Some(hit.mul(&share))]
+            },
+            move |g, _| {
+                // Which elements are extreme is piecewise constant in x.
+                let hit = gx.binary(&gy.reshape(&gk), BinaryOp::Eq);
+                let count = Var::constant(hit.sum(&gd, true));
+                let share = g.reshape(&gk).div(&count);
+                vec![Some(Var::constant(hit).mul(&share))]
             },
         )
     }

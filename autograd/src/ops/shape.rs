@@ -8,9 +8,14 @@ impl Var {
     /// The same elements in `shape` (same count, row-major order).
     pub fn reshape(&self, shape: &[usize]) -> Var {
         let old = self.shape();
-        Var::from_op("reshape", self.value().reshape(shape), &[self], move |g| {
-            vec![Some(g.reshape(&old))]
-        })
+        let gold = old.clone();
+        Var::from_op_with_graph(
+            "reshape",
+            self.value().reshape(shape),
+            &[self],
+            move |g| vec![Some(g.reshape(&old))],
+            move |g, _| vec![Some(g.reshape(&gold))],
+        )
     }
 
     /// As [`Var::reshape`], one dimension given as `-1` and inferred.
@@ -26,9 +31,14 @@ impl Var {
         for (i, &p) in perm.iter().enumerate() {
             inverse[p] = i;
         }
-        Var::from_op("permute", self.value().permute(perm), &[self], move |g| {
-            vec![Some(g.permute(&inverse))]
-        })
+        let ginverse = inverse.clone();
+        Var::from_op_with_graph(
+            "permute",
+            self.value().permute(perm),
+            &[self],
+            move |g| vec![Some(g.permute(&inverse))],
+            move |g, _| vec![Some(g.permute(&ginverse))],
+        )
     }
 
     /// Swap dimensions `a` and `b` (negative counts from the end).
@@ -62,11 +72,16 @@ impl Var {
         let d = tensor::shape::normalize_dim(dim, x.ndim(), "narrow");
         let size = x.shape()[d];
         let nd = x.ndim();
-        Var::from_op("narrow", x.narrow(dim, start, len), &[self], move |g| {
-            let mut pads = vec![(0, 0); nd];
-            pads[d] = (start, size - start - len);
-            vec![Some(g.pad(&pads, PadMode::Zeros))]
-        })
+        let mut pads = vec![(0, 0); nd];
+        pads[d] = (start, size - start - len);
+        let gpads = pads.clone();
+        Var::from_op_with_graph(
+            "narrow",
+            x.narrow(dim, start, len),
+            &[self],
+            move |g| vec![Some(g.pad(&pads, PadMode::Zeros))],
+            move |g, _| vec![Some(g.pad(&gpads, PadMode::Zeros))],
+        )
     }
 
     /// The slices `indices` along `dim`, in that order (repeats allowed: their
@@ -76,11 +91,28 @@ impl Var {
         let d = tensor::shape::normalize_dim(dim, x.ndim(), "index_select");
         let size = x.shape()[d];
         let idx = indices.to_vec();
-        Var::from_op(
+        let gidx = idx.clone();
+        Var::from_op_with_graph(
             "index_select",
             x.index_select(dim, indices),
             &[self],
             move |g| vec![Some(g.index_add_into(d as isize, &idx, size))],
+            move |g, _| vec![Some(g.index_add_into(d as isize, &gidx, size))],
+        )
+    }
+
+    /// The adjoint of [`Var::index_select`]: a value whose dimension `dim`
+    /// has `size` slices, slice `indices[k]` the sum of the slices `k` of
+    /// `self` that name it (zero where none does). The gradient selects.
+    pub fn index_add_into(&self, dim: isize, indices: &[usize], size: usize) -> Var {
+        let idx = indices.to_vec();
+        let gidx = idx.clone();
+        Var::from_op_with_graph(
+            "index_add_into",
+            self.value().index_add_into(dim, indices, size),
+            &[self],
+            move |g| vec![Some(g.index_select(dim, &idx))],
+            move |g, _| vec![Some(g.index_select(dim, &gidx))],
         )
     }
 
@@ -91,17 +123,34 @@ impl Var {
         let d = tensor::shape::normalize_dim(dim, values[0].ndim(), "cat");
         let sizes: Vec<usize> = values.iter().map(|v| v.shape()[d]).collect();
         let y = Tensor::cat(&values.iter().collect::<Vec<_>>(), dim);
-        Var::from_op("cat", y, vars, move |g| {
-            let mut start = 0;
-            sizes
-                .iter()
-                .map(|&s| {
-                    let part = g.narrow(d as isize, start, s);
-                    start += s;
-                    Some(part)
-                })
-                .collect()
-        })
+        let gsizes = sizes.clone();
+        Var::from_op_with_graph(
+            "cat",
+            y,
+            vars,
+            move |g| {
+                let mut start = 0;
+                sizes
+                    .iter()
+                    .map(|&s| {
+                        let part = g.narrow(d as isize, start, s);
+                        start += s;
+                        Some(part)
+                    })
+                    .collect()
+            },
+            move |g, _| {
+                let mut start = 0;
+                gsizes
+                    .iter()
+                    .map(|&s| {
+                        let part = g.narrow(d as isize, start, s);
+                        start += s;
+                        Some(part)
+                    })
+                    .collect()
+            },
+        )
     }
 
     /// Stack values of one shape along a new dimension `dim`.
@@ -115,27 +164,54 @@ impl Var {
         let x = self.value();
         let shape = x.shape().to_vec();
         let p = pads.to_vec();
-        Var::from_op("pad", x.pad(pads, mode), &[self], move |g| {
-            vec![Some(g.pad_backward(&shape, &p, mode))]
-        })
+        let (gshape, gp) = (shape.clone(), p.clone());
+        Var::from_op_with_graph(
+            "pad",
+            x.pad(pads, mode),
+            &[self],
+            move |g| vec![Some(g.pad_backward(&shape, &p, mode))],
+            move |g, _| vec![Some(g.pad_backward(&gshape, &gp, mode))],
+        )
+    }
+
+    /// The adjoint of [`Var::pad`] (its gradient): `self`, of the padded
+    /// shape, folded back onto `shape` (the border's values added to the
+    /// edge they copy in edge mode, dropped with zeros). The gradient pads.
+    pub fn pad_backward(&self, shape: &[usize], pads: &[(usize, usize)], mode: PadMode) -> Var {
+        let p = pads.to_vec();
+        let gp = p.clone();
+        Var::from_op_with_graph(
+            "pad_backward",
+            self.value().pad_backward(shape, pads, mode),
+            &[self],
+            move |g| vec![Some(g.pad(&p, mode))],
+            move |g, _| vec![Some(g.pad(&gp, mode))],
+        )
     }
 
     /// Reverse the order of the elements along each of `dims`.
     pub fn flip(&self, dims: &[isize]) -> Var {
         let d = dims.to_vec();
-        Var::from_op("flip", self.value().flip(dims), &[self], move |g| {
-            vec![Some(g.flip(&d))]
-        })
+        let gd = d.clone();
+        Var::from_op_with_graph(
+            "flip",
+            self.value().flip(dims),
+            &[self],
+            move |g| vec![Some(g.flip(&d))],
+            move |g, _| vec![Some(g.flip(&gd))],
+        )
     }
 
     /// Broadcast to `shape` (NumPy rules); the gradient is summed back.
     pub fn broadcast_to(&self, shape: &[usize]) -> Var {
         let old = self.shape();
-        Var::from_op(
+        let gold = old.clone();
+        Var::from_op_with_graph(
             "broadcast_to",
             self.value().broadcast_to(shape),
             &[self],
             move |g| vec![Some(g.sum_to_shape(&old))],
+            move |g, _| vec![Some(g.sum_to_shape(&gold))],
         )
     }
 }

@@ -9,7 +9,7 @@ use crate::dtype::Element;
 /// A clamped position samples one pixel exactly and passes no gradient to
 /// the disparity (as grid_sample's border clamp).
 #[inline(always)]
-fn sample<T: Element>(x: usize, d: T, sign: T, last: T, w: usize) -> (usize, T, bool) {
+pub(super) fn sample<T: Element>(x: usize, d: T, sign: T, last: T, w: usize) -> (usize, T, bool) {
     let p = T::from_f64_lossy(x as f64) + sign * d;
     if p > T::zero() && p < last {
         let x0 = p.to_f64_lossy() as usize;

@@ -6,6 +6,7 @@
 mod cpu;
 #[cfg(feature = "cuda")]
 pub(crate) mod cuda;
+mod slope;
 
 use crate::ops::dispatch::{operands, Operands};
 use crate::tensor::Tensor;

@@ -99,7 +99,7 @@ pub fn grad_vars(
     let _recording = NoGradGuard::set(true);
     let ids: Vec<u64> = inputs.iter().map(|v| v.id()).collect();
     let (order, _) = topo_order(Parent::of(output));
-    let needed = on_paths_to(&order, &ids);
+    let needed = on_paths_to(&order, &ids)?;
     let mut pending: HashMap<u64, Var> = HashMap::new();
     pending.insert(output.id(), upstream.clone());
     let mut found: HashMap<u64, Var> = HashMap::new();
@@ -118,7 +118,6 @@ pub fn grad_vars(
             let grad_fn = node.grad_fn.lock().expect("grad_fn lock poisoned");
             match grad_fn.as_ref() {
                 Some(f) => (f.name, f.parents.clone(), f.graph.clone()),
-                None if node.is_op => return Err(GradError::Freed),
                 None => continue,
             }
         };
@@ -159,25 +158,26 @@ pub fn grad_vars(
 
 /// The nodes of `order` (parents before their users) from which some node
 /// of `wanted` can be reached: the only ones whose rules a pass for
-/// `wanted` needs.
-fn on_paths_to(order: &[Parent], wanted: &[u64]) -> HashSet<u64> {
+/// `wanted` needs. [`GradError::Freed`] if an op among them has lost its
+/// rules to a first-order backward.
+fn on_paths_to(order: &[Parent], wanted: &[u64]) -> Result<HashSet<u64>, GradError> {
     let mut needed = HashSet::new();
     for handle in order {
         let node = handle.node().expect("walked nodes need a gradient");
-        let reaches = wanted.contains(&node.id)
-            || node
-                .grad_fn
-                .lock()
-                .expect("grad_fn lock poisoned")
-                .as_ref()
-                .is_some_and(|f| {
-                    f.parents
+        let grad_fn = node.grad_fn.lock().expect("grad_fn lock poisoned");
+        let reaches = match grad_fn.as_ref() {
+            None if node.is_op => return Err(GradError::Freed),
+            None => wanted.contains(&node.id),
+            Some(f) => {
+                wanted.contains(&node.id)
+                    || f.parents
                         .iter()
                         .any(|p| p.node().is_some_and(|pn| needed.contains(&pn.id)))
-                });
+            }
+        };
         if reaches {
             needed.insert(node.id);
         }
     }
-    needed
+    Ok(needed)
 }

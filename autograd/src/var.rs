@@ -324,6 +324,9 @@ impl Var {
         parents: &[&Var],
         backward: impl FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync + 'static,
     ) -> Var {
+        if !Var::records(name, &value, parents) {
+            return Var::constant(value);
+        }
         Var::record(name, value, parents, Some(Box::new(backward)), None)
     }
 
@@ -348,6 +351,9 @@ impl Var {
         backward: impl FnOnce(&Tensor) -> Vec<Option<Tensor>> + Send + Sync + 'static,
         graph_backward: impl Fn(&Var, &OpNodes) -> Vec<Option<Var>> + Send + Sync + 'static,
     ) -> Var {
+        if !Var::records(name, &value, parents) {
+            return Var::constant(value);
+        }
         Var::record(
             name,
             value,
@@ -403,9 +409,22 @@ impl Var {
         parents: &[&Var],
         backward: impl Fn(&Var, &OpNodes) -> Vec<Option<Var>> + Send + Sync + 'static,
     ) -> Var {
+        if !Var::records(name, &value, parents) {
+            return Var::constant(value);
+        }
         Var::record(name, value, parents, None, Some(Arc::new(backward)))
     }
 
+    /// Marks the op's forward in a profile; is it to be recorded (is
+    /// recording on, and does some parent need a gradient)?
+    fn records(name: &'static str, value: &Tensor, parents: &[&Var]) -> bool {
+        if profile::active() {
+            profile::mark(Phase::Forward, name, value.device());
+        }
+        is_grad_enabled() && parents.iter().any(|p| p.requires_grad())
+    }
+
+    /// The recorded op (once [`Var::records`] said it is one).
     fn record(
         name: &'static str,
         value: Tensor,
@@ -413,20 +432,13 @@ impl Var {
         backward: Option<BackwardFn>,
         graph: Option<GraphBackwardFn>,
     ) -> Var {
-        if profile::active() {
-            profile::mark(Phase::Forward, name, value.device());
-        }
-        if is_grad_enabled() && parents.iter().any(|p| p.requires_grad()) {
-            let grad_fn = GradFn {
-                name,
-                parents: parents.iter().copied().map(Parent::of).collect(),
-                backward,
-                graph,
-            };
-            Var::new_node(value, true, Some(grad_fn))
-        } else {
-            Var::constant(value)
-        }
+        let grad_fn = GradFn {
+            name,
+            parents: parents.iter().copied().map(Parent::of).collect(),
+            backward,
+            graph,
+        };
+        Var::new_node(value, true, Some(grad_fn))
     }
 
     /// Would an op on this value be recorded? (Saves work in op code.)

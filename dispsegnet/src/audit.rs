@@ -14,6 +14,8 @@
 //! mode) or [`GradcheckOptions::fast`](autograd::GradcheckOptions::fast),
 //! the `audit` program's rule: scale-free, so a term's weight, its mean
 //! over pixels and the size of the pair do not decide the verdict.
+//! [`audit_function`] and [`audit_second_order`] check any function of
+//! named inputs, to first or second order (`audit op NAME --order 2`).
 //! [`term_gradients`] and [`param_gradients`] give the analytic gradients
 //! of the same checks in the model's own precision, to measure how far
 //! float32 lies from float64. The `audit` program runs all of these.
@@ -35,7 +37,8 @@
 use std::fmt;
 
 use autograd::{
-    grad, gradcheck_named, no_grad, GradcheckError, GradcheckOptions, GradcheckReport, Var,
+    grad, gradcheck_named, gradgradcheck_named, no_grad, GradcheckError, GradcheckOptions,
+    GradcheckReport, GradgradcheckError, Var,
 };
 use layers::Module;
 use serde::Serialize;
@@ -103,6 +106,28 @@ pub fn audit_function(
         Err(GradcheckError::NotFloat64 { name, dtype }) => {
             return Err(Error::AuditNotFloat64(name, dtype))
         }
+    };
+    Ok(Check { function, report })
+}
+
+/// As [`audit_function`], of the second derivative: `autograd`'s
+/// [`gradgradcheck_named`] (the gradient of `⟨v, f⟩` for a random `v`,
+/// checked against central differences of itself, after the two
+/// first-order rules are compared). A mismatch is a result; an op without
+/// a graph-building rule, or rules that disagree, an
+/// [`Error::AuditSecondOrder`].
+pub fn audit_second_order(
+    function: String,
+    f: impl Fn(&[Var]) -> Var,
+    inputs: &[(&str, Tensor)],
+    opts: &GradcheckOptions,
+) -> Result<Check, Error> {
+    let report = match gradgradcheck_named(f, inputs, opts) {
+        Ok(r) | Err(GradgradcheckError::Check(GradcheckError::Mismatch(r))) => r,
+        Err(GradgradcheckError::Check(GradcheckError::NotFloat64 { name, dtype })) => {
+            return Err(Error::AuditNotFloat64(name, dtype))
+        }
+        Err(e) => return Err(Error::AuditSecondOrder(e)),
     };
     Ok(Check { function, report })
 }

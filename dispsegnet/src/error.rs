@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use autograd::BackwardError;
+use autograd::{BackwardError, GradgradcheckError};
 use tensor::DType;
 
 use crate::data::DataError;
@@ -81,6 +81,11 @@ pub enum Error {
     /// in float64.
     #[error("gradient audit: {0} is {1}; the audit needs float64")]
     AuditNotFloat64(String, DType),
+    /// Gradient audit of a second derivative: the gradient could not be
+    /// built as a graph (an op without a graph-building rule, named), or
+    /// its two rules disagree.
+    #[error("gradient audit, second order: {0}")]
+    AuditSecondOrder(GradgradcheckError),
     /// Gradient audit: no parameter (or output) of this name.
     #[error("gradient audit: no parameter or output named '{0}'")]
     AuditUnknownName(String),

@@ -100,6 +100,30 @@ fn an_op_family_passes_in_full_mode_and_float32_is_measured() {
 }
 
 #[test]
+fn an_op_family_passes_to_second_order() {
+    let o = audit(&["op", "warp", "--order", "2"]);
+    let out = stdout(&o);
+    assert_eq!(o.status.code(), Some(0), "{out}{}", stderr(&o));
+    assert!(
+        out.contains("audit of op warp, second order")
+            && out.contains("gradgradcheck")
+            && out.contains("grad_output"),
+        "{out}"
+    );
+    for args in [
+        &["op", "warp", "--order", "3"][..],
+        &["op", "warp", "--order", "2", "--precision", "f32"],
+    ] {
+        let o = audit(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+    }
+    assert!(
+        stderr(&audit(&["op", "exp", "--order", "2", "--precision", "f32"]))
+            .contains("--precision f32 compares first-order gradients only"),
+    );
+}
+
+#[test]
 fn a_wrong_gradient_fails_with_status_1() {
     // A tolerance no central difference meets stands in for a wrong rule.
     let o = audit(&[

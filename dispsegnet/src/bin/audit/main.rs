@@ -4,7 +4,8 @@
 //! `audit --preset tiny` (or `--checkpoint FILE`) checks each loss term's
 //! gradient into the network outputs it reads and each parameter's
 //! gradient of the total loss, on a generated pair; `audit op NAME` checks
-//! one op family on random inputs. One table on stdout, `--json FILE` for
+//! one op family on random inputs (`--order 2`: its second derivative,
+//! by gradgradcheck). One table on stdout, `--json FILE` for
 //! a machine; exit status 0 when every check passes, 1 when one fails, 2
 //! on bad usage. `--precision f32` prints instead how far the float32
 //! gradients of the same checks lie from the float64 ones.
@@ -19,7 +20,8 @@ use anyhow::{anyhow, Result};
 use autograd::{grad, GradcheckOptions, Tolerance, Var};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use dispsegnet::audit::{
-    audit_function, audit_params, audit_terms, param_gradients, term_gradients, Check,
+    audit_function, audit_params, audit_second_order, audit_terms, param_gradients, term_gradients,
+    Check,
 };
 use dispsegnet::loss::{Loss, LossInputs, LossWeights};
 use dispsegnet::model::{DispSegNet, Preset};
@@ -74,6 +76,12 @@ enum Command {
         /// ('scalar' for a 0-dimensional one); default: the op's own.
         #[arg(long = "shape", value_parser = parse_shape)]
         shapes: Vec<Vec<usize>>,
+        /// 1: the gradient. 2: the gradient's own gradient (gradgradcheck:
+        /// the gradient of ⟨v, op⟩ for a random v, its inputs the op's and
+        /// v, named grad_output), after checking that the op's
+        /// graph-building rule gives the gradient its tensor rule gives.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+        order: u8,
     },
 }
 
@@ -392,8 +400,13 @@ fn copy_in(model: &DispSegNet, dtype: DType) -> DispSegNet {
 
 /// The op's inputs at `shapes` (or its own), checked for the op's
 /// function: a shape the op cannot take is a usage error.
-fn audit_op(common: &Common, name: &str, shapes: &[Vec<usize>]) -> Result<Table> {
+fn audit_op(common: &Common, name: &str, shapes: &[Vec<usize>], order: u8) -> Result<Table> {
     let op = ops::find(name).expect("clap accepts only the ops' names");
+    if order == 2 && common.precision == Precision::F32 {
+        return Err(usage(
+            "--precision f32 compares first-order gradients only; leave it out with --order 2",
+        ));
+    }
     let shapes: Vec<Vec<usize>> = if shapes.is_empty() {
         op.shapes.iter().map(|s| s.to_vec()).collect()
     } else if shapes.len() != op.shapes.len() {
@@ -423,10 +436,23 @@ fn audit_op(common: &Common, name: &str, shapes: &[Vec<usize>]) -> Result<Table>
     let f = |v: &[Var]| (op.f)(v);
     probe(name, &f, &inputs)?;
     let opts = options(common, Mode::Full)?;
-    let header = format!("audit of op {name}: {} (seed {})", op.what, common.seed);
+    let header = format!(
+        "audit of op {name}{}: {} (seed {})",
+        if order == 2 {
+            ", second order (gradgradcheck: the gradient of ⟨v, op⟩ for a random v, grad_output)"
+        } else {
+            ""
+        },
+        op.what,
+        common.seed
+    );
     if common.precision == Precision::F64 {
         let named: Vec<(&str, Tensor)> = names.iter().map(String::as_str).zip(inputs).collect();
-        let check = audit_function(format!("op {name}"), f, &named, &opts)?;
+        let check = if order == 2 {
+            audit_second_order(format!("op {name}, second order"), f, &named, &opts)?
+        } else {
+            audit_function(format!("op {name}"), f, &named, &opts)?
+        };
         return Ok(Table::checks(header, &opts, vec![check]));
     }
     let vjp = |inputs: &[Tensor], upstream: &Tensor| -> Vec<Tensor> {
@@ -484,7 +510,11 @@ fn write_json(path: &Path, table: &Table) -> Result<()> {
 
 fn run(cli: &Cli) -> Result<bool> {
     let table = match &cli.command {
-        Some(Command::Op { name, shapes }) => audit_op(&cli.common, name, shapes)?,
+        Some(Command::Op {
+            name,
+            shapes,
+            order,
+        }) => audit_op(&cli.common, name, shapes, *order)?,
         None => audit_model(cli)?,
     };
     print!("{table}");

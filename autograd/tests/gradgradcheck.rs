@@ -331,3 +331,13 @@ fn fast_mode_on_a_composite() {
         &GradcheckOptions::fast(),
     );
 }
+
+#[test]
+fn all_reduce_sum_over_one_replica() {
+    let comm: std::sync::Arc<dyn autograd::Communicator> = std::sync::Arc::new(autograd::Solo);
+    assert_second(
+        "all_reduce_sum",
+        |v| v[0].all_reduce_sum(&comm).square(),
+        &[("x", randn(&[2, 3], 40))],
+    );
+}

@@ -4,12 +4,15 @@
 //! throughput in elements/s, an element being one floating-point operation
 //! (so Gelem/s = GFLOP/s); each case also prints a `RESULT` line with its
 //! median (and best) time, GFLOP/s and the ratio of its median throughput
-//! to PyTorch's, and how many CPUs the process got meanwhile (the machine
-//! may be shared). Run one case with a filter, e.g. `-- conv3d_64to32`.
+//! to PyTorch's and its share of the machine's FMA peak (measured at the
+//! start, `benchmarks::peak`), and how many CPUs the process got meanwhile
+//! (the machine may be shared). Run one case with a filter, e.g.
+//! `-- conv3d_64to32`.
 
 use std::time::{Duration, Instant};
 
 use autograd::{grad, Var};
+use benchmarks::peak::measured_peak;
 use criterion::{criterion_group, criterion_main, Criterion, SamplingMode, Throughput};
 use tensor::{DType, Rng, Tensor};
 
@@ -48,6 +51,7 @@ fn measure<S>(
     name: &str,
     flops: f64,
     torch_ms: Option<f64>,
+    peak: Option<f64>,
     setup: impl Fn() -> S,
     run: impl Fn(&S),
 ) {
@@ -85,8 +89,11 @@ fn measure<S>(
             t / 1e3 / s
         )
     });
+    let share = peak.map_or(String::new(), |p| {
+        format!(", {:.0} % of the FMA peak", 100.0 * flops / s / 1e9 / p)
+    });
     println!(
-        "RESULT {name}: median {:.1} ms, {:.1} GFLOP/s (best {:.1} ms){torch}",
+        "RESULT {name}: median {:.1} ms, {:.1} GFLOP/s{share} (best {:.1} ms){torch}",
         s * 1e3,
         flops / s / 1e9,
         best * 1e3,
@@ -103,6 +110,12 @@ fn measure<S>(
 }
 
 fn benches(c: &mut Criterion) {
+    // The machine's FMA peak on the threads the convolutions use.
+    let threads = rayon::current_num_threads();
+    let peak = measured_peak(threads).map(|(width, p)| {
+        println!("RESULT fma_peak: {p:.1} GFLOP/s on {threads} threads ({width:?})");
+        p
+    });
     // The ceiling on this machine now: one square f32 GEMM on all threads.
     let n = 1024;
     measure(
@@ -110,6 +123,7 @@ fn benches(c: &mut Criterion) {
         "gemm_1024_reference",
         2.0 * (n * n * n) as f64,
         None,
+        peak,
         || {
             let mut rng = Rng::new(0);
             let a = Tensor::randn(&[n, n], 0.0, 1.0, DType::F32, &mut rng);
@@ -135,6 +149,7 @@ fn benches(c: &mut Criterion) {
             &format!("{}/fwd", case.name),
             flops,
             Some(case.torch_ms.0),
+            peak,
             || {
                 let (x, w, _) = inputs();
                 (Var::constant(x), Var::constant(w))
@@ -151,6 +166,7 @@ fn benches(c: &mut Criterion) {
                 &format!("{}/fwd+bwd", case.name),
                 3.0 * flops,
                 Some(torch),
+                peak,
                 inputs,
                 |(x, w, gy)| {
                     let (xv, wv) = (Var::param(x.clone()), Var::param(w.clone()));

@@ -2,6 +2,7 @@
 //! (`conv.rs`) and the GPU one (`cuda_conv.rs`): shapes, PyTorch's CPU
 //! times, the output shape and the FLOP count of each.
 
+#[derive(Copy, Clone, Debug)]
 pub enum Kind {
     Conv2d,
     Conv3d,

@@ -18,19 +18,24 @@ pub(crate) fn level_taps(levels: usize, d: usize) -> Vec<(usize, usize, f64)> {
         .collect()
 }
 
-/// One row of pixels: the softmax's maximum `m` and normaliser `s` of
-/// −cost over the `D` levels, and the expected level `e`.
+/// One row of pixels: the softmax's normaliser `s` of −cost over the `D`
+/// levels, and the expected level `e`.
 struct RowStats<T> {
-    m: Vec<T>,
     s: Vec<T>,
     e: Vec<T>,
 }
 
-/// The costs of level `d` along one row: `(1 − λ)·x[l0] + λ·x[l1]`.
+/// The costs of level `d` along one row: `(1 − λ)·x[l0] + λ·x[l1]`, the
+/// two source rows cut to the row's `w` pixels (so the loops vectorise).
 #[inline(always)]
-fn level_cost<T: Element>(x: &[T], plane: usize, tap: (usize, usize, T, T), j: usize) -> T {
+fn level_rows<T: Element>(
+    x: &[T],
+    plane: usize,
+    w: usize,
+    tap: (usize, usize, T, T),
+) -> (&[T], &[T], T, T) {
     let (l0, l1, w0, w1) = tap;
-    w0 * x[l0 * plane + j] + w1 * x[l1 * plane + j]
+    (&x[l0 * plane..][..w], &x[l1 * plane..][..w], w0, w1)
 }
 
 fn typed_taps<T: Element>(levels: usize, d: usize) -> Vec<(usize, usize, T, T)> {
@@ -44,30 +49,36 @@ fn typed_taps<T: Element>(levels: usize, d: usize) -> Vec<(usize, usize, T, T)> 
 }
 
 /// `x` starts at this row's first pixel of level 0; levels are `plane`
-/// apart.
+/// apart. `p` (`D × w`, level-major) receives each level's unnormalised
+/// softmax term `exp(−cost − max)`, which the backward reuses.
 fn row_stats<T: Element>(
     x: &[T],
     plane: usize,
     w: usize,
     taps: &[(usize, usize, T, T)],
+    p: &mut [T],
 ) -> RowStats<T> {
     let mut m = vec![T::neg_infinity(); w];
     for &tap in taps {
-        for (j, mj) in m.iter_mut().enumerate() {
-            *mj = mj.max(-level_cost(x, plane, tap, j));
+        let (x0, x1, w0, w1) = level_rows(x, plane, w, tap);
+        for ((mj, &a), &b) in m.iter_mut().zip(x0).zip(x1) {
+            *mj = mj.max(-(w0 * a + w1 * b));
         }
     }
     let (mut s, mut t) = (vec![T::zero(); w], vec![T::zero(); w]);
-    for (d, &tap) in taps.iter().enumerate() {
+    for ((d, &tap), pd) in taps.iter().enumerate().zip(p.chunks_exact_mut(w)) {
+        let (x0, x1, w0, w1) = level_rows(x, plane, w, tap);
+        for (((pj, &a), &b), &mj) in pd.iter_mut().zip(x0).zip(x1).zip(&m) {
+            *pj = (-(w0 * a + w1 * b) - mj).exp();
+        }
         let level = T::from_f64_lossy(d as f64);
-        for j in 0..w {
-            let p = (-level_cost(x, plane, tap, j) - m[j]).exp();
-            s[j] += p;
-            t[j] += level * p;
+        for ((sj, tj), &pj) in s.iter_mut().zip(t.iter_mut()).zip(pd.iter()) {
+            *sj += pj;
+            *tj += level * pj;
         }
     }
     let e = t.iter().zip(&s).map(|(&t, &s)| t / s).collect();
-    RowStats { m, s, e }
+    RowStats { s, e }
 }
 
 pub(crate) fn forward_kernel<T: Element>(
@@ -81,7 +92,8 @@ pub(crate) fn forward_kernel<T: Element>(
     build_chunks(n * h * w, w, n * d * h * w, |row, out| {
         let (b, y) = (row / h, row % h);
         let xr = &x[b * levels * plane + y * w..];
-        out.copy_from_slice(&row_stats(xr, plane, w, &taps).e);
+        let mut p = vec![T::zero(); d * w];
+        out.copy_from_slice(&row_stats(xr, plane, w, &taps, &mut p).e);
     })
 }
 
@@ -100,13 +112,13 @@ pub(crate) fn backward_kernel<T: Element>(
     let rows = build_chunks(n * h * levels * w, levels * w, n * d * h * w, |row, out| {
         let (b, y) = (row / h, row % h);
         let xr = &x[b * levels * plane + y * w..];
-        let st = row_stats(xr, plane, w, &taps);
+        let mut p = vec![T::zero(); d * w];
+        let st = row_stats(xr, plane, w, &taps, &mut p);
         let gr = &g[row * w..(row + 1) * w];
-        for (dd, &(l0, l1, w0, w1)) in taps.iter().enumerate() {
+        for ((dd, &(l0, l1, w0, w1)), pd) in taps.iter().enumerate().zip(p.chunks_exact(w)) {
             let level = T::from_f64_lossy(dd as f64);
             for j in 0..w {
-                let c = level_cost(xr, plane, (l0, l1, w0, w1), j);
-                let p = (-c - st.m[j]).exp() / st.s[j];
+                let p = pd[j] / st.s[j];
                 // d E / d cost_d = −p_d·(d − E)
                 let q = -gr[j] * p * (level - st.e[j]);
                 out[l0 * w + j] += w0 * q;

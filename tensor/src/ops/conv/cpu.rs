@@ -14,6 +14,7 @@
 //! adjoint convolution (see `Geometry::transposed`).
 
 mod backward;
+mod flipped;
 mod forward;
 mod im2col;
 
@@ -21,9 +22,7 @@ use std::mem::MaybeUninit;
 
 use faer::MatMut;
 
-pub(crate) use backward::{
-    channel_sums, conv_input_grad as input_grad, conv_weight_grad as weight_grad,
-};
+pub(crate) use backward::{channel_sums, conv_weight_grad as weight_grad};
 pub(crate) use forward::conv_forward as forward;
 
 use crate::descriptors::Geometry;
@@ -70,6 +69,19 @@ pub(crate) unsafe fn init_block<'a, T: Copy>(
         row.fill(MaybeUninit::new(init(r)));
     }
     MatMut::from_raw_parts_mut(base, rows, len, stride as isize, 1)
+}
+
+/// Gradient with respect to the input of the convolution `g`, given the
+/// output gradient `gy`: at stride 1 a forward convolution by the flipped
+/// weight (`flipped.rs`), otherwise column gradients scattered back.
+pub(crate) fn input_grad<T: Element>(g: &Geometry, gy: &[T], w: &[T]) -> Vec<T> {
+    match flipped::adjoint(g) {
+        Some(adj) => {
+            let wf = flipped::flip_weight(w, g.c_out, g.c_in, g.k_vol());
+            forward::conv_forward(&adj, gy, &wf, None)
+        }
+        None => backward::conv_input_grad(g, gy, w),
+    }
 }
 
 /// The transposed convolution of `x` by `w` (`g` the adjoint convolution's

@@ -102,6 +102,13 @@ fn conv2d_several_tiles() {
         &[4, 3, 3, 3],
         &ConvParams::new(&[1, 1], &[2, 1], &[2, 1]),
     );
+    // Stride 1 with even kernels and less than "same" padding: the input
+    // gradient's adjoint convolution pads each axis differently.
+    compare(
+        &[1, 3, 40, 50],
+        &[3, 3, 2, 4],
+        &ConvParams::new(&[1, 1], &[0, 1], &[1, 2]),
+    );
 }
 
 #[test]

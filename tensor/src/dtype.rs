@@ -43,7 +43,6 @@ pub trait Element:
     + std::ops::AddAssign
     + std::ops::SubAssign
     + std::ops::MulAssign
-    + crate::cpu::simd::SimdElement
     + 'static
 {
     const DTYPE: DType;

@@ -1,7 +1,7 @@
 //! CPU support that every op's host kernels (`ops/<family>/cpu.rs`) build
-//! on: parallel chunk loops (`par`), exact SIMD for hot element-wise loops
-//! (`simd`), and run-time AVX2 dispatch of generic loops (`avx2`).
+//! on: parallel chunk loops (`par`), run-time choice of the vector width
+//! for hot loops (`isa`), and the register clean-up after GEMM (`simd`).
 
-pub(crate) mod avx2;
+pub(crate) mod isa;
 pub(crate) mod par;
 pub(crate) mod simd;

@@ -6,7 +6,7 @@ mod sums;
 
 use sums::F64Sums;
 
-use crate::cpu::avx2::avx2_dispatch;
+use crate::cpu::isa::{isa_dispatch, Isa};
 use crate::cpu::par::build_channels;
 use crate::dtype::Element;
 use crate::tensor::Tensor;
@@ -102,7 +102,7 @@ fn backward_channel<T: F64Sums>(
     let n = planes.len();
     let plane = |b: usize| (b * c + ch) * s..(b * c + ch + 1) * s;
     // Plain loops (no iterator adaptors taking closures): they stay inside
-    // the AVX2 copy of this function.
+    // the vector-width copies of this function (`isa_dispatch!`).
     let (mut sg, mut sgx) = (0.0, 0.0);
     for b in 0..n {
         let (a, d) = T::sums_g_gx(&g[plane(b)], &x[plane(b)], mean);
@@ -131,13 +131,13 @@ fn backward_channel<T: F64Sums>(
     (sg, sgx)
 }
 
-avx2_dispatch! {
+isa_dispatch! {
     fn train_channel_fast<T: F64Sums>(x: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, weight: f64, bias: f64, eps: f64) -> (f64, f64) = train_channel;
 }
-avx2_dispatch! {
+isa_dispatch! {
     fn normalise_fast<T: Element>(x: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, mean: f64, invstd: f64, weight: f64, bias: f64) -> () = normalise;
 }
-avx2_dispatch! {
+isa_dispatch! {
     fn backward_channel_fast<T: F64Sums>(x: &[T], g: &[T], planes: &mut [&mut [T]], c: usize, s: usize, ch: usize, mean: f64, invstd: f64, weight: f64, batch_stats: bool) -> (f64, f64) = backward_channel;
 }
 
@@ -155,7 +155,7 @@ pub(crate) fn train(
     crate::dispatch_dtype!(x.dtype(), T => {
         let xs = x.as_slice::<T>();
         let (y, stats) = build_channels(n, c, s, 3 * xs.len(), |ch, planes| {
-            train_channel_fast(xs, planes, c, s, ch, w[ch], b[ch], eps)
+            train_channel_fast(Isa::best(), xs, planes, c, s, ch, w[ch], b[ch], eps)
         });
         (Tensor::from_vec(y, x.shape()), stats)
     })
@@ -171,7 +171,7 @@ pub(crate) fn apply(
     crate::dispatch_dtype!(x.dtype(), T => {
         let xs = x.as_slice::<T>();
         let (y, _) = build_channels(n, c, s, xs.len(), |ch, planes| {
-            normalise_fast(xs, planes, c, s, ch, mean[ch], invstd[ch], w[ch], b[ch])
+            normalise_fast(Isa::best(), xs, planes, c, s, ch, mean[ch], invstd[ch], w[ch], b[ch])
         });
         Tensor::from_vec(y, x.shape())
     })
@@ -190,7 +190,7 @@ pub(crate) fn backward(
         let xs = x.as_slice::<T>();
         let gs = g.as_slice::<T>();
         let (gx, sums) = build_channels(n, c, s, 5 * xs.len(), |ch, planes| {
-            backward_channel_fast(xs, gs, planes, c, s, ch, mean[ch], invstd[ch], w[ch], batch_stats)
+            backward_channel_fast(Isa::best(), xs, gs, planes, c, s, ch, mean[ch], invstd[ch], w[ch], batch_stats)
         });
         let gw: Vec<T> = (0..c)
             .map(|ch| T::from_f64_lossy(sums[ch].1 * invstd[ch]))
@@ -213,4 +213,86 @@ pub(crate) fn blend_running(old: &Tensor, new: &Tensor, momentum: f64, scale: f6
         .map(|(o, b)| (1.0 - momentum) * o + momentum * b * scale)
         .collect();
     Tensor::from_vec(v, old.shape()).to_dtype(old.dtype())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Rng;
+
+    /// The three per-channel loops of `T`, on one path: outputs and sums.
+    fn run<T: F64Sums>(isa: Isa, x: &[T], g: &[T], (n, c, s): (usize, usize, usize)) -> Vec<f64> {
+        let mut out = Vec::new();
+        for ch in 0..c {
+            let mut bufs = [(); 3].map(|_| vec![T::zero(); n * c * s]);
+            let [a, b, d] = &mut bufs;
+            // Channel ch's planes: every c-th plane from the ch-th.
+            fn planes<T>(v: &mut [T], s: usize, c: usize, ch: usize) -> Vec<&mut [T]> {
+                v.chunks_mut(s).skip(ch).step_by(c).collect()
+            }
+            let (m, var) =
+                train_channel_fast(isa, x, &mut planes(a, s, c, ch), c, s, ch, 1.5, -0.5, 1e-5);
+            let invstd = 1.0 / (var + 1e-5).sqrt();
+            normalise_fast(
+                isa,
+                x,
+                &mut planes(b, s, c, ch),
+                c,
+                s,
+                ch,
+                m,
+                invstd,
+                1.5,
+                -0.5,
+            );
+            let (sg, sgx) = backward_channel_fast(
+                isa,
+                x,
+                g,
+                &mut planes(d, s, c, ch),
+                c,
+                s,
+                ch,
+                m,
+                invstd,
+                1.5,
+                true,
+            );
+            out.extend([m, var, sg, sgx]);
+            for buf in &bufs {
+                out.extend(buf.iter().map(|v| v.to_f64_lossy()));
+            }
+        }
+        out
+    }
+
+    fn check<T: F64Sums>() {
+        // An odd plane size: vector bodies and scalar tails.
+        let shape = (2, 3, 1001);
+        let mut rng = Rng::new(5);
+        let len = shape.0 * shape.1 * shape.2;
+        let x = Tensor::randn(&[len], 0.5, 2.0, T::DTYPE, &mut rng);
+        let g = Tensor::randn(&[len], 0.0, 1.0, T::DTYPE, &mut rng);
+        let (x, g) = (x.as_slice::<T>(), g.as_slice::<T>());
+        let want = run(Isa::Portable, x, g, shape);
+        for isa in Isa::all_supported() {
+            let got = run(isa, x, g, shape);
+            let same = got
+                .iter()
+                .zip(&want)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(
+                same,
+                "batch norm ({}) on {isa:?} differs from the portable path",
+                T::DTYPE
+            );
+        }
+    }
+
+    /// Every vector-width path gives the portable path's bits.
+    #[test]
+    fn same_bits_on_every_path() {
+        check::<f32>();
+        check::<f64>();
+    }
 }

@@ -1,8 +1,9 @@
 //! Element-wise kernels on the host: unary maps (one loop per op), binary
-//! ops on equal shapes (SIMD where exact) and broadcast, `where`.
+//! ops on equal shapes and broadcast, `where`. The same-shape loops run at
+//! the CPU's widest vector width (`cpu::isa`).
 
+use crate::cpu::isa::{isa_dispatch, Isa};
 use crate::cpu::par::{for_each_chunk, PAR_CHUNK};
-use crate::cpu::simd::SimdElement;
 use crate::descriptors::{BinaryOp, UnaryOp};
 use crate::dtype::Element;
 use crate::shape::broadcast_strides;
@@ -99,11 +100,45 @@ fn binary_scalar<T: Element>(op: BinaryOp, x: T, y: T) -> T {
     }
 }
 
+/// `out[i] = f(x[i])`.
+#[inline(always)]
+fn map_body<T: Element, F: Fn(T) -> T>(x: &[T], out: &mut [T], f: F) {
+    for (o, &x) in out.iter_mut().zip(x) {
+        *o = f(x);
+    }
+}
+
+/// `out[i] = g[i] · f(x[i])`.
+#[inline(always)]
+fn mul_map_body<T: Element, F: Fn(T) -> T>(g: &[T], x: &[T], out: &mut [T], f: F) {
+    for ((o, &g), &x) in out.iter_mut().zip(g).zip(x) {
+        *o = g * f(x);
+    }
+}
+
+/// `out[i] = f(a[i], b[i])`.
+#[inline(always)]
+fn zip_body<T: Element, F: Fn(T, T) -> T>(a: &[T], b: &[T], out: &mut [T], f: F) {
+    for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+        *o = f(a, b);
+    }
+}
+
+isa_dispatch! {
+    fn map_isa<T: Element, F: Fn(T) -> T>(x: &[T], out: &mut [T], f: F) -> () = map_body;
+}
+isa_dispatch! {
+    fn mul_map_isa<T: Element, F: Fn(T) -> T>(g: &[T], x: &[T], out: &mut [T], f: F) -> () = mul_map_body;
+}
+isa_dispatch! {
+    fn zip_isa<T: Element, F: Fn(T, T) -> T>(a: &[T], b: &[T], out: &mut [T], f: F) -> () = zip_body;
+}
+
 fn map_par<T: Element, F: Fn(T) -> T + Sync + Send>(x: &[T], f: F) -> Vec<T> {
+    let isa = Isa::best();
     let mut out = vec![T::zero(); x.len()];
     for_each_chunk(&mut out, PAR_CHUNK, x.len(), |i, o| {
-        let x = &x[i * PAR_CHUNK..][..o.len()];
-        o.iter_mut().zip(x).for_each(|(o, &x)| *o = f(x));
+        map_isa(isa, &x[i * PAR_CHUNK..][..o.len()], o, &f);
     });
     out
 }
@@ -118,25 +153,8 @@ pub(crate) fn mul_unary_kernel<T: Element>(g: &[T], x: &[T], op: UnaryOp) -> Vec
 }
 
 fn mul_map_par<T: Element, F: Fn(T) -> T + Sync + Send>(g: &[T], x: &[T], f: F) -> Vec<T> {
-    zip_chunks(g, x, |o, g, x| {
-        for ((o, &g), &x) in o.iter_mut().zip(g).zip(x) {
-            *o = g * f(x);
-        }
-    })
-}
-
-pub(crate) fn same_shape_kernel<T: Element + SimdElement>(
-    op: BinaryOp,
-    a: &[T],
-    b: &[T],
-) -> Vec<T> {
-    zip_chunks(a, b, |o, a, b| {
-        if !T::simd_binary(op, a, b, o) {
-            for i in 0..o.len() {
-                o[i] = binary_scalar(op, a[i], b[i]);
-            }
-        }
-    })
+    let isa = Isa::best();
+    zip_chunks(g, x, |o, g, x| mul_map_isa(isa, g, x, o, &f))
 }
 
 /// A new buffer of `a`'s length filled by `run(out, a, b)` over matching
@@ -180,6 +198,11 @@ macro_rules! with_binary_fn {
             BinaryOp::Ge => arm!(Ge),
         }
     }};
+}
+
+pub(crate) fn same_shape_kernel<T: Element>(op: BinaryOp, a: &[T], b: &[T]) -> Vec<T> {
+    let isa = Isa::best();
+    with_binary_fn!(op, T, f => zip_chunks(a, b, |o, a, b| zip_isa(isa, a, b, o, f)))
 }
 
 /// General broadcasting, for shapes that differ.
@@ -286,3 +309,8 @@ pub(crate) fn where_kernel<T: Element>(
     }
     out
 }
+
+// After the macros, which it uses.
+#[cfg(test)]
+#[path = "isa_tests.rs"]
+mod isa_tests;

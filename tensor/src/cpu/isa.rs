@@ -67,7 +67,10 @@ impl Isa {
 /// `isa_dispatch!(fn name<T: Bound, …>(args…) -> R = body);` defines
 /// `name(isa, args…)`, which runs the `#[inline(always)]` generic function
 /// `body` compiled for `isa` (one of `Isa::best()` or, in tests, any
-/// supported path; an unsupported one panics).
+/// supported path; an unsupported one panics). The wide paths clear the
+/// vector registers' upper halves on return (`vzeroupper`), as after GEMM:
+/// without it the tiny preset's inference measured 20–45 % slower than on
+/// the portable path (interleaved runs, load 6.7–6.9).
 macro_rules! isa_dispatch {
     ($(#[$m:meta])* fn $name:ident<$($T:ident: $bound:path),+>($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty = $body:ident;) => {
         $(#[$m])*
@@ -85,7 +88,9 @@ macro_rules! isa_dispatch {
                         $body($($arg),*)
                     }
                     // SAFETY: the CPU has AVX2 and FMA, asserted above.
-                    unsafe { avx2($($arg),*) }
+                    let r = unsafe { avx2($($arg),*) };
+                    $crate::cpu::simd::clear_upper_registers();
+                    r
                 }
                 #[cfg(target_arch = "x86_64")]
                 Isa::Avx512 => {
@@ -95,7 +100,9 @@ macro_rules! isa_dispatch {
                         $body($($arg),*)
                     }
                     // SAFETY: the CPU has AVX-512 F/BW/DQ/VL, asserted above.
-                    unsafe { avx512($($arg),*) }
+                    let r = unsafe { avx512($($arg),*) };
+                    $crate::cpu::simd::clear_upper_registers();
+                    r
                 }
                 #[cfg(not(target_arch = "x86_64"))]
                 _ => unreachable!("only the portable path exists off x86-64"),

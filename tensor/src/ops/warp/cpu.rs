@@ -41,12 +41,16 @@ pub(crate) fn warp<T: Element>(
     })
 }
 
-/// The image gradient of `warp` given the output gradient `g`.
-pub(crate) fn warp_backward_image<T: Element>(
+/// The adjoint of a map that reads each output column `x` from the two
+/// neighbours of its sample: `weights(f, inside)` gives what goes to `x0`
+/// and `x0 + 1` per unit of `g` (the second only where the sample lies
+/// inside). Shared by the warp's image gradient and the slope's adjoint.
+pub(super) fn scatter_to_neighbours<T: Element>(
     g: &[T],
     d: &[T],
     (c, h, w): (usize, usize, usize),
     sign: f64,
+    weights: impl Fn(T, bool) -> (T, T) + Sync,
 ) -> Vec<T> {
     let (s, last) = (T::from_f64_lossy(sign), T::from_f64_lossy((w - 1) as f64));
     build_chunks(g.len(), w, 2 * g.len(), |r, row: &mut [T]| {
@@ -55,12 +59,23 @@ pub(crate) fn warp_backward_image<T: Element>(
         let dr = &d[(n * h + y) * w..(n * h + y + 1) * w];
         for (x, (&gv, &dv)) in gr.iter().zip(dr).enumerate() {
             let (x0, f, inside) = sample(x, dv, s, last, w);
-            row[x0] += (T::one() - f) * gv;
+            let (w0, w1) = weights(f, inside);
+            row[x0] += w0 * gv;
             if inside {
-                row[x0 + 1] += f * gv;
+                row[x0 + 1] += w1 * gv;
             }
         }
     })
+}
+
+/// The image gradient of `warp` given the output gradient `g`.
+pub(crate) fn warp_backward_image<T: Element>(
+    g: &[T],
+    d: &[T],
+    dims: (usize, usize, usize),
+    sign: f64,
+) -> Vec<T> {
+    scatter_to_neighbours(g, d, dims, sign, |f, _| (T::one() - f, f))
 }
 
 /// The disparity gradient of `warp` at image `img` given the output

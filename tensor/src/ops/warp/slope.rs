@@ -3,7 +3,7 @@
 //! `warp_backward_disp`). Host kernels only: on CUDA these panic, naming
 //! the op, until they have a GPU twin.
 
-use super::cpu::sample;
+use super::cpu::{sample, scatter_to_neighbours};
 use super::layout;
 use crate::cpu::par::build_chunks;
 use crate::dtype::Element;
@@ -63,23 +63,13 @@ fn slope<T: Element>(img: &[T], d: &[T], (c, h, w): (usize, usize, usize), sign:
     })
 }
 
-fn slope_backward<T: Element>(
-    u: &[T],
-    d: &[T],
-    (c, h, w): (usize, usize, usize),
-    sign: f64,
-) -> Vec<T> {
-    let (s, last) = (T::from_f64_lossy(sign), T::from_f64_lossy((w - 1) as f64));
-    build_chunks(u.len(), w, 2 * u.len(), |r, row: &mut [T]| {
-        let (n, y) = (r / (c * h), r % h);
-        let ur = &u[r * w..(r + 1) * w];
-        let dr = &d[(n * h + y) * w..(n * h + y + 1) * w];
-        for (x, (&uv, &dv)) in ur.iter().zip(dr).enumerate() {
-            let (x0, _, inside) = sample(x, dv, s, last, w);
-            if inside {
-                row[x0 + 1] += s * uv;
-                row[x0] -= s * uv;
-            }
+fn slope_backward<T: Element>(u: &[T], d: &[T], dims: (usize, usize, usize), sign: f64) -> Vec<T> {
+    let s = T::from_f64_lossy(sign);
+    scatter_to_neighbours(u, d, dims, sign, |_, inside| {
+        if inside {
+            (-s, s)
+        } else {
+            (T::zero(), T::zero())
         }
     })
 }

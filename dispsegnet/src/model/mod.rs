@@ -115,6 +115,8 @@ impl DispSegNet {
             let (embedding, logits) = self.seg.forward(&l4);
             (features, embedding, logits)
         };
+        // The padded images stay only where the refinement reads them.
+        let images = self.config.refine_image.then_some(images);
         let embedding_lo = embedding;
         let embedding = embedding_lo.resize_bilinear([hp, wp], false);
         let logits = logits.resize_bilinear([hp, wp], false);
@@ -129,7 +131,7 @@ impl DispSegNet {
             };
             let emb = embedding.narrow(0, i * n, n);
             let disp = match &self.refine {
-                Some(r) => r.forward(&disp_init, &emb, &images[i]),
+                Some(r) => r.forward(&disp_init, &emb, images.as_ref().map(|im| &im[i])),
                 None => disp_init.clone(),
             };
             ViewOutputs {

@@ -40,14 +40,15 @@ impl Refine {
 
     /// D = D_init + out(res2(res1(inp(concat(D_init / maxdisp, embedding))))),
     /// with the view's `image` (`N×3×H×W`, as the network's input) last in
-    /// the concatenation where the network sees it (else it is not read).
-    pub fn forward(&self, disp_init: &Var, embedding: &Var, image: &Var) -> Var {
+    /// the concatenation where the network sees it (else it is not read,
+    /// and may be None).
+    pub fn forward(&self, disp_init: &Var, embedding: &Var, image: Option<&Var>) -> Var {
         // Each map is freed once the next layer has consumed it.
         let h = {
             let scaled = disp_init / self.maxdisp;
             let mut parts = vec![&scaled, embedding];
             if self.sees_image {
-                parts.push(image);
+                parts.push(image.expect("a refinement that sees the image is given it"));
             }
             let x = Var::cat(&parts, 1);
             let i = self.inp.forward(&x);
@@ -96,7 +97,8 @@ mod tests {
         let (d, e, a, b) = inputs(embed);
         let with = refine(true);
         assert_eq!(with.inp.conv.weight.shape(), [8, 1 + embed + 3, 3, 3]);
-        let out = |r: &Refine, img: &Tensor| r.forward(&d, &e, &Var::constant(img.clone())).value();
+        let out =
+            |r: &Refine, img: &Tensor| r.forward(&d, &e, Some(&Var::constant(img.clone()))).value();
         let (wa, wb) = (out(&with, &a).to_vec_f64(), out(&with, &b).to_vec_f64());
         assert!(
             wa.iter().zip(&wb).any(|(x, y)| x != y),
@@ -116,7 +118,7 @@ mod tests {
         let (d, e, a, _) = inputs(ModelConfig::tiny().embed);
         let r = refine(true);
         let report = gradcheck_named(
-            |v| r.forward(&d, &e, &v[0]),
+            |v| r.forward(&d, &e, Some(&v[0])),
             &[("image", a)],
             &GradcheckOptions::default(),
         )
